@@ -2,4 +2,8 @@
 #![forbid(unsafe_code)]
 #![warn(missing_docs)]
 
+pub mod geometry;
 pub mod mesh;
+pub mod operators;
+pub mod spectral;
+pub mod synthetic;

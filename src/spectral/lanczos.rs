@@ -1,0 +1,384 @@
+//! Block thick-restart Lanczos (block Krylov–Schur for a symmetric operator).
+//!
+//! Works in the "y-space" `y = D^{1/2} φ` where the shift-inverted operator
+//! `Â = D^{1/2} (S − σD)^{-1} D^{1/2}` is symmetric in the Euclidean inner product, so all
+//! orthogonalisation is plain matrix products. A set of known orthonormal vectors `Z`
+//! (the null space: one indicator per connected component) is deflated: every Krylov block is
+//! kept orthogonal to it, so the operator is effectively restricted to `Zᵗ`.
+//!
+//! One restart cycle: expand the basis `V` (n×m, orthonormal) block by block,
+//! `Â V = V H + Q_res R_res E_lastᵀ`, take the Ritz pairs of `T = sym(H)`, test the residual
+//! norm `‖R_res · Y[last block, i]‖` of each wanted pair, then keep the `p` best Ritz vectors
+//! plus `Q_res` (thick restart, Wu & Simon 2000 / Stewart 2001), which turns `H` into an
+//! arrowhead matrix, and expand again.
+#![allow(non_snake_case)]
+
+use faer::linalg::matmul::matmul;
+use faer::reborrow::{Reborrow, ReborrowMut};
+use faer::{Accum, Mat, MatMut, MatRef, Par, Side};
+
+use super::SpectralError;
+use crate::synthetic::SplitMix64;
+
+/// What the Lanczos iteration returns: Ritz values of `Â` (descending) and vectors in y-space.
+pub(crate) struct LanczosOutput {
+    /// The `nev` largest Ritz values θ of `Â`, descending.
+    pub theta: Vec<f64>,
+    /// Ritz vectors, n×nev, orthonormal, in y-space.
+    pub vectors: Mat<f64>,
+    /// Restart cycles used.
+    pub restarts: usize,
+    /// Operator applications (columns solved).
+    pub n_apply: usize,
+    /// Largest `‖Â x − θ x‖ / θ` among the returned pairs, as estimated by the iteration.
+    pub max_rel_estimate: f64,
+}
+
+/// Parameters of one Lanczos run.
+pub(crate) struct LanczosParams {
+    pub nev: usize,
+    pub block: usize,
+    pub m: usize,
+    pub tol: f64,
+    pub max_restarts: usize,
+    pub seed: u64,
+    pub par: Par,
+}
+
+/// Runs block thick-restart Lanczos for the `nev` largest eigenvalues of the symmetric
+/// operator `apply` (acting on n×b blocks in place) restricted to the complement of `Z`.
+pub(crate) fn block_lanczos(
+    n: usize,
+    Z: MatRef<'_, f64>,
+    mut apply: impl FnMut(MatMut<'_, f64>),
+    prm: &LanczosParams,
+    cancel: &dyn Fn() -> bool,
+) -> Result<LanczosOutput, SpectralError> {
+    let b = prm.block;
+    let m = prm.m;
+    let nev = prm.nev;
+    debug_assert!(m % b == 0 && m > nev && nev > 0);
+    let keep_frac: f64 = std::env::var("CFM_KEEP")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(0.5);
+    let t_new = (((m - nev) as f64 * (1.0 - keep_frac)) as usize / b).max(1);
+    let p = m - t_new * b;
+    let mut rng = SplitMix64::new(prm.seed);
+
+    let mut V = Mat::<f64>::zeros(n, m);
+    let mut H = Mat::<f64>::zeros(m, m);
+    let mut Qres = Mat::<f64>::zeros(n, b);
+    let mut Rres = Mat::<f64>::zeros(b, b);
+    let mut W = Mat::<f64>::zeros(n, b);
+    let mut hbuf = Mat::<f64>::zeros(m, b);
+    let mut zbuf = Mat::<f64>::zeros(Z.ncols(), b);
+
+    // Start block: random, orthogonal to Z.
+    fill_random(W.as_mut(), &mut rng);
+    let mut r0 = Mat::<f64>::zeros(b, b);
+    orth_against(W.as_mut(), Z, zbuf.as_mut(), prm.par);
+    orth_against(W.as_mut(), Z, zbuf.as_mut(), prm.par);
+    let ref0 = col_norms(&W);
+    orthonormalize_block(
+        &mut W,
+        r0.as_mut(),
+        &ref0,
+        Z,
+        V.as_ref().subcols(0, 0),
+        &mut rng,
+        prm.par,
+    );
+    V.as_mut().subcols_mut(0, b).copy_from(&W);
+
+    let trace = std::env::var_os("CFM_LANCZOS_TRACE").is_some();
+    let mut t_apply = 0.0;
+    let mut t_orth = 0.0;
+    let mut t_eig = 0.0;
+    let mut start = 0usize;
+    let mut n_apply = 0usize;
+    let mut restarts = 0usize;
+    loop {
+        // Expand from column `start` to m.
+        let mut j = start;
+        while j < m {
+            if cancel() {
+                return Err(SpectralError::Cancelled);
+            }
+            W.as_mut().copy_from(V.as_ref().subcols(j, b));
+            let t0 = std::time::Instant::now();
+            apply(W.as_mut());
+            t_apply += t0.elapsed().as_secs_f64();
+            let t0 = std::time::Instant::now();
+            n_apply += b;
+            let ref_norm = col_norms(&W);
+            let cur = j + b;
+            let Vc = V.as_ref().subcols(0, cur);
+            // Pass 1, local: in exact arithmetic Â V_j only couples to the previous block and
+            // itself, except for the first block after a restart, which couples to every kept
+            // Ritz vector (arrowhead). These are the recurrence coefficients.
+            let lo = if j == start { 0 } else { j - b };
+            {
+                let Vl = V.as_ref().subcols(lo, cur - lo);
+                let mut h = hbuf.as_mut().subrows_mut(0, cur - lo);
+                matmul(
+                    h.rb_mut(),
+                    Accum::Replace,
+                    Vl.transpose(),
+                    W.as_ref(),
+                    1.0,
+                    prm.par,
+                );
+                matmul(W.as_mut(), Accum::Add, Vl, h.rb(), -1.0, prm.par);
+                let mut Hcol = H.as_mut().submatrix_mut(lo, j, cur - lo, b);
+                Hcol.copy_from(h.rb());
+            }
+            // Full re-orthogonalisation against Z and all of V; repeated once more if it
+            // removed a large part of the block (DGKS criterion).
+            for pass in 0..2 {
+                let before = frob(&W);
+                orth_against(W.as_mut(), Z, zbuf.as_mut(), prm.par);
+                let mut h = hbuf.as_mut().subrows_mut(0, cur);
+                matmul(
+                    h.rb_mut(),
+                    Accum::Replace,
+                    Vc.transpose(),
+                    W.as_ref(),
+                    1.0,
+                    prm.par,
+                );
+                matmul(W.as_mut(), Accum::Add, Vc, h.rb(), -1.0, prm.par);
+                let mut Hcol = H.as_mut().submatrix_mut(0, j, cur, b);
+                for c in 0..b {
+                    for r in 0..cur {
+                        Hcol[(r, c)] += h[(r, c)];
+                    }
+                }
+                if pass == 0 && frob(&W) > 0.7 * before {
+                    break;
+                }
+            }
+            let mut R = Mat::<f64>::zeros(b, b);
+            orthonormalize_block(&mut W, R.as_mut(), &ref_norm, Z, Vc, &mut rng, prm.par);
+            if cur < m {
+                V.as_mut().subcols_mut(cur, b).copy_from(&W);
+                H.as_mut().submatrix_mut(cur, j, b, b).copy_from(&R);
+            } else {
+                Qres.copy_from(&W);
+                Rres.copy_from(&R);
+            }
+            t_orth += t0.elapsed().as_secs_f64();
+            j += b;
+        }
+
+        // Ritz pairs of the projected matrix.
+        let t0 = std::time::Instant::now();
+        let T = Mat::<f64>::from_fn(m, m, |r, c| 0.5 * (H[(r, c)] + H[(c, r)]));
+        let evd = T
+            .self_adjoint_eigen(Side::Lower)
+            .map_err(|e| SpectralError::Dense(format!("{e:?}")))?;
+        let s = evd.S().column_vector();
+        let U = evd.U();
+        // descending order
+        let theta: Vec<f64> = (0..m).rev().map(|i| s[i]).collect();
+        let Y = Mat::<f64>::from_fn(m, m, |r, c| U[(r, m - 1 - c)]);
+        // residual norms ‖R_res · Y[m-b..m, i]‖
+        let mut RY = Mat::<f64>::zeros(b, m);
+        matmul(
+            RY.as_mut(),
+            Accum::Replace,
+            Rres.as_ref(),
+            Y.as_ref().subrows(m - b, b),
+            1.0,
+            prm.par,
+        );
+        let res: Vec<f64> = (0..m)
+            .map(|i| (0..b).map(|r| RY[(r, i)] * RY[(r, i)]).sum::<f64>().sqrt())
+            .collect();
+        let rel: Vec<f64> = (0..nev)
+            .map(|i| res[i] / theta[i].abs().max(f64::MIN_POSITIVE))
+            .collect();
+        let max_rel = rel.iter().cloned().fold(0.0, f64::max);
+        t_eig += t0.elapsed().as_secs_f64();
+        let converged = rel.iter().all(|&r| r <= prm.tol);
+        if trace {
+            let nconv = rel.iter().take_while(|&&r| r <= prm.tol).count();
+            eprintln!(
+                "lanczos restart {restarts}: n_apply {n_apply}, leading converged {nconv}/{nev}, max rel {max_rel:.2e}; apply {t_apply:.3}s orth {t_orth:.3}s eig {t_eig:.3}s"
+            );
+        }
+        if converged || restarts >= prm.max_restarts {
+            if !converged {
+                let got = rel.iter().filter(|&&r| r <= prm.tol).count();
+                return Err(SpectralError::NotConverged {
+                    wanted: nev,
+                    got,
+                    restarts,
+                    worst: max_rel,
+                });
+            }
+            let mut X = Mat::<f64>::zeros(n, nev);
+            matmul(
+                X.as_mut(),
+                Accum::Replace,
+                V.as_ref(),
+                Y.as_ref().subcols(0, nev),
+                1.0,
+                prm.par,
+            );
+            return Ok(LanczosOutput {
+                theta: theta[..nev].to_vec(),
+                vectors: X,
+                restarts,
+                n_apply,
+                max_rel_estimate: max_rel,
+            });
+        }
+
+        // Thick restart: keep p Ritz vectors and the residual block.
+        let mut X = Mat::<f64>::zeros(n, p);
+        matmul(
+            X.as_mut(),
+            Accum::Replace,
+            V.as_ref(),
+            Y.as_ref().subcols(0, p),
+            1.0,
+            prm.par,
+        );
+        V.as_mut().subcols_mut(0, p).copy_from(&X);
+        V.as_mut().subcols_mut(p, b).copy_from(&Qres);
+        H.fill(0.0);
+        for i in 0..p {
+            H[(i, i)] = theta[i];
+            for r in 0..b {
+                H[(p + r, i)] = RY[(r, i)];
+            }
+        }
+        start = p;
+        restarts += 1;
+    }
+}
+
+/// `W ← W − Q (Qᵀ W)` using `buf` (Q.ncols × W.ncols) as scratch.
+fn orth_against(mut W: MatMut<'_, f64>, Q: MatRef<'_, f64>, mut buf: MatMut<'_, f64>, par: Par) {
+    if Q.ncols() == 0 {
+        return;
+    }
+    matmul(
+        buf.rb_mut(),
+        Accum::Replace,
+        Q.transpose(),
+        W.rb(),
+        1.0,
+        par,
+    );
+    matmul(W.rb_mut(), Accum::Add, Q, buf.rb(), -1.0, par);
+}
+
+fn fill_random(mut W: MatMut<'_, f64>, rng: &mut SplitMix64) {
+    for c in 0..W.ncols() {
+        for r in 0..W.nrows() {
+            W[(r, c)] = rng.next_signed();
+        }
+    }
+}
+
+/// Orthonormalises the columns of `W` (already orthogonal to `Z` and `V`) by modified
+/// Gram–Schmidt, twice, so that `W_in = W_out · R`. A column whose norm falls below
+/// `1e-12 · ref_norm[c]` (it is numerically dependent on `Z`, `V` and the columns before it:
+/// an invariant subspace was found) is replaced by a random direction orthogonal to all of
+/// them, with a zero diagonal entry in `R`; this keeps the Krylov relation exact up to the
+/// dropped tiny remainder.
+fn orthonormalize_block(
+    W: &mut Mat<f64>,
+    mut R: MatMut<'_, f64>,
+    ref_norm: &[f64],
+    Z: MatRef<'_, f64>,
+    V: MatRef<'_, f64>,
+    rng: &mut SplitMix64,
+    par: Par,
+) {
+    let b = W.ncols();
+    let n = W.nrows();
+    R.fill(0.0);
+    let mut tmp = vec![0.0; n];
+    for c in 0..b {
+        tmp.copy_from_slice(W.col_as_slice(c));
+        for _pass in 0..2 {
+            for d in 0..c {
+                let wd = W.col_as_slice(d);
+                let dot = dot(wd, &tmp);
+                R[(d, c)] += dot;
+                axpy(-dot, wd, &mut tmp);
+            }
+        }
+        let norm = dot(&tmp, &tmp).sqrt();
+        if norm > 1e-12 * ref_norm[c] && norm > 0.0 {
+            R[(c, c)] = norm;
+            let inv = 1.0 / norm;
+            tmp.iter_mut().for_each(|x| *x *= inv);
+        } else {
+            // Replace with a fresh random direction orthogonal to everything so far.
+            for _attempt in 0..4 {
+                tmp.iter_mut().for_each(|x| *x = rng.next_signed());
+                for _pass in 0..2 {
+                    let mut w = MatMut::from_column_major_slice_mut(&mut tmp, n, 1);
+                    let mut zb = Mat::<f64>::zeros(Z.ncols(), 1);
+                    orth_against(w.rb_mut(), Z, zb.as_mut(), par);
+                    let mut vb = Mat::<f64>::zeros(V.ncols(), 1);
+                    orth_against(w.rb_mut(), V, vb.as_mut(), par);
+                    for d in 0..c {
+                        let wd = W.col_as_slice(d);
+                        let dd = dot(wd, &tmp);
+                        axpy(-dd, wd, &mut tmp);
+                    }
+                }
+                let nn = dot(&tmp, &tmp).sqrt();
+                if nn > 1e-8 {
+                    tmp.iter_mut().for_each(|x| *x /= nn);
+                    break;
+                }
+            }
+            R[(c, c)] = 0.0;
+        }
+        W.col_as_slice_mut(c).copy_from_slice(&tmp);
+    }
+}
+
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    let mut s = [0.0; 4];
+    let mut ca = a.chunks_exact(4);
+    let mut cb = b.chunks_exact(4);
+    for (x, y) in (&mut ca).zip(&mut cb) {
+        for i in 0..4 {
+            s[i] += x[i] * y[i];
+        }
+    }
+    let tail: f64 = ca
+        .remainder()
+        .iter()
+        .zip(cb.remainder())
+        .map(|(x, y)| x * y)
+        .sum();
+    (s[0] + s[1]) + (s[2] + s[3]) + tail
+}
+
+fn axpy(alpha: f64, x: &[f64], y: &mut [f64]) {
+    for (yi, xi) in y.iter_mut().zip(x) {
+        *yi += alpha * xi;
+    }
+}
+
+/// Euclidean norms of the columns of `W`.
+fn col_norms(W: &Mat<f64>) -> Vec<f64> {
+    (0..W.ncols())
+        .map(|c| dot(W.col_as_slice(c), W.col_as_slice(c)).sqrt())
+        .collect()
+}
+
+fn frob(W: &Mat<f64>) -> f64 {
+    (0..W.ncols())
+        .map(|c| dot(W.col_as_slice(c), W.col_as_slice(c)))
+        .sum::<f64>()
+        .sqrt()
+}

@@ -1,0 +1,651 @@
+//! The generalised eigenproblem `S φ = λ D φ`: the k smallest eigenpairs of a mesh.
+//!
+//! # Output conventions
+//! * Eigenvalues ascending, `λ_0 = 0`; in the units of the mesh as given (they scale as
+//!   `1/s²` when the mesh is scaled by `s`).
+//! * Eigenvectors `Φ` (|V|×k, column j is φ_j) are D-orthonormal: `ΦᵀDΦ = I_k`.
+//! * The null space (λ = 0) has one vector per connected component: the indicator of the
+//!   component divided by `sqrt(area_c)`, positive, ordered by the component's lowest vertex.
+//!   These vectors are exact, not computed.
+//! * Signs: every other φ_j is flipped so that its entry of largest magnitude is positive
+//!   (lowest vertex index on ties). Deterministic for a given mesh, not consistent across
+//!   shapes. Within a repeated eigenvalue the basis of the eigenspace is arbitrary.
+//!
+//! # Algorithm (and why)
+//! One sparse Cholesky factorisation `K = S − σD = LLᵀ` (faer, AMD ordering) with
+//! `σ = −sigma_rel · tr(S)/tr(D)` (scale free; tiny against λ_1 yet keeps `K` well enough
+//! conditioned), then block thick-restart Lanczos ([`lanczos`]) on the symmetric operator
+//! `D^{1/2} K⁻¹ D^{1/2}` with the null space deflated. Blocks make the triangular solves
+//! multi-right-hand-side and the re-orthogonalisation matrix products, which is where the
+//! speed comes from; a block of `b` also resolves eigenvalue multiplicities up to `b` at once.
+//! Small problems (|V| at most `dense_below`, or a basis that would not fit) go to a dense
+//! symmetric eigensolver on `D^{-1/2} S D^{-1/2}`.
+//!
+//! Every result is polished by a Rayleigh–Ritz step with `S` (after a Cholesky-QR
+//! D-orthonormalisation) and then checked: the relative residual of every pair
+//! `‖Sφ − λDφ‖_{D⁻¹} / max(λ, λ_ref)` must not exceed `max_residual`, where `λ_ref` is the
+//! first non-null eigenvalue (so that the exact null vectors, whose residual is rounding, are
+//! measured against the scale of the spectrum). A run that does not meet it is an error.
+
+#![allow(non_snake_case)]
+
+mod lanczos;
+
+use std::time::Instant;
+
+use faer::linalg::matmul::matmul;
+use faer::linalg::solvers::Solve;
+use faer::reborrow::ReborrowMut;
+use faer::sparse::linalg::matmul::sparse_dense_matmul;
+use faer::sparse::{SparseColMat, Triplet};
+use faer::{Accum, Mat, MatMut, Par, Side};
+use serde::Serialize;
+use thiserror::Error;
+
+use crate::operators::Laplacian;
+
+/// Errors of the eigensolver.
+#[derive(Debug, Error, Clone, PartialEq)]
+#[non_exhaustive]
+pub enum SpectralError {
+    /// `k` is outside `1..=max`.
+    #[error("k = {k} is out of range: it must be between 1 and {max} for this mesh")]
+    InvalidK {
+        /// Requested number of eigenpairs.
+        k: usize,
+        /// Largest allowed value (min(|V| − 1, 1000)).
+        max: usize,
+    },
+    /// The iteration did not converge.
+    #[error(
+        "eigensolver did not converge: {got} of {wanted} pairs after {restarts} restarts (worst relative residual {worst:e})"
+    )]
+    NotConverged {
+        /// Pairs wanted.
+        wanted: usize,
+        /// Pairs that met the tolerance.
+        got: usize,
+        /// Restart cycles run.
+        restarts: usize,
+        /// Worst relative residual.
+        worst: f64,
+    },
+    /// The result failed the final residual check.
+    #[error("eigenpair {index} has relative residual {residual:e} above the limit {limit:e}")]
+    ResidualTooLarge {
+        /// Index of the worst pair.
+        index: usize,
+        /// Its relative residual.
+        residual: f64,
+        /// The limit.
+        limit: f64,
+    },
+    /// The sparse Cholesky factorisation failed.
+    #[error("sparse Cholesky factorisation of S − σD failed: {0}")]
+    Factorization(String),
+    /// A dense decomposition failed.
+    #[error("dense decomposition failed: {0}")]
+    Dense(String),
+    /// The computation was cancelled by the caller.
+    #[error("cancelled")]
+    Cancelled,
+}
+
+/// Which algorithm to use.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum SolverKind {
+    /// Dense for small meshes, Lanczos otherwise.
+    #[default]
+    Auto,
+    /// Block thick-restart Lanczos on the shift-inverted operator.
+    Lanczos,
+    /// Dense symmetric eigensolver (O(|V|³)).
+    Dense,
+}
+
+/// Options of [`eigenbasis`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct EigenOptions {
+    /// Number of eigenpairs (including the null space).
+    pub k: usize,
+    /// Algorithm.
+    pub solver: SolverKind,
+    /// Shift `σ = −sigma_rel · tr(S)/tr(D)`.
+    pub sigma_rel: f64,
+    /// Convergence tolerance of the Lanczos iteration on `‖Âx − θx‖/θ`.
+    pub tol: f64,
+    /// Largest accepted final relative residual (see the module docs).
+    pub max_residual: f64,
+    /// Lanczos block size.
+    pub block: usize,
+    /// Largest number of restart cycles.
+    pub max_restarts: usize,
+    /// Meshes with at most this many vertices use the dense solver under `Auto`.
+    pub dense_below: usize,
+    /// Seed of the random start block.
+    pub seed: u64,
+    /// Parallelism of the dense kernels.
+    pub par: Par,
+}
+
+impl Default for EigenOptions {
+    fn default() -> Self {
+        Self {
+            k: 100,
+            solver: SolverKind::Auto,
+            sigma_rel: 1e-8,
+            tol: 1e-12,
+            max_residual: 1e-8,
+            block: 8,
+            max_restarts: 300,
+            dense_below: 1200,
+            seed: 0x5eed_cf3,
+            par: Par::Seq,
+        }
+    }
+}
+
+/// Wall-clock seconds of each stage.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct StageSeconds {
+    /// Symbolic + numeric Cholesky.
+    pub factorization: f64,
+    /// Lanczos iteration or dense eigensolver.
+    pub iteration: f64,
+    /// Orthonormalisation, Rayleigh–Ritz polish, signs, residual check.
+    pub postprocess: f64,
+}
+
+/// What the solver did, for reports.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct SolverReport {
+    /// Algorithm used ("lanczos" or "dense").
+    pub solver: String,
+    /// Shift σ.
+    pub sigma: f64,
+    /// Restart cycles (Lanczos).
+    pub restarts: usize,
+    /// Operator applications (Lanczos).
+    pub operator_applications: usize,
+    /// Nonzeros of the Cholesky factor.
+    pub factor_nnz: usize,
+    /// Largest relative residual over the returned pairs (module docs).
+    pub max_relative_residual: f64,
+    /// `‖ΦᵀDΦ − I‖_max`.
+    pub orthonormality_error: f64,
+    /// Stage timings.
+    pub seconds: StageSeconds,
+}
+
+/// A computed eigenbasis: the reusable value the service caches.
+#[derive(Debug, Clone)]
+pub struct SpectralBasis {
+    /// k eigenvalues, ascending, mesh units.
+    pub eigenvalues: Vec<f64>,
+    /// |V|×k, D-orthonormal columns.
+    pub eigenvectors: Mat<f64>,
+    /// Diagonal of the mass matrix used, |V|.
+    pub mass: Vec<f64>,
+    /// Number of connected components (= number of zero eigenvalues when k allows).
+    pub n_components: usize,
+    /// Solver diagnostics.
+    pub report: SolverReport,
+}
+
+impl SpectralBasis {
+    /// Number of eigenpairs.
+    pub fn k(&self) -> usize {
+        self.eigenvalues.len()
+    }
+    /// The first `k` pairs as a new basis (eigenpairs of a larger basis are a valid prefix).
+    pub fn truncated(&self, k: usize) -> SpectralBasis {
+        let k = k.min(self.k());
+        SpectralBasis {
+            eigenvalues: self.eigenvalues[..k].to_vec(),
+            eigenvectors: self.eigenvectors.as_ref().subcols(0, k).to_owned(),
+            mass: self.mass.clone(),
+            n_components: self.n_components,
+            report: self.report.clone(),
+        }
+    }
+    /// Approximate heap size in bytes (for cache weighting).
+    pub fn heap_bytes(&self) -> usize {
+        8 * (self.eigenvalues.len()
+            + self.eigenvectors.nrows() * self.eigenvectors.ncols()
+            + self.mass.len())
+    }
+}
+
+/// Largest `k` allowed for a mesh with `n` vertices.
+pub fn max_k(n: usize) -> usize {
+    n.saturating_sub(1).min(1000)
+}
+
+/// Connected components of the vertex graph given by faces: labels 0.. ordered by lowest vertex.
+pub fn component_labels(n: usize, faces: &[[u32; 3]]) -> (usize, Vec<u32>) {
+    let mut parent: Vec<u32> = (0..n as u32).collect();
+    fn find(p: &mut [u32], mut x: u32) -> u32 {
+        while p[x as usize] != x {
+            let g = p[p[x as usize] as usize];
+            p[x as usize] = g;
+            x = g;
+        }
+        x
+    }
+    for f in faces {
+        let a = find(&mut parent, f[0]);
+        for &v in &f[1..] {
+            let b = find(&mut parent, v);
+            if a != b {
+                let (lo, hi) = if a < b { (a, b) } else { (b, a) };
+                parent[hi as usize] = lo;
+            }
+        }
+        // re-find the root of f[0] for the next vertex
+        let _ = find(&mut parent, f[0]);
+    }
+    let mut label = vec![u32::MAX; n];
+    let mut count = 0u32;
+    let mut out = vec![0u32; n];
+    for v in 0..n {
+        let r = find(&mut parent, v as u32) as usize;
+        if label[r] == u32::MAX {
+            label[r] = count;
+            count += 1;
+        }
+        out[v] = label[r];
+    }
+    (count as usize, out)
+}
+
+/// Computes the `opts.k` smallest eigenpairs of `S φ = λ D φ`.
+///
+/// `faces` are the mesh triangles (used for the connected components).
+pub fn eigenbasis(
+    lap: &Laplacian,
+    faces: &[[u32; 3]],
+    opts: &EigenOptions,
+) -> Result<SpectralBasis, SpectralError> {
+    eigenbasis_cancellable(lap, faces, opts, &|| false)
+}
+
+/// As [`eigenbasis`], polling `cancel` between operator applications.
+pub fn eigenbasis_cancellable(
+    lap: &Laplacian,
+    faces: &[[u32; 3]],
+    opts: &EigenOptions,
+    cancel: &dyn Fn() -> bool,
+) -> Result<SpectralBasis, SpectralError> {
+    let n = lap.n();
+    let k = opts.k;
+    if k == 0 || k > max_k(n) {
+        return Err(SpectralError::InvalidK { k, max: max_k(n) });
+    }
+    let (n_comp, labels) = component_labels(n, faces);
+    let mass = &lap.mass;
+    let sqrt_m: Vec<f64> = mass.iter().map(|m| m.sqrt()).collect();
+
+    // Null space in y-space: z_c = D^{1/2} 1_c / sqrt(area_c).
+    let mut comp_area = vec![0.0; n_comp];
+    for v in 0..n {
+        comp_area[labels[v] as usize] += mass[v];
+    }
+    let n_null = n_comp.min(k);
+    let Zy = Mat::<f64>::from_fn(n, n_comp, |v, c| {
+        if labels[v] as usize == c {
+            sqrt_m[v] / comp_area[c].sqrt()
+        } else {
+            0.0
+        }
+    });
+    let nev = k - n_null;
+    let tr_s: f64 = (0..n).map(|i| diag_entry(&lap.stiffness, i)).sum();
+    let tr_d: f64 = mass.iter().sum();
+    let sigma = -opts.sigma_rel * tr_s / tr_d;
+
+    let mut report = SolverReport {
+        sigma,
+        ..Default::default()
+    };
+    let mut seconds = StageSeconds::default();
+
+    let dense = match opts.solver {
+        SolverKind::Dense => true,
+        SolverKind::Lanczos => false,
+        SolverKind::Auto => n <= opts.dense_below || lanczos_size(nev, opts.block) + n_comp > n / 2,
+    };
+
+    // Non-null eigenvectors in y-space (n×nev), not yet polished.
+    let Xy: Mat<f64> = if nev == 0 {
+        Mat::zeros(n, 0)
+    } else if dense {
+        report.solver = "dense".into();
+        let t = Instant::now();
+        let Sd = dense_scaled_stiffness(&lap.stiffness, &sqrt_m);
+        let evd = Sd
+            .self_adjoint_eigen(Side::Lower)
+            .map_err(|e| SpectralError::Dense(format!("{e:?}")))?;
+        // Skip the n_comp smallest (the null space), keep the next nev.
+        let U = evd.U();
+        let avail = n - n_comp;
+        let take = nev.min(avail);
+        let X = U.subcols(n_comp, take).to_owned();
+        seconds.iteration = t.elapsed().as_secs_f64();
+        X
+    } else {
+        report.solver = "lanczos".into();
+        let t = Instant::now();
+        let K = shifted(&lap.stiffness, mass, sigma).map_err(SpectralError::Factorization)?;
+        let llt = K
+            .sp_cholesky(Side::Lower)
+            .map_err(|e| SpectralError::Factorization(format!("{e:?}")))?;
+        seconds.factorization = t.elapsed().as_secs_f64();
+        let t = Instant::now();
+        let m = lanczos_size(nev, opts.block);
+        let prm = lanczos::LanczosParams {
+            nev,
+            block: opts.block,
+            m,
+            tol: opts.tol,
+            max_restarts: opts.max_restarts,
+            seed: opts.seed,
+            par: opts.par,
+        };
+        let power: usize = std::env::var("CFM_POWER")
+            .ok()
+            .and_then(|v| v.parse().ok())
+            .unwrap_or(1);
+        let apply = |mut w: MatMut<'_, f64>| {
+            for _ in 0..power {
+                scale_rows(w.rb_mut(), &sqrt_m);
+                llt.solve_in_place(w.rb_mut());
+                scale_rows(w.rb_mut(), &sqrt_m);
+            }
+        };
+        let mut out = lanczos::block_lanczos(n, Zy.as_ref(), apply, &prm, cancel)?;
+        report.restarts = out.restarts;
+        report.operator_applications = out.n_apply;
+        // One step of inverse (subspace) iteration on the converged block: the Lanczos test in
+        // θ = 1/(λ−σ) space under-weights high-frequency error, which dominates the residual
+        // in S; one more application of the shift-inverted operator divides each such
+        // component by its λ. Rayleigh–Ritz in `polish` then restores the eigenbasis.
+        scale_rows(out.vectors.as_mut(), &sqrt_m);
+        llt.solve_in_place(out.vectors.as_mut());
+        scale_rows(out.vectors.as_mut(), &sqrt_m);
+        report.operator_applications += nev;
+        seconds.iteration = t.elapsed().as_secs_f64();
+        out.vectors
+    };
+
+    let t = Instant::now();
+    // Back to φ-space and polish.
+    let mut X = Xy;
+    unscale_rows(X.as_mut(), &sqrt_m);
+    let (lam, X) = polish(lap, mass, &labels, &comp_area, X, opts.par)?;
+    let mut values = vec![0.0; k];
+    values[n_null..].copy_from_slice(&lam);
+    let mut Phi = Mat::<f64>::zeros(n, k);
+    for c in 0..n_null {
+        let s = 1.0 / comp_area[c].sqrt();
+        for v in 0..n {
+            if labels[v] as usize == c {
+                Phi[(v, c)] = s;
+            }
+        }
+    }
+    Phi.as_mut().subcols_mut(n_null, nev).copy_from(&X);
+    fix_signs(&mut Phi, n_null);
+
+    // Final check.
+    let lam_ref = if k > n_null {
+        values[n_null].abs()
+    } else {
+        sigma.abs()
+    };
+    let (worst_i, worst) = residuals(lap, mass, &Phi, &values, lam_ref, opts.par);
+    report.max_relative_residual = worst;
+    report.orthonormality_error = orthonormality_error(&Phi, mass, opts.par);
+    seconds.postprocess = t.elapsed().as_secs_f64();
+    report.seconds = seconds;
+    if !(worst <= opts.max_residual) {
+        return Err(SpectralError::ResidualTooLarge {
+            index: worst_i,
+            residual: worst,
+            limit: opts.max_residual,
+        });
+    }
+    Ok(SpectralBasis {
+        eigenvalues: values,
+        eigenvectors: Phi,
+        mass: mass.clone(),
+        n_components: n_comp,
+        report,
+    })
+}
+
+fn lanczos_size(nev: usize, b: usize) -> usize {
+    let f: f64 = std::env::var("CFM_MFAC")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(2.0);
+    let m = ((f * nev as f64) as usize).max(nev + 4 * b).max(4 * b);
+    m.div_ceil(b) * b
+}
+
+fn diag_entry(s: &SparseColMat<usize, f64>, i: usize) -> f64 {
+    let s = s.as_ref();
+    let rows = s.row_idx_of_col_raw(i);
+    let vals = s.val_of_col(i);
+    rows.iter()
+        .zip(vals)
+        .filter(|(r, _)| **r == i)
+        .map(|(_, v)| *v)
+        .sum()
+}
+
+/// `K = S − σD` as a new sparse matrix (same pattern, diagonal shifted).
+fn shifted(
+    s: &SparseColMat<usize, f64>,
+    mass: &[f64],
+    sigma: f64,
+) -> Result<SparseColMat<usize, f64>, String> {
+    let n = mass.len();
+    let sr = s.as_ref();
+    let mut trip = Vec::with_capacity(sr.compute_nnz() + n);
+    for j in 0..n {
+        for (&i, &v) in sr.row_idx_of_col_raw(j).iter().zip(sr.val_of_col(j)) {
+            trip.push(Triplet::new(i, j, v));
+        }
+        trip.push(Triplet::new(j, j, -sigma * mass[j]));
+    }
+    SparseColMat::try_new_from_triplets(n, n, &trip).map_err(|e| format!("{e:?}"))
+}
+
+fn scale_rows(mut w: MatMut<'_, f64>, s: &[f64]) {
+    for c in 0..w.ncols() {
+        for (r, &sv) in s.iter().enumerate() {
+            w[(r, c)] *= sv;
+        }
+    }
+}
+
+fn unscale_rows(mut w: MatMut<'_, f64>, s: &[f64]) {
+    for c in 0..w.ncols() {
+        for (r, &sv) in s.iter().enumerate() {
+            w[(r, c)] /= sv;
+        }
+    }
+}
+
+/// Dense `D^{-1/2} S D^{-1/2}`.
+fn dense_scaled_stiffness(s: &SparseColMat<usize, f64>, sqrt_m: &[f64]) -> Mat<f64> {
+    let n = sqrt_m.len();
+    let mut d = Mat::<f64>::zeros(n, n);
+    let sr = s.as_ref();
+    for j in 0..n {
+        for (&i, &v) in sr.row_idx_of_col_raw(j).iter().zip(sr.val_of_col(j)) {
+            d[(i, j)] += v / (sqrt_m[i] * sqrt_m[j]);
+        }
+    }
+    d
+}
+
+/// D-orthogonalises `X` (n×r, φ-space) against the exact null vectors, D-orthonormalises it by
+/// Cholesky-QR (twice), and rotates it by a Rayleigh–Ritz step with `S`. Returns ascending
+/// eigenvalue estimates and the rotated vectors.
+#[allow(non_snake_case)]
+fn polish(
+    lap: &Laplacian,
+    mass: &[f64],
+    labels: &[u32],
+    comp_area: &[f64],
+    mut X: Mat<f64>,
+    par: Par,
+) -> Result<(Vec<f64>, Mat<f64>), SpectralError> {
+    let n = X.nrows();
+    let r = X.ncols();
+    if r == 0 {
+        return Ok((vec![], X));
+    }
+    // Remove null-space components: x ← x − Σ_c (1_cᵀ D x / area_c) 1_c.
+    for j in 0..r {
+        let mut proj = vec![0.0; comp_area.len()];
+        for v in 0..n {
+            proj[labels[v] as usize] += mass[v] * X[(v, j)];
+        }
+        for v in 0..n {
+            let c = labels[v] as usize;
+            X[(v, j)] -= proj[c] / comp_area[c];
+        }
+    }
+    for _ in 0..2 {
+        let mut DX = X.clone();
+        scale_rows_by(DX.as_mut(), mass);
+        let mut G = Mat::<f64>::zeros(r, r);
+        matmul(
+            G.as_mut(),
+            Accum::Replace,
+            X.transpose(),
+            DX.as_ref(),
+            1.0,
+            par,
+        );
+        let llt = G.llt(Side::Lower).map_err(|e| {
+            SpectralError::Dense(format!("Gram matrix not positive definite: {e:?}"))
+        })?;
+        let L = llt.L();
+        // X ← X L⁻ᵀ  ⇔  solve L Yᵀ = Xᵀ
+        let mut Xt = X.transpose().to_owned();
+        faer::linalg::triangular_solve::solve_lower_triangular_in_place(L, Xt.as_mut(), par);
+        X = Xt.transpose().to_owned();
+    }
+    let mut SX = Mat::<f64>::zeros(n, r);
+    sparse_dense_matmul(
+        SX.as_mut(),
+        Accum::Replace,
+        lap.stiffness.as_ref(),
+        X.as_ref(),
+        1.0,
+        par,
+    );
+    let mut Hs = Mat::<f64>::zeros(r, r);
+    matmul(
+        Hs.as_mut(),
+        Accum::Replace,
+        X.transpose(),
+        SX.as_ref(),
+        1.0,
+        par,
+    );
+    let Hs = Mat::<f64>::from_fn(r, r, |i, j| 0.5 * (Hs[(i, j)] + Hs[(j, i)]));
+    let evd = Hs
+        .self_adjoint_eigen(Side::Lower)
+        .map_err(|e| SpectralError::Dense(format!("{e:?}")))?;
+    let lam: Vec<f64> = (0..r).map(|i| evd.S().column_vector()[i]).collect();
+    let mut Y = Mat::<f64>::zeros(n, r);
+    matmul(Y.as_mut(), Accum::Replace, X.as_ref(), evd.U(), 1.0, par);
+    Ok((lam, Y))
+}
+
+fn scale_rows_by(mut w: MatMut<'_, f64>, s: &[f64]) {
+    scale_rows(w.rb_mut(), s)
+}
+
+/// Flips columns `from..` so that the entry of largest magnitude is positive.
+fn fix_signs(phi: &mut Mat<f64>, from: usize) {
+    for j in from..phi.ncols() {
+        let col = phi.col_as_slice(j);
+        let mut best = 0usize;
+        for (i, v) in col.iter().enumerate() {
+            if v.abs() > col[best].abs() {
+                best = i;
+            }
+        }
+        if col[best] < 0.0 {
+            phi.col_as_slice_mut(j).iter_mut().for_each(|x| *x = -*x);
+        }
+    }
+}
+
+/// Largest relative residual `‖Sφ − λDφ‖_{D⁻¹} / max(|λ|, λ_ref)` and its index.
+#[allow(non_snake_case)]
+fn residuals(
+    lap: &Laplacian,
+    mass: &[f64],
+    phi: &Mat<f64>,
+    lam: &[f64],
+    lam_ref: f64,
+    par: Par,
+) -> (usize, f64) {
+    let n = phi.nrows();
+    let k = phi.ncols();
+    let mut SX = Mat::<f64>::zeros(n, k);
+    sparse_dense_matmul(
+        SX.as_mut(),
+        Accum::Replace,
+        lap.stiffness.as_ref(),
+        phi.as_ref(),
+        1.0,
+        par,
+    );
+    let mut worst = (0, 0.0f64);
+    for j in 0..k {
+        let sx = SX.col_as_slice(j);
+        let x = phi.col_as_slice(j);
+        let mut acc = 0.0;
+        for v in 0..n {
+            let r = sx[v] - lam[j] * mass[v] * x[v];
+            acc += r * r / mass[v];
+        }
+        let rel = acc.sqrt() / lam[j].abs().max(lam_ref);
+        if !(rel <= worst.1) {
+            worst = (j, rel);
+        }
+    }
+    worst
+}
+
+/// `‖ΦᵀDΦ − I‖_max`.
+pub fn orthonormality_error(phi: &Mat<f64>, mass: &[f64], par: Par) -> f64 {
+    let k = phi.ncols();
+    let mut DX = phi.clone();
+    scale_rows(DX.as_mut(), mass);
+    let mut G = Mat::<f64>::zeros(k, k);
+    matmul(
+        G.as_mut(),
+        Accum::Replace,
+        phi.transpose(),
+        DX.as_ref(),
+        1.0,
+        par,
+    );
+    let mut e = 0.0f64;
+    for i in 0..k {
+        for j in 0..k {
+            let d = G[(i, j)] - if i == j { 1.0 } else { 0.0 };
+            e = e.max(d.abs());
+        }
+    }
+    e
+}
