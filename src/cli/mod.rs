@@ -1,0 +1,35 @@
+//! Command-line interface: argument parsing and one module per subcommand.
+
+mod spectrum;
+
+use clap::{Parser, Subcommand};
+
+/// Dense correspondences between deformable 3D shapes with (coupled) functional maps.
+#[derive(Debug, Parser)]
+#[command(name = "cfm", version, about)]
+pub struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Laplace–Beltrami eigenbasis of a mesh: prints one JSON object.
+    Spectrum(spectrum::Args),
+}
+
+/// Runs the parsed command.
+pub fn run(cli: Cli) -> Result<(), String> {
+    match cli.command {
+        Command::Spectrum(a) => spectrum::run(a),
+    }
+}
+
+/// Sets faer's global parallelism and returns the `Par` to pass to kernels.
+/// `threads = 0` means all cores.
+pub fn parallelism(threads: usize) -> faer::Par {
+    let n = if threads == 0 { std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1) } else { threads };
+    let par = if n <= 1 { faer::Par::Seq } else { faer::Par::rayon(n) };
+    faer::set_global_parallelism(par);
+    par
+}
