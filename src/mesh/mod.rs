@@ -475,8 +475,10 @@ pub(crate) fn capped_capacity(claimed: usize, len: usize, min_bytes: usize) -> u
 pub(crate) struct PolyMesh {
     pub(crate) vertices: Vec<[f64; 3]>,
     tris: Vec<[u32; 3]>,
-    /// Input face of every triangle; empty while every input face is a triangle.
+    /// Input face of every triangle; only kept (`mapped`) once a polygon was seen, before
+    /// that triangle `t` is input face `t`.
     tri_face: Vec<u32>,
+    mapped: bool,
     n_input_faces: usize,
     scratch: Vec<u32>,
 }
@@ -504,9 +506,10 @@ impl PolyMesh {
         }
         let new_total = self.tris.len() as u64 + (n as u64 - 2);
         check_face_count(new_total, opts)?;
-        if n > 3 && self.tri_face.is_empty() {
+        if n > 3 && !self.mapped {
             // First polygon: materialise the identity map for the triangles so far.
             self.tri_face = (0..self.tris.len() as u32).collect();
+            self.mapped = true;
         }
         let (&v0, rest) = idx
             .split_first()
@@ -514,7 +517,7 @@ impl PolyMesh {
         for w in rest.windows(2) {
             if let [a, b] = *w {
                 self.tris.push([v0, a, b]);
-                if !self.tri_face.is_empty() {
+                if self.mapped {
                     self.tri_face.push(face as u32);
                 }
             }

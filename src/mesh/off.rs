@@ -18,16 +18,12 @@ use super::{Format, MeshError, MeshOptions, PolyMesh};
 
 const F: Format = Format::Off;
 
-/// True for the OFF header keywords of 3D meshes: `[ST][C][N]OFF` (ASCII case-insensitive).
+/// True for the OFF header keywords of 3D meshes: `[ST][C][N]OFF` (the final `OFF` in either
+/// case). `4OFF` and `nOFF` (other dimensions) are not accepted.
 pub(crate) fn is_off_keyword(tok: &str) -> bool {
-    fn up<'a>(s: &'a str, p: &str) -> Option<&'a str> {
-        s.get(..p.len())
-            .filter(|h| h.eq_ignore_ascii_case(p))
-            .map(|_| s.get(p.len()..).unwrap_or(""))
-    }
-    let t = up(tok, "ST").unwrap_or(tok);
-    let t = up(t, "C").unwrap_or(t);
-    let t = up(t, "N").unwrap_or(t);
+    let t = tok.strip_prefix("ST").unwrap_or(tok);
+    let t = t.strip_prefix('C').unwrap_or(t);
+    let t = t.strip_prefix('N').unwrap_or(t);
     t.eq_ignore_ascii_case("OFF")
 }
 

@@ -30,6 +30,11 @@ impl<'a> Lines<'a> {
     pub(crate) fn next_line(&mut self) -> Option<Result<(usize, &'a str), MeshError>> {
         loop {
             let rest = self.rest?;
+            if rest.is_empty() {
+                // Nothing after the final line end: no further line.
+                self.rest = None;
+                return None;
+            }
             let (raw, next) = match rest.iter().position(|&b| b == b'\n') {
                 Some(p) => (rest.get(..p).unwrap_or(rest), rest.get(p + 1..)),
                 None => (rest, None),

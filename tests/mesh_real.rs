@@ -1,0 +1,71 @@
+//! Real meshes from the shared development data (not stored in the repository).
+//!
+//! The folder is `$CFM_DATA_DIR`, by default `../shared/data` relative to the crate root.
+//! When it is absent the test prints why and passes.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use cfm::mesh::{MeshOptions, read};
+
+fn data_dir() -> PathBuf {
+    match std::env::var_os("CFM_DATA_DIR") {
+        Some(d) => PathBuf::from(d),
+        None => PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/data"),
+    }
+}
+
+/// (file, vertices, faces, duplicate-position vertices) from the data README.
+const FILES: &[(&str, usize, usize, usize)] = &[
+    ("faust/tr_reg_000.off", 6890, 13776, 0),
+    ("faust/tr_reg_012.off", 6890, 13776, 0),
+    ("faust_5k_remeshed/tr_reg_001.off", 5000, 9996, 0),
+    ("faust_5k_remeshed/tr_reg_021.off", 5001, 9998, 1),
+    ("nonisometric_pyfm/cat-00.off", 7207, 14410, 0),
+    ("nonisometric_pyfm/lion-00.off", 5000, 9996, 0),
+    ("tosca/horse0.off", 19248, 38492, 0),
+    ("tosca/horse7.off", 19248, 38492, 0),
+    ("tosca/wolf0.off", 4344, 8684, 0),
+    ("tosca/wolf1.off", 4344, 8684, 0),
+];
+
+#[test]
+fn shared_meshes_are_accepted() {
+    let dir = data_dir();
+    if !dir.is_dir() {
+        eprintln!(
+            "skipping: data folder {} not found (set CFM_DATA_DIR)",
+            dir.display()
+        );
+        return;
+    }
+    let opts = MeshOptions::default();
+    for &(file, nv, nf, dup) in FILES {
+        let path = dir.join(file);
+        if !path.is_file() {
+            eprintln!("skipping {file}: not found");
+            continue;
+        }
+        let t0 = Instant::now();
+        let m = read(&path, None, &opts).unwrap_or_else(|e| panic!("{file}: {e}"));
+        let dt = t0.elapsed();
+        assert_eq!((m.n_vertices(), m.n_faces()), (nv, nf), "{file}");
+        let t = m.topology();
+        assert_eq!(t.n_components, 1, "{file}");
+        assert_eq!(t.n_boundary_edges, 0, "{file}");
+        assert_eq!(t.n_nonmanifold_edges, 0, "{file}");
+        // Closed surfaces: E = 3F/2.
+        assert_eq!(2 * t.n_edges, 3 * nf, "{file}");
+        let mut sorted: Vec<[u64; 3]> = m.vertices().iter().map(|p| p.map(f64::to_bits)).collect();
+        sorted.sort_unstable();
+        let dups = sorted.windows(2).filter(|w| w[0] == w[1]).count();
+        assert_eq!(dups, dup, "{file}");
+        assert!(m.total_area() > 0.0);
+        eprintln!(
+            "{file}: {nv} V / {nf} F, area {:.6}, parsed in {:.2} ms, id {}",
+            m.total_area(),
+            dt.as_secs_f64() * 1e3,
+            m.content_hash()
+        );
+    }
+}
