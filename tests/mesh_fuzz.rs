@@ -14,6 +14,10 @@
 use cfm::mesh::{Format, MeshOptions, TriMesh, parse};
 use proptest::prelude::*;
 use proptest::test_runner::{Config, TestRunner};
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+/// Number of accepted `parse` calls (shows the strategies reach the end of the parsers).
+static ACCEPTED: AtomicUsize = AtomicUsize::new(0);
 
 fn cases() -> u32 {
     std::env::var("CFM_FUZZ_CASES")
@@ -45,6 +49,7 @@ fn feed(bytes: &[u8], small: bool) {
         Some(Format::Obj),
     ] {
         if let Ok(m) = parse(bytes, hint, &opts) {
+            ACCEPTED.fetch_add(1, Ordering::Relaxed);
             let again = TriMesh::try_new(m.vertices().to_vec(), m.faces().to_vec(), &opts);
             assert_eq!(again.as_ref(), Ok(&m), "accepted mesh fails validation");
             let t = m.topology();
@@ -54,7 +59,8 @@ fn feed(bytes: &[u8], small: bool) {
     }
 }
 
-fn run<S: Strategy>(name: &str, strategy: S, test: impl Fn(S::Value)) {
+/// Runs `cases()` cases; each case feeds `inputs_per_case` inputs to [`feed`].
+fn run<S: Strategy>(name: &str, inputs_per_case: u32, strategy: S, test: impl Fn(S::Value)) {
     let n = cases();
     let mut runner = TestRunner::new(Config {
         cases: n,
@@ -68,7 +74,12 @@ fn run<S: Strategy>(name: &str, strategy: S, test: impl Fn(S::Value)) {
     if let Err(e) = result {
         panic!("{name}: {e}");
     }
-    eprintln!("{name}: {n} generated inputs, {} parse calls", 4 * n);
+    let inputs = n * inputs_per_case;
+    eprintln!(
+        "{name}: {n} cases, {inputs} inputs, {} parse calls ({} accepted so far, all tests)",
+        4 * inputs,
+        ACCEPTED.load(Ordering::Relaxed)
+    );
 }
 
 const SEEDS: &[&[u8]] = &[
@@ -114,8 +125,13 @@ fn binary_seed(little: bool) -> Vec<u8> {
         });
     }
     for _ in 0..2 {
-        b.extend([0, 1]);
-        b.extend([0, 7]);
+        for v in [1u16, 7] {
+            b.extend(if little {
+                v.to_le_bytes()
+            } else {
+                v.to_be_bytes()
+            });
+        }
     }
     b
 }
@@ -224,6 +240,7 @@ fn apply(mut b: Vec<u8>, muts: &[Mutation]) -> Vec<u8> {
 fn arbitrary_bytes_never_panic() {
     run(
         "arbitrary bytes",
+        1,
         (prop::collection::vec(any::<u8>(), 0..600), any::<bool>()),
         |(bytes, small)| feed(&bytes, small),
     );
@@ -243,6 +260,7 @@ fn mutated_valid_files_never_panic() {
     let n_seeds = seeds.len();
     run(
         "mutated valid files",
+        1,
         (
             0..n_seeds,
             prop::collection::vec(mutation(), 1..6),
@@ -269,6 +287,7 @@ fn random_off_headers_never_panic() {
     ];
     run(
         "random off headers",
+        1,
         (
             prop::sample::select(vec!["OFF", "COFF", "NOFF", "CNOFF", "STOFF", "OFF\n"]),
             count.clone(),
@@ -292,6 +311,7 @@ fn random_ply_headers_never_panic() {
     let count = prop_oneof![(0u64..6), any::<u32>().prop_map(u64::from), any::<u64>(),];
     run(
         "random ply headers",
+        2,
         (
             prop::sample::select(vec!["ascii", "binary_little_endian", "binary_big_endian"]),
             count.clone(),
