@@ -29,6 +29,24 @@ const FILES: &[(&str, usize, usize, usize)] = &[
     ("tosca/wolf1.off", 4344, 8684, 0),
 ];
 
+/// Total areas from `reference/spectra_k200.json` (computed independently with scipy).
+fn reference_areas(dir: &std::path::Path) -> Vec<(String, f64)> {
+    let Ok(text) = std::fs::read_to_string(dir.join("reference/spectra_k200.json")) else {
+        return Vec::new();
+    };
+    let Ok(json) = serde_json::from_str::<serde_json::Value>(&text) else {
+        return Vec::new();
+    };
+    json["meshes"]
+        .as_array()
+        .map(|ms| {
+            ms.iter()
+                .filter_map(|m| Some((m["mesh"].as_str()?.to_string(), m["total_area"].as_f64()?)))
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
 #[test]
 fn shared_meshes_are_accepted() {
     let dir = data_dir();
@@ -40,6 +58,8 @@ fn shared_meshes_are_accepted() {
         return;
     }
     let opts = MeshOptions::default();
+    let areas = reference_areas(&dir);
+    let mut area_checks = 0;
     for &(file, nv, nf, dup) in FILES {
         let path = dir.join(file);
         if !path.is_file() {
@@ -61,6 +81,15 @@ fn shared_meshes_are_accepted() {
         let dups = sorted.windows(2).filter(|w| w[0] == w[1]).count();
         assert_eq!(dups, dup, "{file}");
         assert!(m.total_area() > 0.0);
+        if let Some((_, a)) = areas.iter().find(|(name, _)| name == file) {
+            let rel = (m.total_area() - a).abs() / a;
+            assert!(
+                rel < 1e-10,
+                "{file}: area {} vs reference {a}",
+                m.total_area()
+            );
+            area_checks += 1;
+        }
         eprintln!(
             "{file}: {nv} V / {nf} F, area {:.6}, parsed in {:.2} ms, id {}",
             m.total_area(),
@@ -68,4 +97,5 @@ fn shared_meshes_are_accepted() {
             m.content_hash()
         );
     }
+    eprintln!("{area_checks} total areas checked against the reference file");
 }
