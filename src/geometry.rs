@@ -37,11 +37,7 @@ pub fn triangle_area(l: [f64; 3]) -> f64 {
 pub fn corner_cotangents(l: [f64; 3], area: f64) -> [f64; 3] {
     let sq = l.map(|x| x * x);
     let inv = 0.25 / area;
-    [
-        (sq[1] + sq[2] - sq[0]) * inv,
-        (sq[2] + sq[0] - sq[1]) * inv,
-        (sq[0] + sq[1] - sq[2]) * inv,
-    ]
+    [(sq[1] + sq[2] - sq[0]) * inv, (sq[2] + sq[0] - sq[1]) * inv, (sq[0] + sq[1] - sq[2]) * inv]
 }
 
 /// Intrinsic mollification (Sharp & Crane 2020): the smallest `ε ≥ 0` such that after adding
@@ -57,9 +53,7 @@ pub fn mollify_epsilon(lengths: &[[f64; 3]], mollify_rel: f64) -> f64 {
     lengths
         .iter()
         .map(|l| {
-            let worst = (l[0] + l[1] - l[2])
-                .min(l[1] + l[2] - l[0])
-                .min(l[2] + l[0] - l[1]);
+            let worst = (l[0] + l[1] - l[2]).min(l[1] + l[2] - l[0]).min(l[2] + l[0] - l[1]);
             (delta - worst).max(0.0)
         })
         .fold(0.0, f64::max)
@@ -82,7 +76,7 @@ mod tests {
     #[test]
     fn needle_area_is_stable_and_never_nan() {
         // Very thin triangle: naive Heron loses all digits, Kahan's form keeps them.
-        let h = 1e-9;
+        let h: f64 = 1e-9;
         let l = [1.0, (0.25 + h * h).sqrt(), (0.25 + h * h).sqrt()];
         let a = triangle_area(l);
         assert!((a - 0.5 * h).abs() <= 1e-6 * 0.5 * h, "area {a}");

@@ -45,12 +45,7 @@ pub struct LaplacianOptions {
 
 impl Default for LaplacianOptions {
     fn default() -> Self {
-        Self {
-            mass: MassKind::Lumped,
-            mollify: false,
-            mollify_rel: 1e-5,
-            area_rel: 1e-12,
-        }
+        Self { mass: MassKind::Lumped, mollify: false, mollify_rel: 1e-5, area_rel: 1e-12 }
     }
 }
 
@@ -90,6 +85,10 @@ pub struct Laplacian {
     pub face_areas: Vec<f64>,
     /// The mollification `ε` added to every edge length (0 when off or not needed).
     pub mollify_epsilon: f64,
+    /// Number of connected components of the mesh.
+    pub n_components: usize,
+    /// Component label of every vertex (|V| entries, see [`TriMesh::components`]).
+    pub components: Vec<u32>,
     /// The options used.
     pub options: LaplacianOptions,
 }
@@ -103,11 +102,8 @@ impl Laplacian {
         let faces = mesh.faces();
         let n = mesh.n_vertices();
         let mut lengths = face_edge_lengths(mesh.vertices(), faces);
-        let eps = if options.mollify {
-            mollify_epsilon(&lengths, options.mollify_rel)
-        } else {
-            0.0
-        };
+        let eps =
+            if options.mollify { mollify_epsilon(&lengths, options.mollify_rel) } else { 0.0 };
         if eps > 0.0 {
             for l in &mut lengths {
                 *l = l.map(|x| x + eps);
@@ -157,11 +153,14 @@ impl Laplacian {
         }
         let stiffness = SparseColMat::try_new_from_triplets(n, n, &triplets)
             .map_err(|e| OperatorError::Assembly(format!("{e:?}")))?;
+        let (n_components, components) = mesh.components();
         Ok(Self {
             stiffness,
             mass,
             face_areas: areas,
             mollify_epsilon: eps,
+            n_components,
+            components,
             options: *options,
         })
     }

@@ -80,11 +80,7 @@ pub fn subdivide(v: &[[f64; 3]], f: &[[u32; 3]]) -> RawMesh {
             m[c] = *mid.entry(key).or_insert_with(|| {
                 let pa = verts[a as usize];
                 let pb = verts[b as usize];
-                verts.push([
-                    (pa[0] + pb[0]) / 2.0,
-                    (pa[1] + pb[1]) / 2.0,
-                    (pa[2] + pb[2]) / 2.0,
-                ]);
+                verts.push([(pa[0] + pb[0]) / 2.0, (pa[1] + pb[1]) / 2.0, (pa[2] + pb[2]) / 2.0]);
                 (verts.len() - 1) as u32
             });
         }

@@ -35,14 +35,8 @@ const TRI3: &str = "0 0 0\n1 0 0\n0 1 0\n";
 fn empty_and_unknown() {
     assert_eq!(err(b"", None), MeshError::EmptyInput);
     assert_eq!(err(b"  \n\t\r\n", Some(Format::Off)), MeshError::EmptyInput);
-    assert_eq!(
-        err(b"solid cube\nfacet normal 0 0 1\n", None),
-        MeshError::UnknownFormat
-    );
-    assert_eq!(
-        err(&[0xff, 0xfe, 0x00, 0x01], None),
-        MeshError::UnknownFormat
-    );
+    assert_eq!(err(b"solid cube\nfacet normal 0 0 1\n", None), MeshError::UnknownFormat);
+    assert_eq!(err(&[0xff, 0xfe, 0x00, 0x01], None), MeshError::UnknownFormat);
 }
 
 #[test]
@@ -63,10 +57,7 @@ fn off_bad_header() {
 
 #[test]
 fn off_counts_missing() {
-    assert_eq!(
-        off("OFF\n# nothing else\n"),
-        MeshError::MissingCounts { line: 3 }
-    );
+    assert_eq!(off("OFF\n# nothing else\n"), MeshError::MissingCounts { line: 3 });
     assert_eq!(off("OFF\n3\n"), MeshError::MissingCounts { line: 2 });
 }
 
@@ -90,11 +81,7 @@ fn off_negative_or_bad_count() {
 fn off_truncated_vertices() {
     assert_eq!(
         off("OFF\n4 1 0\n0 0 0\n1 0 0\n"),
-        MeshError::TruncatedVertices {
-            format: Format::Off,
-            vertex: 2,
-            n_vertices: 4
-        }
+        MeshError::TruncatedVertices { format: Format::Off, vertex: 2, n_vertices: 4 }
     );
 }
 
@@ -102,12 +89,7 @@ fn off_truncated_vertices() {
 fn off_short_vertex_line() {
     assert_eq!(
         off("OFF\n3 1 0\n0 0 0\n1 0\n0 1 0\n3 0 1 2\n"),
-        MeshError::MissingCoordinates {
-            format: Format::Off,
-            line: 4,
-            vertex: 1,
-            found: 2
-        }
+        MeshError::MissingCoordinates { format: Format::Off, line: 4, vertex: 1, found: 2 }
     );
 }
 
@@ -132,11 +114,7 @@ fn off_nan_and_inf_coordinates() {
     ));
     assert!(matches!(
         off("OFF\n3 1 0\n1e999 0 0\n1 0 0\n0 1 0\n3 0 1 2\n"),
-        MeshError::NonFiniteCoordinate {
-            vertex: 0,
-            axis: 0,
-            ..
-        }
+        MeshError::NonFiniteCoordinate { vertex: 0, axis: 0, .. }
     ));
 }
 
@@ -152,22 +130,12 @@ fn off_face_with_two_vertices() {
 fn off_face_shorter_than_announced() {
     assert_eq!(
         off(&format!("OFF\n3 1 0\n{TRI3}4 0 1 2\n")),
-        MeshError::ShortFace {
-            format: Format::Off,
-            line: 6,
-            face: 0,
-            expected: 4,
-            found: 3
-        }
+        MeshError::ShortFace { format: Format::Off, line: 6, face: 0, expected: 4, found: 3 }
     );
     // A huge announced count fails the same way, without allocating.
     assert!(matches!(
         off(&format!("OFF\n3 1 0\n{TRI3}999999999999 0 1 2\n")),
-        MeshError::ShortFace {
-            expected: 999_999_999_999,
-            found: 3,
-            ..
-        }
+        MeshError::ShortFace { expected: 999_999_999_999, found: 3, .. }
     ));
 }
 
@@ -175,19 +143,11 @@ fn off_face_shorter_than_announced() {
 fn off_face_index_out_of_range() {
     assert_eq!(
         off(&format!("OFF\n3 2 0\n{TRI3}3 0 1 2\n3 0 1 3\n")),
-        MeshError::FaceIndexOutOfRange {
-            face: 1,
-            index: 3,
-            n_vertices: 3
-        }
+        MeshError::FaceIndexOutOfRange { face: 1, index: 3, n_vertices: 3 }
     );
     assert_eq!(
         off(&format!("OFF\n3 1 0\n{TRI3}3 0 -1 2\n")),
-        MeshError::FaceIndexOutOfRange {
-            face: 0,
-            index: -1,
-            n_vertices: 3
-        }
+        MeshError::FaceIndexOutOfRange { face: 0, index: -1, n_vertices: 3 }
     );
 }
 
@@ -224,10 +184,7 @@ fn off_duplicate_faces() {
 fn off_unreferenced_vertex() {
     assert_eq!(
         off("OFF\n6 1 0\n0 0 0\n9 9 9\n1 0 0\n0 1 0\n8 8 8\n7 7 7\n3 0 2 3\n"),
-        MeshError::UnreferencedVertex {
-            vertex: 1,
-            count: 3
-        }
+        MeshError::UnreferencedVertex { vertex: 1, count: 3 }
     );
 }
 
@@ -235,11 +192,7 @@ fn off_unreferenced_vertex() {
 fn off_missing_faces() {
     assert_eq!(
         off(&format!("OFF\n3 2 0\n{TRI3}3 0 1 2\n")),
-        MeshError::TruncatedFaces {
-            format: Format::Off,
-            face: 1,
-            n_faces: 2
-        }
+        MeshError::TruncatedFaces { format: Format::Off, face: 1, n_faces: 2 }
     );
     assert_eq!(off(&format!("OFF\n3 0 0\n{TRI3}")), MeshError::NoFaces);
     assert_eq!(off("OFF\n0 0 0\n"), MeshError::NoVertices);
@@ -262,10 +215,7 @@ fn zero_area_face() {
 
 #[test]
 fn allow_degenerate_accepts_zero_area() {
-    let o = MeshOptions {
-        allow_degenerate: true,
-        ..opts()
-    };
+    let o = MeshOptions { allow_degenerate: true, ..opts() };
     let m = parse(ZERO_AREA.as_bytes(), None, &o).expect("accepted");
     assert_eq!(m.n_faces(), 2);
     assert_eq!(m.face_areas()[1], 0.0);
@@ -276,45 +226,24 @@ fn limits() {
     // Header claiming 10^12 vertices: rejected by the limit before allocating.
     assert_eq!(
         off("OFF\n1000000000000 1 0\n0 0 0\n"),
-        MeshError::TooManyVertices {
-            count: 1_000_000_000_000,
-            limit: 5_000_000
-        }
+        MeshError::TooManyVertices { count: 1_000_000_000_000, limit: 5_000_000 }
     );
     assert_eq!(
         off("OFF\n3 20000000000 0\n"),
-        MeshError::TooManyFaces {
-            count: 20_000_000_000,
-            limit: 10_000_000
-        }
+        MeshError::TooManyFaces { count: 20_000_000_000, limit: 10_000_000 }
     );
     // Within the limits but far more than the file holds: truncation, not allocation.
     assert!(matches!(
         off("OFF\n4000000 1 0\n0 0 0\n"),
-        MeshError::TruncatedVertices {
-            vertex: 1,
-            n_vertices: 4_000_000,
-            ..
-        }
+        MeshError::TruncatedVertices { vertex: 1, n_vertices: 4_000_000, .. }
     ));
-    let small = MeshOptions {
-        max_bytes: 20,
-        max_vertices: 3,
-        max_faces: 2,
-        ..opts()
-    };
+    let small = MeshOptions { max_bytes: 20, max_vertices: 3, max_faces: 2, ..opts() };
     let src = format!("OFF\n3 1 0\n{TRI3}3 0 1 2\n");
     assert_eq!(
         parse(src.as_bytes(), None, &small),
-        Err(MeshError::TooManyBytes {
-            bytes: src.len() as u64,
-            limit: 20
-        })
+        Err(MeshError::TooManyBytes { bytes: src.len() as u64, limit: 20 })
     );
-    let small = MeshOptions {
-        max_bytes: 1000,
-        ..small
-    };
+    let small = MeshOptions { max_bytes: 1000, ..small };
     assert_eq!(
         parse(b"OFF\n4 1 0\n", None, &small),
         Err(MeshError::TooManyVertices { count: 4, limit: 3 })
@@ -324,20 +253,13 @@ fn limits() {
         parse(
             b"OFF\n5 1 0\n0 0 0\n2 0 0\n3 1 0\n1 2 0\n-1 1 0\n5 0 1 2 3 4\n",
             None,
-            &MeshOptions {
-                max_vertices: 10,
-                ..small
-            }
+            &MeshOptions { max_vertices: 10, ..small }
         ),
         Err(MeshError::TooManyFaces { count: 3, limit: 2 })
     );
     // OBJ counts vertices as they come.
     assert_eq!(
-        parse(
-            b"v 0 0 0\nv 1 0 0\nv 0 1 0\nv 1 1 1\nf 1 2 3\n",
-            None,
-            &small
-        ),
+        parse(b"v 0 0 0\nv 1 0 0\nv 0 1 0\nv 1 1 1\nf 1 2 3\n", None, &small),
         Err(MeshError::TooManyVertices { count: 4, limit: 3 })
     );
 }
@@ -346,21 +268,11 @@ fn limits() {
 fn try_new_errors() {
     let o = opts();
     let v = vec![[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]];
-    assert_eq!(
-        TriMesh::try_new(vec![], vec![[0, 1, 2]], &o),
-        Err(MeshError::NoVertices)
-    );
-    assert_eq!(
-        TriMesh::try_new(v.clone(), vec![], &o),
-        Err(MeshError::NoFaces)
-    );
+    assert_eq!(TriMesh::try_new(vec![], vec![[0, 1, 2]], &o), Err(MeshError::NoVertices));
+    assert_eq!(TriMesh::try_new(v.clone(), vec![], &o), Err(MeshError::NoFaces));
     assert_eq!(
         TriMesh::try_new(v.clone(), vec![[0, 1, 7]], &o),
-        Err(MeshError::FaceIndexOutOfRange {
-            face: 0,
-            index: 7,
-            n_vertices: 3
-        })
+        Err(MeshError::FaceIndexOutOfRange { face: 0, index: 7, n_vertices: 3 })
     );
     assert_eq!(
         TriMesh::try_new(v.clone(), vec![[2, 1, 2]], &o),
@@ -370,11 +282,7 @@ fn try_new_errors() {
     w[1][0] = f64::INFINITY;
     assert!(matches!(
         TriMesh::try_new(w, vec![[0, 1, 2]], &o),
-        Err(MeshError::NonFiniteCoordinate {
-            vertex: 1,
-            axis: 0,
-            ..
-        })
+        Err(MeshError::NonFiniteCoordinate { vertex: 1, axis: 0, .. })
     ));
 }
 
@@ -399,20 +307,14 @@ fn ply_missing_x() {
 
 #[test]
 fn ply_missing_vertex_element() {
-    assert_eq!(
-        ply(PLY_FACE, "3 0 1 2\n"),
-        MeshError::PlyMissingElement { element: "vertex" }
-    );
+    assert_eq!(ply(PLY_FACE, "3 0 1 2\n"), MeshError::PlyMissingElement { element: "vertex" });
 }
 
 #[test]
 fn ply_missing_face_list() {
     assert_eq!(ply(PLY_VERT, TRI3), MeshError::PlyMissingFaceList);
     let hdr = PLY_VERT.to_string() + "element face 1\nproperty list uchar int corners\n";
-    assert_eq!(
-        ply(&hdr, &format!("{TRI3}3 0 1 2\n")),
-        MeshError::PlyMissingFaceList
-    );
+    assert_eq!(ply(&hdr, &format!("{TRI3}3 0 1 2\n")), MeshError::PlyMissingFaceList);
 }
 
 #[test]
@@ -428,33 +330,16 @@ fn ply_float_face_indices() {
 #[test]
 fn ply_bad_header() {
     assert!(matches!(
-        err(
-            b"ply\nformat ascii 1.0\nelement vertex three\nend_header\n",
-            Some(Format::Ply)
-        ),
-        MeshError::BadHeader {
-            format: Format::Ply,
-            line: 3,
-            ..
-        }
+        err(b"ply\nformat ascii 1.0\nelement vertex three\nend_header\n", Some(Format::Ply)),
+        MeshError::BadHeader { format: Format::Ply, line: 3, .. }
     ));
     assert!(matches!(
-        err(
-            b"ply\nformat ascii 1.0\nelement vertex 3\n",
-            Some(Format::Ply)
-        ),
-        MeshError::BadHeader {
-            format: Format::Ply,
-            ..
-        }
+        err(b"ply\nformat ascii 1.0\nelement vertex 3\n", Some(Format::Ply)),
+        MeshError::BadHeader { format: Format::Ply, .. }
     ));
     assert!(matches!(
         err(b"PLX\n", Some(Format::Ply)),
-        MeshError::BadHeader {
-            format: Format::Ply,
-            line: 1,
-            ..
-        }
+        MeshError::BadHeader { format: Format::Ply, line: 1, .. }
     ));
 }
 
@@ -476,11 +361,7 @@ fn ply_truncated_binary_body() {
         MeshError::PlyTruncated { element, count: 1, body_bytes: 45 } if element == "face"
     ));
     // Header claims a million vertices for a 45-byte body: rejected before reading.
-    let hdr_end = src
-        .windows(11)
-        .position(|w| w == b"end_header\n")
-        .unwrap_or(0)
-        + 11;
+    let hdr_end = src.windows(11).position(|w| w == b"end_header\n").unwrap_or(0) + 11;
     let mut claim = src[..hdr_end].to_vec();
     claim = String::from_utf8_lossy(&claim)
         .replace("element vertex 3", "element vertex 1000000")
@@ -497,10 +378,7 @@ fn ply_counts_over_limit() {
     let hdr = PLY_VERT.replace("vertex 3", "vertex 99999999999") + PLY_FACE;
     assert_eq!(
         ply(&hdr, ""),
-        MeshError::TooManyVertices {
-            count: 99_999_999_999,
-            limit: 5_000_000
-        }
+        MeshError::TooManyVertices { count: 99_999_999_999, limit: 5_000_000 }
     );
 }
 
@@ -509,11 +387,7 @@ fn ply_index_out_of_range_and_bad_ascii_body() {
     let hdr = PLY_VERT.to_string() + PLY_FACE;
     assert_eq!(
         ply(&hdr, &format!("{TRI3}3 0 1 3\n")),
-        MeshError::FaceIndexOutOfRange {
-            face: 0,
-            index: 3,
-            n_vertices: 3
-        }
+        MeshError::FaceIndexOutOfRange { face: 0, index: 3, n_vertices: 3 }
     );
     assert!(matches!(
         ply(&hdr, "0 0 0\n1 x 0\n0 1 0\n3 0 1 2\n"),
@@ -539,28 +413,17 @@ fn obj_index_zero() {
 fn obj_index_out_of_range() {
     assert_eq!(
         obj("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\nf 1 2 4\n"),
-        MeshError::FaceIndexOutOfRange {
-            face: 1,
-            index: 4,
-            n_vertices: 3
-        }
+        MeshError::FaceIndexOutOfRange { face: 1, index: 4, n_vertices: 3 }
     );
     assert_eq!(
         obj("v 0 0 0\nv 1 0 0\nf -3 -2 -1\nv 0 1 0\n"),
-        MeshError::FaceIndexOutOfRange {
-            face: 0,
-            index: -3,
-            n_vertices: 2
-        }
+        MeshError::FaceIndexOutOfRange { face: 0, index: -3, n_vertices: 2 }
     );
 }
 
 #[test]
 fn obj_no_faces_and_no_vertices() {
-    assert_eq!(
-        obj("v 0 0 0\nv 1 0 0\nv 0 1 0\nvn 0 0 1\n"),
-        MeshError::NoFaces
-    );
+    assert_eq!(obj("v 0 0 0\nv 1 0 0\nv 0 1 0\nvn 0 0 1\n"), MeshError::NoFaces);
     assert_eq!(obj("# nothing\no empty\n"), MeshError::NoVertices);
 }
 
@@ -572,12 +435,7 @@ fn obj_bad_tokens() {
     ));
     assert_eq!(
         obj("v 0 0\n"),
-        MeshError::MissingCoordinates {
-            format: Format::Obj,
-            line: 1,
-            vertex: 0,
-            found: 2
-        }
+        MeshError::MissingCoordinates { format: Format::Obj, line: 1, vertex: 0, found: 2 }
     );
     assert_eq!(
         obj("v 0 0 0\nv 1 0 0\nf 1 2\n"),
@@ -597,10 +455,7 @@ fn two_components_accepted() {
     let t = m.topology();
     assert_eq!(t.n_components, 2);
     assert_eq!(t.component_of_vertex, vec![0, 0, 0, 1, 1, 1]);
-    assert_eq!(
-        (t.n_edges, t.n_boundary_edges, t.n_nonmanifold_edges),
-        (6, 6, 0)
-    );
+    assert_eq!((t.n_edges, t.n_boundary_edges, t.n_nonmanifold_edges), (6, 6, 0));
 }
 
 #[test]
@@ -608,10 +463,7 @@ fn boundary_accepted() {
     // A square of two triangles: 5 edges, 4 on the boundary.
     let m = accepted("OFF\n4 2 0\n0 0 0\n1 0 0\n1 1 0\n0 1 0\n3 0 1 2\n3 0 2 3\n");
     let t = m.topology();
-    assert_eq!(
-        (t.n_edges, t.n_boundary_edges, t.n_nonmanifold_edges),
-        (5, 4, 0)
-    );
+    assert_eq!((t.n_edges, t.n_boundary_edges, t.n_nonmanifold_edges), (5, 4, 0));
     assert_eq!(t.n_components, 1);
     assert_eq!(m.edges(), vec![[0, 1], [0, 2], [0, 3], [1, 2], [2, 3]]);
     assert!((m.total_area() - 1.0).abs() < 1e-15);

@@ -21,34 +21,17 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 static ACCEPTED: AtomicUsize = AtomicUsize::new(0);
 
 fn cases() -> u32 {
-    std::env::var("CFM_FUZZ_CASES")
-        .ok()
-        .and_then(|s| s.parse().ok())
-        .unwrap_or(2000)
+    std::env::var("CFM_FUZZ_CASES").ok().and_then(|s| s.parse().ok()).unwrap_or(2000)
 }
 
 fn small_opts() -> MeshOptions {
-    MeshOptions {
-        max_vertices: 64,
-        max_faces: 64,
-        max_bytes: 4096,
-        ..MeshOptions::default()
-    }
+    MeshOptions { max_vertices: 64, max_faces: 64, max_bytes: 4096, ..MeshOptions::default() }
 }
 
 /// Parses with every hint; checks accepted meshes again.
 fn feed(bytes: &[u8], small: bool) {
-    let opts = if small {
-        small_opts()
-    } else {
-        MeshOptions::default()
-    };
-    for hint in [
-        None,
-        Some(Format::Off),
-        Some(Format::Ply),
-        Some(Format::Obj),
-    ] {
+    let opts = if small { small_opts() } else { MeshOptions::default() };
+    for hint in [None, Some(Format::Off), Some(Format::Ply), Some(Format::Obj)] {
         if let Ok(m) = parse(bytes, hint, &opts) {
             ACCEPTED.fetch_add(1, Ordering::Relaxed);
             let again = TriMesh::try_new(m.vertices().to_vec(), m.faces().to_vec(), &opts);
@@ -63,11 +46,8 @@ fn feed(bytes: &[u8], small: bool) {
 /// Runs `cases()` cases; each case feeds `inputs_per_case` inputs to [`feed`].
 fn run<S: Strategy>(name: &str, inputs_per_case: u32, strategy: S, test: impl Fn(S::Value)) {
     let n = cases();
-    let mut runner = TestRunner::new(Config {
-        cases: n,
-        failure_persistence: None,
-        ..Config::default()
-    });
+    let mut runner =
+        TestRunner::new(Config { cases: n, failure_persistence: None, ..Config::default() });
     let result = runner.run(&strategy, |v| {
         test(v);
         Ok(())
@@ -96,11 +76,7 @@ const SEEDS: &[&[u8]] = &[
 
 /// Binary PLY seeds (little and big endian) of a single triangle.
 fn binary_seed(little: bool) -> Vec<u8> {
-    let enc = if little {
-        "binary_little_endian"
-    } else {
-        "binary_big_endian"
-    };
+    let enc = if little { "binary_little_endian" } else { "binary_big_endian" };
     let mut b = format!(
         "ply\nformat {enc} 1.0\nelement vertex 3\nproperty float x\nproperty float y\n\
          property float z\nelement face 1\nproperty list uchar uint vertex_index\n\
@@ -108,30 +84,18 @@ fn binary_seed(little: bool) -> Vec<u8> {
     )
     .into_bytes();
     let f32b = |v: f32| {
-        if little {
-            v.to_le_bytes()
-        } else {
-            v.to_be_bytes()
-        }
+        if little { v.to_le_bytes() } else { v.to_be_bytes() }
     };
     for v in [0.0f32, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0] {
         b.extend(f32b(v));
     }
     b.push(3);
     for i in [0u32, 1, 2] {
-        b.extend(if little {
-            i.to_le_bytes()
-        } else {
-            i.to_be_bytes()
-        });
+        b.extend(if little { i.to_le_bytes() } else { i.to_be_bytes() });
     }
     for _ in 0..2 {
         for v in [1u16, 7] {
-            b.extend(if little {
-                v.to_le_bytes()
-            } else {
-                v.to_be_bytes()
-            });
+            b.extend(if little { v.to_le_bytes() } else { v.to_be_bytes() });
         }
     }
     b
@@ -262,11 +226,7 @@ fn mutated_valid_files_never_panic() {
     run(
         "mutated valid files",
         1,
-        (
-            0..n_seeds,
-            prop::collection::vec(mutation(), 1..6),
-            any::<bool>(),
-        ),
+        (0..n_seeds, prop::collection::vec(mutation(), 1..6), any::<bool>()),
         |(seed, muts, small)| feed(&apply(seeds[seed].clone(), &muts), small),
     );
 }

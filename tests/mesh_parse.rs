@@ -14,12 +14,7 @@ fn ok(src: &[u8], f: Option<Format>) -> TriMesh {
 }
 
 /// The reference tetrahedron used for cross-format checks.
-const TET_V: [[f64; 3]; 4] = [
-    [0.0, 0.0, 0.0],
-    [1.5, 0.0, 0.0],
-    [0.0, -2.25, 0.0],
-    [0.0, 0.0, 0.5],
-];
+const TET_V: [[f64; 3]; 4] = [[0.0, 0.0, 0.0], [1.5, 0.0, 0.0], [0.0, -2.25, 0.0], [0.0, 0.0, 0.5]];
 const TET_F: [[u32; 3]; 4] = [[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]];
 
 fn tet() -> TriMesh {
@@ -282,12 +277,8 @@ fn obj_quads_and_interleaved_vertices() {
     let src = "v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nf -4 -3 -2 -1\nv 0 0 1\nf 1 2 5\n";
     let m = ok(src.as_bytes(), None);
     assert_eq!(m.faces(), &[[0, 1, 2], [0, 2, 3], [0, 1, 4]]);
-    let e = parse(
-        b"v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nf 1 2 3 4\nf 1 3 4\n",
-        None,
-        &opts(),
-    )
-    .unwrap_err();
+    let e = parse(b"v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nf 1 2 3 4\nf 1 3 4\n", None, &opts())
+        .unwrap_err();
     assert_eq!(e, MeshError::DuplicateFace { face: 1, first: 0 });
 }
 
@@ -299,18 +290,9 @@ fn same_mesh_same_hash_in_all_formats() {
     let obj = "v 0 0 0\nv 1.5 0 0\nv 0 -2.25 0\nv 0 0 0.5\nf 1 3 2\nf 1 2 4\nf 1 4 3\nf 2 3 4\n";
     let inputs: Vec<(&str, Vec<u8>)> = vec![
         ("off", TET_OFF.as_bytes().to_vec()),
-        (
-            "ply ascii",
-            ply_ascii("uchar", "int", "vertex_indices", "float").into_bytes(),
-        ),
-        (
-            "ply le float",
-            ply_binary(Endian::Little, false, "uchar", "int", "vertex_indices"),
-        ),
-        (
-            "ply be double",
-            ply_binary(Endian::Big, true, "int", "uint", "vertex_index"),
-        ),
+        ("ply ascii", ply_ascii("uchar", "int", "vertex_indices", "float").into_bytes()),
+        ("ply le float", ply_binary(Endian::Little, false, "uchar", "int", "vertex_indices")),
+        ("ply be double", ply_binary(Endian::Big, true, "int", "uint", "vertex_index")),
         ("obj", obj.as_bytes().to_vec()),
     ];
     for (name, bytes) in inputs {
@@ -319,10 +301,7 @@ fn same_mesh_same_hash_in_all_formats() {
     }
     let hex = reference.to_hex();
     assert_eq!(hex.len(), 64);
-    assert!(
-        hex.bytes()
-            .all(|c| c.is_ascii_digit() || (b'a'..=b'f').contains(&c))
-    );
+    assert!(hex.bytes().all(|c| c.is_ascii_digit() || (b'a'..=b'f').contains(&c)));
     assert_eq!(hex.parse::<MeshId>(), Ok(reference));
     assert_eq!(format!("{reference}"), hex);
     // Any change of numbers changes the id.
@@ -342,18 +321,12 @@ fn read_from_path_uses_extension_then_sniffing() {
     let noext = dir.join("tet_no_extension");
     std::fs::write(&noext, TET_OFF).expect("write");
     assert_tet(&read(&noext, None, &opts()).expect("read sniffed"));
-    let small = MeshOptions {
-        max_bytes: 10,
-        ..opts()
-    };
+    let small = MeshOptions { max_bytes: 10, ..opts() };
     assert!(matches!(
         read(&off, None, &small),
         Err(MeshError::TooManyBytes { limit: 10, bytes }) if bytes == TET_OFF.len() as u64
     ));
-    assert!(matches!(
-        read(&dir.join("missing.off"), None, &opts()),
-        Err(MeshError::Io { .. })
-    ));
+    assert!(matches!(read(&dir.join("missing.off"), None, &opts()), Err(MeshError::Io { .. })));
     let _ = std::fs::remove_dir_all(&dir);
 }
 

@@ -51,10 +51,7 @@ fn reference_areas(dir: &std::path::Path) -> Vec<(String, f64)> {
 fn shared_meshes_are_accepted() {
     let dir = data_dir();
     if !dir.is_dir() {
-        eprintln!(
-            "skipping: data folder {} not found (set CFM_DATA_DIR)",
-            dir.display()
-        );
+        eprintln!("skipping: data folder {} not found (set CFM_DATA_DIR)", dir.display());
         return;
     }
     let opts = MeshOptions::default();
@@ -83,11 +80,7 @@ fn shared_meshes_are_accepted() {
         assert!(m.total_area() > 0.0);
         if let Some((_, a)) = areas.iter().find(|(name, _)| name == file) {
             let rel = (m.total_area() - a).abs() / a;
-            assert!(
-                rel < 1e-10,
-                "{file}: area {} vs reference {a}",
-                m.total_area()
-            );
+            assert!(rel < 1e-10, "{file}: area {} vs reference {a}", m.total_area());
             area_checks += 1;
         }
         eprintln!(

@@ -33,22 +33,10 @@ fn n_edges(faces: &[[u32; 3]]) -> usize {
 fn catalogue() -> Vec<(&'static str, RawMesh)> {
     let sphere = synthetic::icosphere(2);
     let (bent_v, bent_f) = synthetic::rectangle(3.0, 1.0, 12, 4);
-    let bent = (
-        bent_v
-            .iter()
-            .map(|p| [p[0].cos(), p[0].sin(), p[1]])
-            .collect(),
-        bent_f,
-    );
+    let bent = (bent_v.iter().map(|p| [p[0].cos(), p[0].sin(), p[1]]).collect(), bent_f);
     // three triangles sharing the edge (0, 1): a non-manifold edge
     let fan: RawMesh = (
-        vec![
-            [0.0, 0.0, 0.0],
-            [1.0, 0.0, 0.0],
-            [0.5, 1.0, 0.0],
-            [0.5, -1.0, 0.2],
-            [0.5, 0.3, 1.0],
-        ],
+        vec![[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.5, 1.0, 0.0], [0.5, -1.0, 0.2], [0.5, 0.3, 1.0]],
         vec![[0, 1, 2], [1, 0, 3], [0, 1, 4]],
     );
     vec![
@@ -96,11 +84,7 @@ fn stiffness_is_symmetric_psd_with_zero_row_sums() {
             assert!(q >= -1e-12 * scale, "{name}: xᵀSx = {q}");
         }
         // structural nnz = |V| + 2|E|
-        assert_eq!(
-            lap.stiffness.compute_nnz(),
-            n + 2 * n_edges(m.faces()),
-            "{name}: nnz"
-        );
+        assert_eq!(lap.stiffness.compute_nnz(), n + 2 * n_edges(m.faces()), "{name}: nnz");
     }
 }
 
@@ -111,59 +95,33 @@ fn mass_sums_to_area_for_both_kinds() {
         let lumped = Laplacian::new(&m, &LaplacianOptions::default()).unwrap();
         let area: f64 = lumped.face_areas.iter().sum();
         assert!((lumped.total_area() - area).abs() <= 1e-12 * area, "{name}");
-        let vor = Laplacian::new(
-            &m,
-            &LaplacianOptions {
-                mass: MassKind::Voronoi,
-                ..Default::default()
-            },
-        )
-        .unwrap();
-        assert!(
-            (vor.total_area() - area).abs() <= 1e-12 * area,
-            "{name}: voronoi sum"
-        );
-        assert!(
-            vor.mass.iter().all(|&a| a > 0.0),
-            "{name}: voronoi mass positive"
-        );
+        let vor =
+            Laplacian::new(&m, &LaplacianOptions { mass: MassKind::Voronoi, ..Default::default() })
+                .unwrap();
+        assert!((vor.total_area() - area).abs() <= 1e-12 * area, "{name}: voronoi sum");
+        assert!(vor.mass.iter().all(|&a| a > 0.0), "{name}: voronoi mass positive");
     }
 }
 
 #[test]
 fn right_triangle_closed_form() {
     // Right angle at vertex 0, legs of length 1: cot = 0 at 0, 1 at the other corners.
-    let m = mesh((
-        vec![[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]],
-        vec![[0, 1, 2]],
-    ));
+    let m = mesh((vec![[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]], vec![[0, 1, 2]]));
     let lap = Laplacian::new(&m, &LaplacianOptions::default()).unwrap();
     let d = dense(&lap);
     let want = [[1.0, -0.5, -0.5], [-0.5, 0.5, 0.0], [-0.5, 0.0, 0.5]];
     for i in 0..3 {
         for j in 0..3 {
-            assert!(
-                (d[i][j] - want[i][j]).abs() < 1e-15,
-                "S[{i}][{j}] = {}",
-                d[i][j]
-            );
+            assert!((d[i][j] - want[i][j]).abs() < 1e-15, "S[{i}][{j}] = {}", d[i][j]);
         }
         assert!((lap.mass[i] - 1.0 / 6.0).abs() < 1e-15);
     }
     // Equilateral: Voronoi mass is one third of the area at each corner.
     let h = 3f64.sqrt() / 2.0;
-    let eq = mesh((
-        vec![[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.5, h, 0.0]],
-        vec![[0, 1, 2]],
-    ));
-    let vor = Laplacian::new(
-        &eq,
-        &LaplacianOptions {
-            mass: MassKind::Voronoi,
-            ..Default::default()
-        },
-    )
-    .unwrap();
+    let eq = mesh((vec![[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.5, h, 0.0]], vec![[0, 1, 2]]));
+    let vor =
+        Laplacian::new(&eq, &LaplacianOptions { mass: MassKind::Voronoi, ..Default::default() })
+            .unwrap();
     for a in &vor.mass {
         assert!((a - h / 6.0).abs() < 1e-15);
     }
@@ -193,36 +151,19 @@ fn scaling_leaves_stiffness_and_scales_mass() {
 fn degenerate_face_is_an_error_unless_mollified() {
     // Face 1 is flat: its three vertices are collinear.
     let raw: RawMesh = (
-        vec![
-            [0.0, 0.0, 0.0],
-            [1.0, 0.0, 0.0],
-            [0.0, 1.0, 0.0],
-            [2.0, 0.0, 0.0],
-        ],
+        vec![[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [2.0, 0.0, 0.0]],
         vec![[0, 1, 2], [0, 1, 3]],
     );
     let m = TriMesh::try_new(
         raw.0,
         raw.1,
-        &MeshOptions {
-            allow_degenerate: true,
-            ..Default::default()
-        },
+        &MeshOptions { allow_degenerate: true, ..Default::default() },
     )
     .unwrap();
     let err = Laplacian::new(&m, &LaplacianOptions::default()).unwrap_err();
-    assert!(
-        matches!(err, OperatorError::DegenerateFace { face: 1, .. }),
-        "{err:?}"
-    );
-    let lap = Laplacian::new(
-        &m,
-        &LaplacianOptions {
-            mollify: true,
-            ..Default::default()
-        },
-    )
-    .unwrap();
+    assert!(matches!(err, OperatorError::DegenerateFace { face: 1, .. }), "{err:?}");
+    let lap =
+        Laplacian::new(&m, &LaplacianOptions { mollify: true, ..Default::default() }).unwrap();
     assert!(lap.mollify_epsilon > 0.0);
     let d = dense(&lap);
     assert!(d.iter().flatten().all(|v| v.is_finite()));

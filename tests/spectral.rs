@@ -8,36 +8,20 @@ use cfm::synthetic::{self, RawMesh};
 fn basis(raw: &RawMesh, k: usize, solver: SolverKind) -> (TriMesh, Laplacian, SpectralBasis) {
     let m = TriMesh::try_new(raw.0.clone(), raw.1.clone(), &MeshOptions::default()).unwrap();
     let lap = Laplacian::new(&m, &LaplacianOptions::default()).unwrap();
-    let b = eigenbasis(
-        &lap,
-        m.faces(),
-        &EigenOptions {
-            k,
-            solver,
-            ..Default::default()
-        },
-    )
-    .unwrap();
+    let b = eigenbasis(&lap, &EigenOptions { k, solver, ..Default::default() }).unwrap();
     (m, lap, b)
 }
 
 /// Checks the output contract: ascending, D-orthonormal, residuals, null vectors.
 fn check_contract(lap: &Laplacian, b: &SpectralBasis) {
     let k = b.k();
-    assert!(
-        b.eigenvalues.windows(2).all(|w| w[0] <= w[1]),
-        "not ascending"
-    );
+    assert!(b.eigenvalues.windows(2).all(|w| w[0] <= w[1]), "not ascending");
     assert!(
         b.report.orthonormality_error <= 1e-10,
         "orthonormality {}",
         b.report.orthonormality_error
     );
-    assert!(
-        b.report.max_relative_residual <= 1e-9,
-        "residual {}",
-        b.report.max_relative_residual
-    );
+    assert!(b.report.max_relative_residual <= 1e-9, "residual {}", b.report.max_relative_residual);
     // independent residual check of every pair
     let n = lap.n();
     let lam_ref = b.eigenvalues.get(b.n_components).copied().unwrap_or(1.0);
@@ -49,10 +33,7 @@ fn check_contract(lap: &Laplacian, b: &SpectralBasis) {
             .map(|v| (sx[v] - b.eigenvalues[j] * lap.mass[v] * x[v]).powi(2) / lap.mass[v])
             .sum::<f64>()
             .sqrt();
-        assert!(
-            r / b.eigenvalues[j].max(lam_ref) <= 1e-9,
-            "pair {j}: residual {r}"
-        );
+        assert!(r / b.eigenvalues[j].max(lam_ref) <= 1e-9, "pair {j}: residual {r}");
     }
     // exact null vectors
     for j in 0..b.n_components.min(k) {
@@ -96,12 +77,7 @@ fn lanczos_agrees_with_dense_including_clusters() {
         check_contract(&lap, &d);
         for i in 1..k {
             let rel = (l.eigenvalues[i] - d.eigenvalues[i]).abs() / d.eigenvalues[i];
-            assert!(
-                rel <= 1e-9,
-                "λ_{i}: lanczos {} dense {}",
-                l.eigenvalues[i],
-                d.eigenvalues[i]
-            );
+            assert!(rel <= 1e-9, "λ_{i}: lanczos {} dense {}", l.eigenvalues[i], d.eigenvalues[i]);
         }
     }
 }
@@ -148,18 +124,10 @@ fn two_components_give_two_zero_eigenvalues_and_merged_spectra() {
         assert!((0..n1).all(|v| b.eigenvectors[(v, 0)] > 0.0 && b.eigenvectors[(v, 1)] == 0.0));
         let (_, _, b1) = basis(&s1, k, SolverKind::Dense);
         let (_, _, b2) = basis(&s2, k, SolverKind::Dense);
-        let mut merged: Vec<f64> = b1
-            .eigenvalues
-            .iter()
-            .chain(&b2.eigenvalues)
-            .copied()
-            .collect();
+        let mut merged: Vec<f64> = b1.eigenvalues.iter().chain(&b2.eigenvalues).copied().collect();
         merged.sort_by(f64::total_cmp);
         for i in 2..k {
-            assert!(
-                (b.eigenvalues[i] - merged[i]).abs() <= 1e-9 * merged[i],
-                "{solver:?} λ_{i}"
-            );
+            assert!((b.eigenvalues[i] - merged[i]).abs() <= 1e-9 * merged[i], "{solver:?} λ_{i}");
         }
     }
 }
@@ -174,10 +142,7 @@ fn eigenvalues_scale_as_inverse_square() {
         check_contract(&lap, &b1);
         for i in 1..30 {
             let want = b0.eigenvalues[i] / (s * s);
-            assert!(
-                (b1.eigenvalues[i] - want).abs() <= 1e-9 * want,
-                "s={s} λ_{i}"
-            );
+            assert!((b1.eigenvalues[i] - want).abs() <= 1e-9 * want, "s={s} λ_{i}");
         }
     }
 }
@@ -213,17 +178,10 @@ fn signs_are_deterministic_and_permutation_only_permutes() {
         let dot: f64 = (0..raw.0.len())
             .map(|v| a.eigenvectors[(v, j)] * p.eigenvectors[(perm[v] as usize, j)] * a.mass[v])
             .sum();
-        assert!(
-            (dot.abs() - 1.0).abs() < 1e-8,
-            "φ_{j}: |⟨a, p⟩| = {}",
-            dot.abs()
-        );
+        assert!((dot.abs() - 1.0).abs() < 1e-8, "φ_{j}: |⟨a, p⟩| = {}", dot.abs());
         checked += 1;
     }
-    assert!(
-        checked >= 3,
-        "too few simple eigenvalues to check ({checked})"
-    );
+    assert!(checked >= 3, "too few simple eigenvalues to check ({checked})");
 }
 
 #[test]
@@ -232,27 +190,12 @@ fn invalid_k_is_an_error() {
     let m = TriMesh::try_new(raw.0, raw.1, &MeshOptions::default()).unwrap();
     let lap = Laplacian::new(&m, &LaplacianOptions::default()).unwrap();
     for k in [0, m.n_vertices(), 5000] {
-        let e = eigenbasis(
-            &lap,
-            m.faces(),
-            &EigenOptions {
-                k,
-                ..Default::default()
-            },
-        )
-        .unwrap_err();
+        let e = eigenbasis(&lap, &EigenOptions { k, ..Default::default() }).unwrap_err();
         assert!(matches!(e, SpectralError::InvalidK { .. }), "{e:?}");
     }
     // k = n − 1 is allowed
-    let b = eigenbasis(
-        &lap,
-        m.faces(),
-        &EigenOptions {
-            k: m.n_vertices() - 1,
-            ..Default::default()
-        },
-    )
-    .unwrap();
+    let b =
+        eigenbasis(&lap, &EigenOptions { k: m.n_vertices() - 1, ..Default::default() }).unwrap();
     assert_eq!(b.k(), m.n_vertices() - 1);
 }
 

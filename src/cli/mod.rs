@@ -28,7 +28,11 @@ pub fn run(cli: Cli) -> Result<(), String> {
 /// Sets faer's global parallelism and returns the `Par` to pass to kernels.
 /// `threads = 0` means all cores.
 pub fn parallelism(threads: usize) -> faer::Par {
-    let n = if threads == 0 { std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1) } else { threads };
+    let n = if threads == 0 {
+        std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)
+    } else {
+        threads
+    };
     let par = if n <= 1 { faer::Par::Seq } else { faer::Par::rayon(n) };
     faer::set_global_parallelism(par);
     par

@@ -58,7 +58,8 @@ pub fn run(a: Args) -> Result<(), String> {
     let par = super::parallelism(a.threads);
     let mopts = MeshOptions { allow_degenerate: a.mollify, ..Default::default() };
     let t = Instant::now();
-    let mesh = mesh::read(&a.mesh, a.format, &mopts).map_err(|e| format!("{}: {e}", a.mesh.display()))?;
+    let mesh =
+        mesh::read(&a.mesh, a.format, &mopts).map_err(|e| format!("{}: {e}", a.mesh.display()))?;
     let t_read = t.elapsed().as_secs_f64();
 
     let t = Instant::now();
@@ -84,7 +85,7 @@ pub fn run(a: Args) -> Result<(), String> {
         ..Default::default()
     };
     let t = Instant::now();
-    let basis = spectral::eigenbasis(&lap, mesh.faces(), &eopts).map_err(|e| e.to_string())?;
+    let basis = spectral::eigenbasis(&lap, &eopts).map_err(|e| e.to_string())?;
     let t_eig = t.elapsed().as_secs_f64();
 
     let mut t_write = 0.0;
@@ -135,7 +136,8 @@ pub fn run(a: Args) -> Result<(), String> {
 /// Writes an n×k matrix as a C-order float64 .npy file.
 fn write_npy(path: &std::path::Path, m: &faer::Mat<f64>) -> std::io::Result<()> {
     let file = std::io::BufWriter::new(std::fs::File::create(path)?);
-    let mut w = npyz::WriteOptions::new()
+    use npyz::WriterBuilder;
+    let mut w = npyz::WriteOptions::<f64>::new()
         .default_dtype()
         .shape(&[m.nrows() as u64, m.ncols() as u64])
         .writer(file)

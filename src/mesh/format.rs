@@ -123,9 +123,8 @@ impl FromStr for Format {
 
     /// Parses `"off"`, `"ply"` or `"obj"` (case-insensitive, leading dot allowed).
     fn from_str(s: &str) -> Result<Self, Self::Err> {
-        Format::from_extension(s.trim()).ok_or_else(|| MeshError::UnknownFormatName {
-            found: s.chars().take(64).collect(),
-        })
+        Format::from_extension(s.trim())
+            .ok_or_else(|| MeshError::UnknownFormatName { found: s.chars().take(64).collect() })
     }
 }
 
@@ -145,10 +144,7 @@ mod tests {
     #[test]
     fn mime() {
         assert_eq!(Format::from_mime("model/obj"), Some(Format::Obj));
-        assert_eq!(
-            Format::from_mime("Model/X-PLY; charset=x"),
-            Some(Format::Ply)
-        );
+        assert_eq!(Format::from_mime("Model/X-PLY; charset=x"), Some(Format::Ply));
         assert_eq!(Format::from_mime("text/plain"), None);
     }
 

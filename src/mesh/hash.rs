@@ -39,9 +39,7 @@ impl FromStr for MeshId {
 
     /// Parses 64 hex digits (either case).
     fn from_str(s: &str) -> Result<Self, Self::Err> {
-        let bad = || MeshError::InvalidMeshId {
-            found: s.chars().take(80).collect(),
-        };
+        let bad = || MeshError::InvalidMeshId { found: s.chars().take(80).collect() };
         let bytes = s.as_bytes();
         if bytes.len() != 64 {
             return Err(bad());

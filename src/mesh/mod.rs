@@ -389,10 +389,7 @@ pub fn parse(
     opts: &MeshOptions,
 ) -> Result<TriMesh, MeshError> {
     if bytes.len() > opts.max_bytes {
-        return Err(MeshError::TooManyBytes {
-            bytes: bytes.len() as u64,
-            limit: opts.max_bytes,
-        });
+        return Err(MeshError::TooManyBytes { bytes: bytes.len() as u64, limit: opts.max_bytes });
     }
     if bytes.iter().all(u8::is_ascii_whitespace) {
         return Err(MeshError::EmptyInput);
@@ -422,21 +419,13 @@ pub fn read(path: &Path, format: Option<Format>, opts: &MeshOptions) -> Result<T
     let file = std::fs::File::open(path).map_err(io_err)?;
     let len = file.metadata().map_err(io_err)?.len();
     if len > opts.max_bytes as u64 {
-        return Err(MeshError::TooManyBytes {
-            bytes: len,
-            limit: opts.max_bytes,
-        });
+        return Err(MeshError::TooManyBytes { bytes: len, limit: opts.max_bytes });
     }
     let mut bytes = Vec::with_capacity(usize::try_from(len).unwrap_or(0).min(opts.max_bytes));
     // Read at most one byte past the limit so a growing file cannot exhaust memory.
-    file.take(opts.max_bytes as u64 + 1)
-        .read_to_end(&mut bytes)
-        .map_err(io_err)?;
-    let format = format.or_else(|| {
-        path.extension()
-            .and_then(|e| e.to_str())
-            .and_then(Format::from_extension)
-    });
+    file.take(opts.max_bytes as u64 + 1).read_to_end(&mut bytes).map_err(io_err)?;
+    let format = format
+        .or_else(|| path.extension().and_then(|e| e.to_str()).and_then(Format::from_extension));
     parse(&bytes, format, opts)
 }
 
@@ -486,11 +475,7 @@ pub(crate) struct PolyMesh {
 impl PolyMesh {
     /// New builder, with room for `faces` triangles.
     pub(crate) fn with_capacity(vertices: Vec<[f64; 3]>, faces: usize) -> Self {
-        Self {
-            vertices,
-            tris: Vec::with_capacity(faces),
-            ..Self::default()
-        }
+        Self { vertices, tris: Vec::with_capacity(faces), ..Self::default() }
     }
 
     /// Adds input face number `self.n_input_faces` with vertex indices `idx` (already
@@ -511,9 +496,8 @@ impl PolyMesh {
             self.tri_face = (0..self.tris.len() as u32).collect();
             self.mapped = true;
         }
-        let (&v0, rest) = idx
-            .split_first()
-            .ok_or(MeshError::FaceTooFewVertices { face, count: n })?;
+        let (&v0, rest) =
+            idx.split_first().ok_or(MeshError::FaceTooFewVertices { face, count: n })?;
         for w in rest.windows(2) {
             if let [a, b] = *w {
                 self.tris.push([v0, a, b]);
@@ -553,16 +537,8 @@ impl PolyMesh {
     /// Validates and returns the mesh.
     pub(crate) fn finish(self, opts: &MeshOptions) -> Result<TriMesh, MeshError> {
         let map = &self.tri_face;
-        validate(
-            &self.vertices,
-            &self.tris,
-            |t| map.get(t).map_or(t, |&f| f as usize),
-            opts,
-        )?;
-        Ok(TriMesh {
-            vertices: self.vertices,
-            faces: self.tris,
-        })
+        validate(&self.vertices, &self.tris, |t| map.get(t).map_or(t, |&f| f as usize), opts)?;
+        Ok(TriMesh { vertices: self.vertices, faces: self.tris })
     }
 }
 
@@ -585,11 +561,7 @@ fn validate(
     for (vertex, p) in vertices.iter().enumerate() {
         for (axis, &value) in p.iter().enumerate() {
             if !value.is_finite() {
-                return Err(MeshError::NonFiniteCoordinate {
-                    vertex,
-                    axis,
-                    value,
-                });
+                return Err(MeshError::NonFiniteCoordinate { vertex, axis, value });
             }
         }
     }
@@ -609,34 +581,22 @@ fn validate(
         }
         let [a, b, c] = *tri;
         if a == b || a == c {
-            return Err(MeshError::RepeatedVertex {
-                face: face_of(t),
-                vertex: a,
-            });
+            return Err(MeshError::RepeatedVertex { face: face_of(t), vertex: a });
         }
         if b == c {
-            return Err(MeshError::RepeatedVertex {
-                face: face_of(t),
-                vertex: b,
-            });
+            return Err(MeshError::RepeatedVertex { face: face_of(t), vertex: b });
         }
     }
     check_duplicates(faces, &face_of)?;
     let unreferenced = used.iter().filter(|&&u| !u).count();
     if let Some(vertex) = used.iter().position(|&u| !u) {
-        return Err(MeshError::UnreferencedVertex {
-            vertex,
-            count: unreferenced,
-        });
+        return Err(MeshError::UnreferencedVertex { vertex, count: unreferenced });
     }
     if !opts.allow_degenerate {
         for (t, tri) in faces.iter().enumerate() {
             let (area, l_max) = topology::triangle_area(vertices, tri);
             if !area.is_finite() || !l_max.is_finite() || area <= opts.area_rel * l_max * l_max {
-                return Err(MeshError::DegenerateFace {
-                    face: face_of(t),
-                    area,
-                });
+                return Err(MeshError::DegenerateFace { face: face_of(t), area });
             }
         }
     }
@@ -683,12 +643,7 @@ mod tests {
 
     fn tet() -> (Vec<[f64; 3]>, Vec<[u32; 3]>) {
         (
-            vec![
-                [0.0, 0.0, 0.0],
-                [1.0, 0.0, 0.0],
-                [0.0, 1.0, 0.0],
-                [0.0, 0.0, 1.0],
-            ],
+            vec![[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
             vec![[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]],
         )
     }
@@ -725,9 +680,6 @@ mod tests {
         p.add_polygon(&[1, 4, 4], &opts).expect_err("repeat");
         p.add_polygon(&[1, 4, 2], &opts).expect("tri");
         p.add_polygon(&[2, 1, 4], &opts).expect("dup");
-        assert_eq!(
-            p.finish(&opts),
-            Err(MeshError::DuplicateFace { face: 2, first: 1 })
-        );
+        assert_eq!(p.finish(&opts), Err(MeshError::DuplicateFace { face: 2, first: 1 }));
     }
 }

@@ -33,10 +33,7 @@ fn parse_counts<'a>(
     mut toks: impl Iterator<Item = &'a str>,
 ) -> Result<(u64, u64), MeshError> {
     let count = |tok: &str| {
-        tok.parse::<u64>().map_err(|_| MeshError::BadCount {
-            line,
-            found: snippet(tok),
-        })
+        tok.parse::<u64>().map_err(|_| MeshError::BadCount { line, found: snippet(tok) })
     };
     let nv = toks.next().ok_or(MeshError::MissingCounts { line })?;
     let nf = toks.next().ok_or(MeshError::MissingCounts { line })?;
@@ -44,17 +41,11 @@ fn parse_counts<'a>(
     if let Some(edges) = toks.next() {
         // The edge count is ignored but must be an integer.
         if edges.parse::<i64>().is_err() {
-            return Err(MeshError::BadCount {
-                line,
-                found: snippet(edges),
-            });
+            return Err(MeshError::BadCount { line, found: snippet(edges) });
         }
     }
     if let Some(extra) = toks.next() {
-        return Err(MeshError::BadCount {
-            line,
-            found: snippet(extra),
-        });
+        return Err(MeshError::BadCount { line, found: snippet(extra) });
     }
     Ok((nv, nf))
 }
@@ -75,19 +66,12 @@ pub(crate) fn parse(bytes: &[u8], opts: &MeshOptions) -> Result<PolyMesh, MeshEr
     let mut toks = header.split_ascii_whitespace();
     let keyword = toks.next().unwrap_or("");
     if !is_off_keyword(keyword) {
-        return Err(MeshError::BadHeader {
-            format: F,
-            line: hline,
-            found: snippet(keyword),
-        });
+        return Err(MeshError::BadHeader { format: F, line: hline, found: snippet(keyword) });
     }
     let mut rest = toks.peekable();
     let (nv, nf) = match rest.peek() {
         Some(t) if t.eq_ignore_ascii_case("binary") => {
-            return Err(MeshError::UnsupportedEncoding {
-                format: F,
-                encoding: "binary".into(),
-            });
+            return Err(MeshError::UnsupportedEncoding { format: F, encoding: "binary".into() });
         }
         Some(_) => parse_counts(hline, rest)?,
         None => match lines.next_line() {
@@ -96,9 +80,7 @@ pub(crate) fn parse(bytes: &[u8], opts: &MeshOptions) -> Result<PolyMesh, MeshEr
                 parse_counts(cline, text.split_ascii_whitespace())?
             }
             None => {
-                return Err(MeshError::MissingCounts {
-                    line: lines.line() + 1,
-                });
+                return Err(MeshError::MissingCounts { line: lines.line() + 1 });
             }
         },
     };
@@ -119,11 +101,7 @@ pub(crate) fn parse(bytes: &[u8], opts: &MeshOptions) -> Result<PolyMesh, MeshEr
         let (line, text) = match lines.next_line() {
             Some(r) => r?,
             None => {
-                return Err(MeshError::TruncatedVertices {
-                    format: F,
-                    vertex,
-                    n_vertices: nv,
-                });
+                return Err(MeshError::TruncatedVertices { format: F, vertex, n_vertices: nv });
             }
         };
         let mut p = [0.0f64; 3];
@@ -146,11 +124,7 @@ pub(crate) fn parse(bytes: &[u8], opts: &MeshOptions) -> Result<PolyMesh, MeshEr
         let (line, text) = match lines.next_line() {
             Some(r) => r?,
             None => {
-                return Err(MeshError::TruncatedFaces {
-                    format: F,
-                    face,
-                    n_faces: nf,
-                });
+                return Err(MeshError::TruncatedFaces { format: F, face, n_faces: nf });
             }
         };
         let mut toks = text.split_ascii_whitespace();
@@ -177,11 +151,7 @@ pub(crate) fn parse(bytes: &[u8], opts: &MeshOptions) -> Result<PolyMesh, MeshEr
             match u32::try_from(i) {
                 Ok(u) if (u as usize) < nv => idx.push(u),
                 _ => {
-                    return Err(MeshError::FaceIndexOutOfRange {
-                        face,
-                        index: i,
-                        n_vertices: nv,
-                    });
+                    return Err(MeshError::FaceIndexOutOfRange { face, index: i, n_vertices: nv });
                 }
             }
             found += 1;

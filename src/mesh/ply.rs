@@ -137,10 +137,8 @@ fn unsupported(element: &str, property: &str, t: &PropertyType) -> MeshError {
 
 /// Checks the header: coordinates, face list, counts against limits and body size.
 fn check_header(header: &Header, body_bytes: u64, opts: &MeshOptions) -> Result<(), MeshError> {
-    let vertex = header
-        .elements
-        .get("vertex")
-        .ok_or(MeshError::PlyMissingElement { element: "vertex" })?;
+    let vertex =
+        header.elements.get("vertex").ok_or(MeshError::PlyMissingElement { element: "vertex" })?;
     for property in ["x", "y", "z"] {
         match vertex.properties.get(property) {
             None => return Err(MeshError::PlyMissingProperty { property }),
@@ -151,10 +149,7 @@ fn check_header(header: &Header, body_bytes: u64, opts: &MeshOptions) -> Result<
             }
         }
     }
-    let face = header
-        .elements
-        .get("face")
-        .ok_or(MeshError::PlyMissingFaceList)?;
+    let face = header.elements.get("face").ok_or(MeshError::PlyMissingFaceList)?;
     let list = FACE_LISTS
         .iter()
         .find_map(|n| face.properties.get(*n))
@@ -184,11 +179,7 @@ fn check_header(header: &Header, body_bytes: u64, opts: &MeshOptions) -> Result<
 
 fn body_error(e: &ParseError, def: &ElementDef, body_bytes: u64) -> MeshError {
     if e.kind() == ErrorKind::UnexpectedEof {
-        MeshError::PlyTruncated {
-            element: def.name.clone(),
-            count: def.count as u64,
-            body_bytes,
-        }
+        MeshError::PlyTruncated { element: def.name.clone(), count: def.count as u64, body_bytes }
     } else {
         MeshError::PlyBadBody {
             element: def.name.clone(),
@@ -201,9 +192,8 @@ fn body_error(e: &ParseError, def: &ElementDef, body_bytes: u64) -> MeshError {
 /// Parses a PLY file into polygons.
 pub(crate) fn parse(bytes: &[u8], opts: &MeshOptions) -> Result<PolyMesh, MeshError> {
     let mut reader = Reader::new(Cursor::new(bytes));
-    let header = Parser::<Skip>::new()
-        .read_header(&mut reader)
-        .map_err(|e| MeshError::BadHeader {
+    let header =
+        Parser::<Skip>::new().read_header(&mut reader).map_err(|e| MeshError::BadHeader {
             format: Format::Ply,
             line: e.line().unwrap_or_else(|| reader.line()).max(1),
             found: e.to_string().chars().take(300).collect(),
@@ -255,11 +245,7 @@ pub(crate) fn parse(bytes: &[u8], opts: &MeshOptions) -> Result<PolyMesh, MeshEr
             match u32::try_from(i) {
                 Ok(u) if (u as usize) < nv => idx.push(u),
                 _ => {
-                    return Err(MeshError::FaceIndexOutOfRange {
-                        face,
-                        index: i,
-                        n_vertices: nv,
-                    });
+                    return Err(MeshError::FaceIndexOutOfRange { face, index: i, n_vertices: nv });
                 }
             }
         }

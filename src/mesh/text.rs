@@ -14,11 +14,7 @@ pub(crate) struct Lines<'a> {
 impl<'a> Lines<'a> {
     pub(crate) fn new(bytes: &'a [u8], format: Format) -> Self {
         let bytes = bytes.strip_prefix(b"\xEF\xBB\xBF").unwrap_or(bytes);
-        Self {
-            rest: Some(bytes),
-            line: 0,
-            format,
-        }
+        Self { rest: Some(bytes), line: 0, format }
     }
 
     /// Number of the last line returned (or of the last line of the file at the end).
@@ -48,10 +44,7 @@ impl<'a> Lines<'a> {
             let text = match std::str::from_utf8(code) {
                 Ok(t) => t.trim_ascii(),
                 Err(_) => {
-                    return Some(Err(MeshError::NotText {
-                        format: self.format,
-                        line: self.line,
-                    }));
+                    return Some(Err(MeshError::NotText { format: self.format, line: self.line }));
                 }
             };
             if !text.is_empty() {

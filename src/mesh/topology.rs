@@ -18,8 +18,8 @@ pub struct Topology {
     pub component_of_vertex: Vec<u32>,
 }
 
-/// Area of triangle `tri` by Kahan's numerically stable Heron formula, and its longest
-/// edge length: `(area, l_max)`. Indices must be in range (out-of-range ones give NaN).
+/// Area of triangle `tri` (Kahan's stable Heron formula, [`crate::geometry::triangle_area`])
+/// and its longest edge length: `(area, l_max)`. Out-of-range indices give NaN.
 pub(crate) fn triangle_area(vertices: &[[f64; 3]], tri: &[u32; 3]) -> (f64, f64) {
     let p = |i: u32| vertices.get(i as usize).copied().unwrap_or([f64::NAN; 3]);
     let [a, b, c] = [p(tri[0]), p(tri[1]), p(tri[2])];
@@ -27,12 +27,12 @@ pub(crate) fn triangle_area(vertices: &[[f64; 3]], tri: &[u32; 3]) -> (f64, f64)
         let (x, y, z) = (u[0] - v[0], u[1] - v[1], u[2] - v[2]);
         (x * x + y * y + z * z).sqrt()
     };
-    let mut l = [d(b, c), d(a, c), d(a, b)];
-    // Sort descending: l[0] >= l[1] >= l[2].
-    l.sort_unstable_by(|x, y| y.total_cmp(x));
-    let [a, b, c] = l;
-    let prod = (a + (b + c)) * (c - (a - b)) * (c + (a - b)) * (a + (b - c));
-    (0.25 * prod.max(0.0).sqrt(), a)
+    let l = [d(b, c), d(a, c), d(a, b)];
+    let lmax = l[0].max(l[1]).max(l[2]);
+    if l.iter().any(|x| x.is_nan()) {
+        return (f64::NAN, lmax);
+    }
+    (crate::geometry::triangle_area(l), lmax)
 }
 
 impl TriMesh {
@@ -67,6 +67,19 @@ impl TriMesh {
                 _ => n_nonmanifold_edges += 1,
             }
         }
+        let (n_components, component_of_vertex) = self.components();
+        Topology {
+            n_edges,
+            n_boundary_edges,
+            n_nonmanifold_edges,
+            n_components,
+            component_of_vertex,
+        }
+    }
+
+    /// Connected components through faces: `(count, label of every vertex)`, labels in
+    /// `0..count` ordered by each component's lowest vertex index.
+    pub fn components(&self) -> (usize, Vec<u32>) {
         let n = self.n_vertices();
         let mut parent: Vec<u32> = (0..n as u32).collect();
         fn find(parent: &mut [u32], mut x: u32) -> u32 {
@@ -113,29 +126,17 @@ impl TriMesh {
                 *c = l;
             }
         }
-        Topology {
-            n_edges,
-            n_boundary_edges,
-            n_nonmanifold_edges,
-            n_components: n_components as usize,
-            component_of_vertex,
-        }
+        (n_components as usize, component_of_vertex)
     }
 
     /// Area of every face (Kahan's stable Heron formula), |F| entries.
     pub fn face_areas(&self) -> Vec<f64> {
-        self.faces()
-            .iter()
-            .map(|t| triangle_area(self.vertices(), t).0)
-            .collect()
+        self.faces().iter().map(|t| triangle_area(self.vertices(), t).0).collect()
     }
 
     /// Total surface area (sum of [`face_areas`](Self::face_areas)).
     pub fn total_area(&self) -> f64 {
-        self.faces()
-            .iter()
-            .map(|t| triangle_area(self.vertices(), t).0)
-            .sum()
+        self.faces().iter().map(|t| triangle_area(self.vertices(), t).0).sum()
     }
 }
 

@@ -58,10 +58,7 @@ pub(crate) fn block_lanczos(
     let m = prm.m;
     let nev = prm.nev;
     debug_assert!(m % b == 0 && m > nev && nev > 0);
-    let keep_frac: f64 = std::env::var("CFM_KEEP")
-        .ok()
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(0.5);
+    let keep_frac: f64 = std::env::var("CFM_KEEP").ok().and_then(|v| v.parse().ok()).unwrap_or(0.5);
     let t_new = (((m - nev) as f64 * (1.0 - keep_frac)) as usize / b).max(1);
     let p = m - t_new * b;
     let mut rng = SplitMix64::new(prm.seed);
@@ -121,14 +118,7 @@ pub(crate) fn block_lanczos(
             {
                 let Vl = V.as_ref().subcols(lo, cur - lo);
                 let mut h = hbuf.as_mut().subrows_mut(0, cur - lo);
-                matmul(
-                    h.rb_mut(),
-                    Accum::Replace,
-                    Vl.transpose(),
-                    W.as_ref(),
-                    1.0,
-                    prm.par,
-                );
+                matmul(h.rb_mut(), Accum::Replace, Vl.transpose(), W.as_ref(), 1.0, prm.par);
                 matmul(W.as_mut(), Accum::Add, Vl, h.rb(), -1.0, prm.par);
                 let mut Hcol = H.as_mut().submatrix_mut(lo, j, cur - lo, b);
                 Hcol.copy_from(h.rb());
@@ -139,14 +129,7 @@ pub(crate) fn block_lanczos(
                 let before = frob(&W);
                 orth_against(W.as_mut(), Z, zbuf.as_mut(), prm.par);
                 let mut h = hbuf.as_mut().subrows_mut(0, cur);
-                matmul(
-                    h.rb_mut(),
-                    Accum::Replace,
-                    Vc.transpose(),
-                    W.as_ref(),
-                    1.0,
-                    prm.par,
-                );
+                matmul(h.rb_mut(), Accum::Replace, Vc.transpose(), W.as_ref(), 1.0, prm.par);
                 matmul(W.as_mut(), Accum::Add, Vc, h.rb(), -1.0, prm.par);
                 let mut Hcol = H.as_mut().submatrix_mut(0, j, cur, b);
                 for c in 0..b {
@@ -192,12 +175,10 @@ pub(crate) fn block_lanczos(
             1.0,
             prm.par,
         );
-        let res: Vec<f64> = (0..m)
-            .map(|i| (0..b).map(|r| RY[(r, i)] * RY[(r, i)]).sum::<f64>().sqrt())
-            .collect();
-        let rel: Vec<f64> = (0..nev)
-            .map(|i| res[i] / theta[i].abs().max(f64::MIN_POSITIVE))
-            .collect();
+        let res: Vec<f64> =
+            (0..m).map(|i| (0..b).map(|r| RY[(r, i)] * RY[(r, i)]).sum::<f64>().sqrt()).collect();
+        let rel: Vec<f64> =
+            (0..nev).map(|i| res[i] / theta[i].abs().max(f64::MIN_POSITIVE)).collect();
         let max_rel = rel.iter().cloned().fold(0.0, f64::max);
         t_eig += t0.elapsed().as_secs_f64();
         let converged = rel.iter().all(|&r| r <= prm.tol);
@@ -237,14 +218,7 @@ pub(crate) fn block_lanczos(
 
         // Thick restart: keep p Ritz vectors and the residual block.
         let mut X = Mat::<f64>::zeros(n, p);
-        matmul(
-            X.as_mut(),
-            Accum::Replace,
-            V.as_ref(),
-            Y.as_ref().subcols(0, p),
-            1.0,
-            prm.par,
-        );
+        matmul(X.as_mut(), Accum::Replace, V.as_ref(), Y.as_ref().subcols(0, p), 1.0, prm.par);
         V.as_mut().subcols_mut(0, p).copy_from(&X);
         V.as_mut().subcols_mut(p, b).copy_from(&Qres);
         H.fill(0.0);
@@ -264,14 +238,7 @@ fn orth_against(mut W: MatMut<'_, f64>, Q: MatRef<'_, f64>, mut buf: MatMut<'_, 
     if Q.ncols() == 0 {
         return;
     }
-    matmul(
-        buf.rb_mut(),
-        Accum::Replace,
-        Q.transpose(),
-        W.rb(),
-        1.0,
-        par,
-    );
+    matmul(buf.rb_mut(), Accum::Replace, Q.transpose(), W.rb(), 1.0, par);
     matmul(W.rb_mut(), Accum::Add, Q, buf.rb(), -1.0, par);
 }
 
@@ -354,12 +321,7 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
             s[i] += x[i] * y[i];
         }
     }
-    let tail: f64 = ca
-        .remainder()
-        .iter()
-        .zip(cb.remainder())
-        .map(|(x, y)| x * y)
-        .sum();
+    let tail: f64 = ca.remainder().iter().zip(cb.remainder()).map(|(x, y)| x * y).sum();
     (s[0] + s[1]) + (s[2] + s[3]) + tail
 }
 
@@ -371,14 +333,9 @@ fn axpy(alpha: f64, x: &[f64], y: &mut [f64]) {
 
 /// Euclidean norms of the columns of `W`.
 fn col_norms(W: &Mat<f64>) -> Vec<f64> {
-    (0..W.ncols())
-        .map(|c| dot(W.col_as_slice(c), W.col_as_slice(c)).sqrt())
-        .collect()
+    (0..W.ncols()).map(|c| dot(W.col_as_slice(c), W.col_as_slice(c)).sqrt()).collect()
 }
 
 fn frob(W: &Mat<f64>) -> f64 {
-    (0..W.ncols())
-        .map(|c| dot(W.col_as_slice(c), W.col_as_slice(c)))
-        .sum::<f64>()
-        .sqrt()
+    (0..W.ncols()).map(|c| dot(W.col_as_slice(c), W.col_as_slice(c))).sum::<f64>().sqrt()
 }

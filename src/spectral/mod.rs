@@ -222,58 +222,16 @@ pub fn max_k(n: usize) -> usize {
     n.saturating_sub(1).min(1000)
 }
 
-/// Connected components of the vertex graph given by faces: labels 0.. ordered by lowest vertex.
-pub fn component_labels(n: usize, faces: &[[u32; 3]]) -> (usize, Vec<u32>) {
-    let mut parent: Vec<u32> = (0..n as u32).collect();
-    fn find(p: &mut [u32], mut x: u32) -> u32 {
-        while p[x as usize] != x {
-            let g = p[p[x as usize] as usize];
-            p[x as usize] = g;
-            x = g;
-        }
-        x
-    }
-    for f in faces {
-        let a = find(&mut parent, f[0]);
-        for &v in &f[1..] {
-            let b = find(&mut parent, v);
-            if a != b {
-                let (lo, hi) = if a < b { (a, b) } else { (b, a) };
-                parent[hi as usize] = lo;
-            }
-        }
-        // re-find the root of f[0] for the next vertex
-        let _ = find(&mut parent, f[0]);
-    }
-    let mut label = vec![u32::MAX; n];
-    let mut count = 0u32;
-    let mut out = vec![0u32; n];
-    for v in 0..n {
-        let r = find(&mut parent, v as u32) as usize;
-        if label[r] == u32::MAX {
-            label[r] = count;
-            count += 1;
-        }
-        out[v] = label[r];
-    }
-    (count as usize, out)
-}
-
-/// Computes the `opts.k` smallest eigenpairs of `S φ = λ D φ`.
-///
-/// `faces` are the mesh triangles (used for the connected components).
-pub fn eigenbasis(
-    lap: &Laplacian,
-    faces: &[[u32; 3]],
-    opts: &EigenOptions,
-) -> Result<SpectralBasis, SpectralError> {
-    eigenbasis_cancellable(lap, faces, opts, &|| false)
+/// Computes the `opts.k` smallest eigenpairs of `S φ = λ D φ` (see the module docs for the
+/// conventions). Errors: [`SpectralError::InvalidK`] unless `1 ≤ k ≤ min(|V| − 1, 1000)`,
+/// and any failure to converge or to pass the residual check.
+pub fn eigenbasis(lap: &Laplacian, opts: &EigenOptions) -> Result<SpectralBasis, SpectralError> {
+    eigenbasis_cancellable(lap, opts, &|| false)
 }
 
 /// As [`eigenbasis`], polling `cancel` between operator applications.
 pub fn eigenbasis_cancellable(
     lap: &Laplacian,
-    faces: &[[u32; 3]],
     opts: &EigenOptions,
     cancel: &dyn Fn() -> bool,
 ) -> Result<SpectralBasis, SpectralError> {
@@ -282,7 +240,8 @@ pub fn eigenbasis_cancellable(
     if k == 0 || k > max_k(n) {
         return Err(SpectralError::InvalidK { k, max: max_k(n) });
     }
-    let (n_comp, labels) = component_labels(n, faces);
+    let n_comp = lap.n_components;
+    let labels = &lap.components;
     let mass = &lap.mass;
     let sqrt_m: Vec<f64> = mass.iter().map(|m| m.sqrt()).collect();
 
@@ -293,21 +252,14 @@ pub fn eigenbasis_cancellable(
     }
     let n_null = n_comp.min(k);
     let Zy = Mat::<f64>::from_fn(n, n_comp, |v, c| {
-        if labels[v] as usize == c {
-            sqrt_m[v] / comp_area[c].sqrt()
-        } else {
-            0.0
-        }
+        if labels[v] as usize == c { sqrt_m[v] / comp_area[c].sqrt() } else { 0.0 }
     });
     let nev = k - n_null;
     let tr_s: f64 = (0..n).map(|i| diag_entry(&lap.stiffness, i)).sum();
     let tr_d: f64 = mass.iter().sum();
     let sigma = -opts.sigma_rel * tr_s / tr_d;
 
-    let mut report = SolverReport {
-        sigma,
-        ..Default::default()
-    };
+    let mut report = SolverReport { sigma, ..Default::default() };
     let mut seconds = StageSeconds::default();
 
     let dense = match opts.solver {
@@ -352,10 +304,8 @@ pub fn eigenbasis_cancellable(
             seed: opts.seed,
             par: opts.par,
         };
-        let power: usize = std::env::var("CFM_POWER")
-            .ok()
-            .and_then(|v| v.parse().ok())
-            .unwrap_or(1);
+        let power: usize =
+            std::env::var("CFM_POWER").ok().and_then(|v| v.parse().ok()).unwrap_or(1);
         let apply = |mut w: MatMut<'_, f64>| {
             for _ in 0..power {
                 scale_rows(w.rb_mut(), &sqrt_m);
@@ -382,7 +332,7 @@ pub fn eigenbasis_cancellable(
     // Back to φ-space and polish.
     let mut X = Xy;
     unscale_rows(X.as_mut(), &sqrt_m);
-    let (lam, X) = polish(lap, mass, &labels, &comp_area, X, opts.par)?;
+    let (lam, X) = polish(lap, mass, labels, &comp_area, X, opts.par)?;
     let mut values = vec![0.0; k];
     values[n_null..].copy_from_slice(&lam);
     let mut Phi = Mat::<f64>::zeros(n, k);
@@ -398,11 +348,7 @@ pub fn eigenbasis_cancellable(
     fix_signs(&mut Phi, n_null);
 
     // Final check.
-    let lam_ref = if k > n_null {
-        values[n_null].abs()
-    } else {
-        sigma.abs()
-    };
+    let lam_ref = if k > n_null { values[n_null].abs() } else { sigma.abs() };
     let (worst_i, worst) = residuals(lap, mass, &Phi, &values, lam_ref, opts.par);
     report.max_relative_residual = worst;
     report.orthonormality_error = orthonormality_error(&Phi, mass, opts.par);
@@ -425,10 +371,7 @@ pub fn eigenbasis_cancellable(
 }
 
 fn lanczos_size(nev: usize, b: usize) -> usize {
-    let f: f64 = std::env::var("CFM_MFAC")
-        .ok()
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(2.0);
+    let f: f64 = std::env::var("CFM_MFAC").ok().and_then(|v| v.parse().ok()).unwrap_or(2.0);
     let m = ((f * nev as f64) as usize).max(nev + 4 * b).max(4 * b);
     m.div_ceil(b) * b
 }
@@ -437,11 +380,7 @@ fn diag_entry(s: &SparseColMat<usize, f64>, i: usize) -> f64 {
     let s = s.as_ref();
     let rows = s.row_idx_of_col_raw(i);
     let vals = s.val_of_col(i);
-    rows.iter()
-        .zip(vals)
-        .filter(|(r, _)| **r == i)
-        .map(|(_, v)| *v)
-        .sum()
+    rows.iter().zip(vals).filter(|(r, _)| **r == i).map(|(_, v)| *v).sum()
 }
 
 /// `K = S − σD` as a new sparse matrix (same pattern, diagonal shifted).
@@ -523,14 +462,7 @@ fn polish(
         let mut DX = X.clone();
         scale_rows_by(DX.as_mut(), mass);
         let mut G = Mat::<f64>::zeros(r, r);
-        matmul(
-            G.as_mut(),
-            Accum::Replace,
-            X.transpose(),
-            DX.as_ref(),
-            1.0,
-            par,
-        );
+        matmul(G.as_mut(), Accum::Replace, X.transpose(), DX.as_ref(), 1.0, par);
         let llt = G.llt(Side::Lower).map_err(|e| {
             SpectralError::Dense(format!("Gram matrix not positive definite: {e:?}"))
         })?;
@@ -541,27 +473,12 @@ fn polish(
         X = Xt.transpose().to_owned();
     }
     let mut SX = Mat::<f64>::zeros(n, r);
-    sparse_dense_matmul(
-        SX.as_mut(),
-        Accum::Replace,
-        lap.stiffness.as_ref(),
-        X.as_ref(),
-        1.0,
-        par,
-    );
+    sparse_dense_matmul(SX.as_mut(), Accum::Replace, lap.stiffness.as_ref(), X.as_ref(), 1.0, par);
     let mut Hs = Mat::<f64>::zeros(r, r);
-    matmul(
-        Hs.as_mut(),
-        Accum::Replace,
-        X.transpose(),
-        SX.as_ref(),
-        1.0,
-        par,
-    );
+    matmul(Hs.as_mut(), Accum::Replace, X.transpose(), SX.as_ref(), 1.0, par);
     let Hs = Mat::<f64>::from_fn(r, r, |i, j| 0.5 * (Hs[(i, j)] + Hs[(j, i)]));
-    let evd = Hs
-        .self_adjoint_eigen(Side::Lower)
-        .map_err(|e| SpectralError::Dense(format!("{e:?}")))?;
+    let evd =
+        Hs.self_adjoint_eigen(Side::Lower).map_err(|e| SpectralError::Dense(format!("{e:?}")))?;
     let lam: Vec<f64> = (0..r).map(|i| evd.S().column_vector()[i]).collect();
     let mut Y = Mat::<f64>::zeros(n, r);
     matmul(Y.as_mut(), Accum::Replace, X.as_ref(), evd.U(), 1.0, par);
@@ -632,14 +549,7 @@ pub fn orthonormality_error(phi: &Mat<f64>, mass: &[f64], par: Par) -> f64 {
     let mut DX = phi.clone();
     scale_rows(DX.as_mut(), mass);
     let mut G = Mat::<f64>::zeros(k, k);
-    matmul(
-        G.as_mut(),
-        Accum::Replace,
-        phi.transpose(),
-        DX.as_ref(),
-        1.0,
-        par,
-    );
+    matmul(G.as_mut(), Accum::Replace, phi.transpose(), DX.as_ref(), 1.0, par);
     let mut e = 0.0f64;
     for i in 0..k {
         for j in 0..k {
