@@ -75,11 +75,11 @@ mod tests {
 
     #[test]
     fn needle_area_is_stable_and_never_nan() {
-        // Very thin triangle: naive Heron loses all digits, Kahan's form keeps them.
-        let h: f64 = 1e-9;
-        let l = [1.0, (0.25 + h * h).sqrt(), (0.25 + h * h).sqrt()];
-        let a = triangle_area(l);
-        assert!((a - 0.5 * h).abs() <= 1e-6 * 0.5 * h, "area {a}");
+        // Needle with exactly representable sides 1, ½+δ, ½+δ: area = ½·sqrt(δ(1+δ)).
+        let d: f64 = 2f64.powi(-40);
+        let a = triangle_area([0.5 + d, 1.0, 0.5 + d]);
+        let want = 0.5 * (d * (1.0 + d)).sqrt();
+        assert!((a - want).abs() <= 1e-12 * want, "area {a} vs {want}");
         assert_eq!(triangle_area([1.0, 0.2, 0.2]), 0.0);
     }
 

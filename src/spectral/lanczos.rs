@@ -20,18 +20,20 @@ use faer::{Accum, Mat, MatMut, MatRef, Par, Side};
 use super::SpectralError;
 use crate::synthetic::SplitMix64;
 
+/// Parallelism of the tall-and-thin products of the expansion loop. They stream the basis
+/// from memory, and faer's rayon split of them was measured 1.5–2× slower than sequential on
+/// the 2-core machines this was developed on, so they stay sequential whatever `par` says;
+/// `par` is used for the compute-bound restart products and the dense eigensolver.
+const THIN: Par = Par::Seq;
+
 /// What the Lanczos iteration returns: Ritz values of `Â` (descending) and vectors in y-space.
 pub(crate) struct LanczosOutput {
-    /// The `nev` largest Ritz values θ of `Â`, descending.
-    pub theta: Vec<f64>,
     /// Ritz vectors, n×nev, orthonormal, in y-space.
     pub vectors: Mat<f64>,
     /// Restart cycles used.
     pub restarts: usize,
     /// Operator applications (columns solved).
     pub n_apply: usize,
-    /// Largest `‖Â x − θ x‖ / θ` among the returned pairs, as estimated by the iteration.
-    pub max_rel_estimate: f64,
 }
 
 /// Parameters of one Lanczos run.
@@ -58,8 +60,10 @@ pub(crate) fn block_lanczos(
     let m = prm.m;
     let nev = prm.nev;
     debug_assert!(m % b == 0 && m > nev && nev > 0);
-    let keep_frac: f64 = std::env::var("CFM_KEEP").ok().and_then(|v| v.parse().ok()).unwrap_or(0.5);
-    let t_new = (((m - nev) as f64 * (1.0 - keep_frac)) as usize / b).max(1);
+    // Each restart keeps `p` Ritz vectors: the wanted ones plus 40% of the rest (60% of the
+    // spare room is refilled per cycle). Measured against 50% on FAUST and the TOSCA horse:
+    // same or fewer operator applications.
+    let t_new = ((m - nev) * 3 / 5 / b).max(1);
     let p = m - t_new * b;
     let mut rng = SplitMix64::new(prm.seed);
 
@@ -68,14 +72,14 @@ pub(crate) fn block_lanczos(
     let mut Qres = Mat::<f64>::zeros(n, b);
     let mut Rres = Mat::<f64>::zeros(b, b);
     let mut W = Mat::<f64>::zeros(n, b);
-    let mut hbuf = Mat::<f64>::zeros(m, b);
+    let mut htbuf = Mat::<f64>::zeros(b, m);
     let mut zbuf = Mat::<f64>::zeros(Z.ncols(), b);
 
     // Start block: random, orthogonal to Z.
     fill_random(W.as_mut(), &mut rng);
     let mut r0 = Mat::<f64>::zeros(b, b);
-    orth_against(W.as_mut(), Z, zbuf.as_mut(), prm.par);
-    orth_against(W.as_mut(), Z, zbuf.as_mut(), prm.par);
+    orth_against(W.as_mut(), Z, zbuf.as_mut(), THIN);
+    orth_against(W.as_mut(), Z, zbuf.as_mut(), THIN);
     let ref0 = col_norms(&W);
     orthonormalize_block(
         &mut W,
@@ -89,9 +93,7 @@ pub(crate) fn block_lanczos(
     V.as_mut().subcols_mut(0, b).copy_from(&W);
 
     let trace = std::env::var_os("CFM_LANCZOS_TRACE").is_some();
-    let mut t_apply = 0.0;
-    let mut t_orth = 0.0;
-    let mut t_eig = 0.0;
+
     let mut start = 0usize;
     let mut n_apply = 0usize;
     let mut restarts = 0usize;
@@ -103,10 +105,7 @@ pub(crate) fn block_lanczos(
                 return Err(SpectralError::Cancelled);
             }
             W.as_mut().copy_from(V.as_ref().subcols(j, b));
-            let t0 = std::time::Instant::now();
             apply(W.as_mut());
-            t_apply += t0.elapsed().as_secs_f64();
-            let t0 = std::time::Instant::now();
             n_apply += b;
             let ref_norm = col_norms(&W);
             let cur = j + b;
@@ -117,24 +116,25 @@ pub(crate) fn block_lanczos(
             let lo = if j == start { 0 } else { j - b };
             {
                 let Vl = V.as_ref().subcols(lo, cur - lo);
-                let mut h = hbuf.as_mut().subrows_mut(0, cur - lo);
-                matmul(h.rb_mut(), Accum::Replace, Vl.transpose(), W.as_ref(), 1.0, prm.par);
-                matmul(W.as_mut(), Accum::Add, Vl, h.rb(), -1.0, prm.par);
+                let mut ht = htbuf.as_mut().subcols_mut(0, cur - lo);
+                gram_t(ht.rb_mut(), W.as_ref(), Vl, THIN);
+                matmul(W.as_mut(), Accum::Add, Vl, ht.rb().transpose(), -1.0, THIN);
                 let mut Hcol = H.as_mut().submatrix_mut(lo, j, cur - lo, b);
-                Hcol.copy_from(h.rb());
+                Hcol.copy_from(ht.rb().transpose());
             }
-            // Full re-orthogonalisation against Z and all of V; repeated once more if it
-            // removed a large part of the block (DGKS criterion).
+            // Full re-orthogonalisation against Z and all of V, repeated once when it removed a
+            // large part of the block (DGKS criterion). Semi-orthogonality with skipped passes
+            // was tried and lost accuracy on real meshes; it is not worth the risk.
             for pass in 0..2 {
                 let before = frob(&W);
-                orth_against(W.as_mut(), Z, zbuf.as_mut(), prm.par);
-                let mut h = hbuf.as_mut().subrows_mut(0, cur);
-                matmul(h.rb_mut(), Accum::Replace, Vc.transpose(), W.as_ref(), 1.0, prm.par);
-                matmul(W.as_mut(), Accum::Add, Vc, h.rb(), -1.0, prm.par);
+                orth_against(W.as_mut(), Z, zbuf.as_mut(), THIN);
+                let mut ht = htbuf.as_mut().subcols_mut(0, cur);
+                gram_t(ht.rb_mut(), W.as_ref(), Vc, THIN);
+                matmul(W.as_mut(), Accum::Add, Vc, ht.rb().transpose(), -1.0, THIN);
                 let mut Hcol = H.as_mut().submatrix_mut(0, j, cur, b);
                 for c in 0..b {
                     for r in 0..cur {
-                        Hcol[(r, c)] += h[(r, c)];
+                        Hcol[(r, c)] += ht[(c, r)];
                     }
                 }
                 if pass == 0 && frob(&W) > 0.7 * before {
@@ -142,7 +142,7 @@ pub(crate) fn block_lanczos(
                 }
             }
             let mut R = Mat::<f64>::zeros(b, b);
-            orthonormalize_block(&mut W, R.as_mut(), &ref_norm, Z, Vc, &mut rng, prm.par);
+            orthonormalize_block(&mut W, R.as_mut(), &ref_norm, Z, Vc, &mut rng, THIN);
             if cur < m {
                 V.as_mut().subcols_mut(cur, b).copy_from(&W);
                 H.as_mut().submatrix_mut(cur, j, b, b).copy_from(&R);
@@ -150,12 +150,10 @@ pub(crate) fn block_lanczos(
                 Qres.copy_from(&W);
                 Rres.copy_from(&R);
             }
-            t_orth += t0.elapsed().as_secs_f64();
             j += b;
         }
 
         // Ritz pairs of the projected matrix.
-        let t0 = std::time::Instant::now();
         let T = Mat::<f64>::from_fn(m, m, |r, c| 0.5 * (H[(r, c)] + H[(c, r)]));
         let evd = T
             .self_adjoint_eigen(Side::Lower)
@@ -180,12 +178,11 @@ pub(crate) fn block_lanczos(
         let rel: Vec<f64> =
             (0..nev).map(|i| res[i] / theta[i].abs().max(f64::MIN_POSITIVE)).collect();
         let max_rel = rel.iter().cloned().fold(0.0, f64::max);
-        t_eig += t0.elapsed().as_secs_f64();
         let converged = rel.iter().all(|&r| r <= prm.tol);
         if trace {
             let nconv = rel.iter().take_while(|&&r| r <= prm.tol).count();
             eprintln!(
-                "lanczos restart {restarts}: n_apply {n_apply}, leading converged {nconv}/{nev}, max rel {max_rel:.2e}; apply {t_apply:.3}s orth {t_orth:.3}s eig {t_eig:.3}s"
+                "lanczos restart {restarts}: n_apply {n_apply}, leading converged {nconv}/{nev}, max rel {max_rel:.2e}"
             );
         }
         if converged || restarts >= prm.max_restarts {
@@ -207,19 +204,22 @@ pub(crate) fn block_lanczos(
                 1.0,
                 prm.par,
             );
-            return Ok(LanczosOutput {
-                theta: theta[..nev].to_vec(),
-                vectors: X,
-                restarts,
-                n_apply,
-                max_rel_estimate: max_rel,
-            });
+            return Ok(LanczosOutput { vectors: X, restarts, n_apply });
         }
 
         // Thick restart: keep p Ritz vectors and the residual block.
-        let mut X = Mat::<f64>::zeros(n, p);
-        matmul(X.as_mut(), Accum::Replace, V.as_ref(), Y.as_ref().subcols(0, p), 1.0, prm.par);
-        V.as_mut().subcols_mut(0, p).copy_from(&X);
+        // V[:, ..p] ← V · Y[:, ..p], in place by row panels (each panel only reads its rows).
+        let panel = 512.min(n);
+        let mut tmp = Mat::<f64>::zeros(panel, p);
+        let Yp = Y.as_ref().subcols(0, p);
+        let mut r0 = 0;
+        while r0 < n {
+            let rows = panel.min(n - r0);
+            let mut t = tmp.as_mut().subrows_mut(0, rows);
+            matmul(t.rb_mut(), Accum::Replace, V.as_ref().subrows(r0, rows), Yp, 1.0, prm.par);
+            V.as_mut().submatrix_mut(r0, 0, rows, p).copy_from(t.rb());
+            r0 += rows;
+        }
         V.as_mut().subcols_mut(p, b).copy_from(&Qres);
         H.fill(0.0);
         for i in 0..p {
@@ -231,6 +231,13 @@ pub(crate) fn block_lanczos(
         start = p;
         restarts += 1;
     }
+}
+
+/// `hᵀ = Wᵀ V` (b×c), i.e. the transpose of the Gram block `Vᵀ W`. Computed in this
+/// orientation because faer's kernel for a short-and-wide result streams the tall `V` about
+/// 2.5× faster than the `Vᵀ W` orientation (measured: n = 6890, 300 columns, b = 8).
+fn gram_t(ht: MatMut<'_, f64>, W: MatRef<'_, f64>, V: MatRef<'_, f64>, par: Par) {
+    matmul(ht, Accum::Replace, W.transpose(), V, 1.0, par);
 }
 
 /// `W ← W − Q (Qᵀ W)` using `buf` (Q.ncols × W.ncols) as scratch.

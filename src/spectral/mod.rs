@@ -14,7 +14,7 @@
 //! # Algorithm (and why)
 //! One sparse Cholesky factorisation `K = S − σD = LLᵀ` (faer, AMD ordering) with
 //! `σ = −sigma_rel · tr(S)/tr(D)` (scale free; tiny against λ_1 yet keeps `K` well enough
-//! conditioned), then block thick-restart Lanczos ([`lanczos`]) on the symmetric operator
+//! conditioned), then block thick-restart Lanczos (private module `lanczos`) on the symmetric operator
 //! `D^{1/2} K⁻¹ D^{1/2}` with the null space deflated. Blocks make the triangular solves
 //! multi-right-hand-side and the re-orthogonalisation matrix products, which is where the
 //! speed comes from; a block of `b` also resolves eigenvalue multiplicities up to `b` at once.
@@ -29,12 +29,12 @@
 
 #![allow(non_snake_case)]
 
+mod cholesky;
 mod lanczos;
 
 use std::time::Instant;
 
 use faer::linalg::matmul::matmul;
-use faer::linalg::solvers::Solve;
 use faer::reborrow::ReborrowMut;
 use faer::sparse::linalg::matmul::sparse_dense_matmul;
 use faer::sparse::{SparseColMat, Triplet};
@@ -117,7 +117,9 @@ pub struct EigenOptions {
     pub tol: f64,
     /// Largest accepted final relative residual (see the module docs).
     pub max_residual: f64,
-    /// Lanczos block size.
+    /// Lanczos block size; 0 chooses by measurement: 4 below 150 wanted pairs, 8 above
+    /// (on FAUST/TOSCA meshes 4 needs fewer operator applications, while 8 streams the
+    /// basis fewer times per vector, which wins once the basis is large).
     pub block: usize,
     /// Largest number of restart cycles.
     pub max_restarts: usize,
@@ -137,10 +139,10 @@ impl Default for EigenOptions {
             sigma_rel: 1e-8,
             tol: 1e-12,
             max_residual: 1e-8,
-            block: 8,
+            block: 0,
             max_restarts: 300,
             dense_below: 1200,
-            seed: 0x5eed_cf3,
+            seed: 0x05ee_dcf3,
             par: Par::Seq,
         }
     }
@@ -255,6 +257,11 @@ pub fn eigenbasis_cancellable(
         if labels[v] as usize == c { sqrt_m[v] / comp_area[c].sqrt() } else { 0.0 }
     });
     let nev = k - n_null;
+    let block = match opts.block {
+        0 if nev < 150 => 4,
+        0 => 8,
+        b => b,
+    };
     let tr_s: f64 = (0..n).map(|i| diag_entry(&lap.stiffness, i)).sum();
     let tr_d: f64 = mass.iter().sum();
     let sigma = -opts.sigma_rel * tr_s / tr_d;
@@ -265,7 +272,7 @@ pub fn eigenbasis_cancellable(
     let dense = match opts.solver {
         SolverKind::Dense => true,
         SolverKind::Lanczos => false,
-        SolverKind::Auto => n <= opts.dense_below || lanczos_size(nev, opts.block) + n_comp > n / 2,
+        SolverKind::Auto => n <= opts.dense_below || lanczos_size(nev, block) + n_comp > n / 2,
     };
 
     // Non-null eigenvectors in y-space (n×nev), not yet polished.
@@ -289,29 +296,26 @@ pub fn eigenbasis_cancellable(
         report.solver = "lanczos".into();
         let t = Instant::now();
         let K = shifted(&lap.stiffness, mass, sigma).map_err(SpectralError::Factorization)?;
-        let llt = K
-            .sp_cholesky(Side::Lower)
-            .map_err(|e| SpectralError::Factorization(format!("{e:?}")))?;
+        let llt = cholesky::Cholesky::new(&K, faer::get_global_parallelism())?;
+        drop(K);
+        report.factor_nnz = llt.factor_nnz();
         seconds.factorization = t.elapsed().as_secs_f64();
         let t = Instant::now();
-        let m = lanczos_size(nev, opts.block);
+        let m = lanczos_size(nev, block);
         let prm = lanczos::LanczosParams {
             nev,
-            block: opts.block,
+            block,
             m,
             tol: opts.tol,
             max_restarts: opts.max_restarts,
             seed: opts.seed,
             par: opts.par,
         };
-        let power: usize =
-            std::env::var("CFM_POWER").ok().and_then(|v| v.parse().ok()).unwrap_or(1);
+        let mut ws = cholesky::Workspace::default();
         let apply = |mut w: MatMut<'_, f64>| {
-            for _ in 0..power {
-                scale_rows(w.rb_mut(), &sqrt_m);
-                llt.solve_in_place(w.rb_mut());
-                scale_rows(w.rb_mut(), &sqrt_m);
-            }
+            scale_rows(w.rb_mut(), &sqrt_m);
+            llt.solve_in_place(w.rb_mut(), &mut ws);
+            scale_rows(w.rb_mut(), &sqrt_m);
         };
         let mut out = lanczos::block_lanczos(n, Zy.as_ref(), apply, &prm, cancel)?;
         report.restarts = out.restarts;
@@ -321,7 +325,7 @@ pub fn eigenbasis_cancellable(
         // in S; one more application of the shift-inverted operator divides each such
         // component by its λ. Rayleigh–Ritz in `polish` then restores the eigenbasis.
         scale_rows(out.vectors.as_mut(), &sqrt_m);
-        llt.solve_in_place(out.vectors.as_mut());
+        llt.solve_in_place(out.vectors.as_mut(), &mut cholesky::Workspace::default());
         scale_rows(out.vectors.as_mut(), &sqrt_m);
         report.operator_applications += nev;
         seconds.iteration = t.elapsed().as_secs_f64();
@@ -371,8 +375,7 @@ pub fn eigenbasis_cancellable(
 }
 
 fn lanczos_size(nev: usize, b: usize) -> usize {
-    let f: f64 = std::env::var("CFM_MFAC").ok().and_then(|v| v.parse().ok()).unwrap_or(2.0);
-    let m = ((f * nev as f64) as usize).max(nev + 4 * b).max(4 * b);
+    let m = (2 * nev).max(nev + 4 * b).max(4 * b);
     m.div_ceil(b) * b
 }
 
@@ -430,10 +433,12 @@ fn dense_scaled_stiffness(s: &SparseColMat<usize, f64>, sqrt_m: &[f64]) -> Mat<f
     d
 }
 
-/// D-orthogonalises `X` (n×r, φ-space) against the exact null vectors, D-orthonormalises it by
-/// Cholesky-QR (twice), and rotates it by a Rayleigh–Ritz step with `S`. Returns ascending
-/// eigenvalue estimates and the rotated vectors.
-#[allow(non_snake_case)]
+/// D-orthogonalises `X` (n×r, φ-space) against the exact null vectors, then solves the
+/// projected generalised problem `(XᵀSX) z = λ (XᵀDX) z` (Rayleigh–Ritz in the D inner
+/// product) through a Cholesky factor of the Gram matrix, and returns the ascending Ritz
+/// values and `X Z`, which is D-orthonormal. Columns are first scaled to unit D-norm so that
+/// the Gram matrix is close to the identity (its condition number stays near 1 because the
+/// input columns are nearly orthogonal eigenvector approximations).
 fn polish(
     lap: &Laplacian,
     mass: &[f64],
@@ -447,46 +452,54 @@ fn polish(
     if r == 0 {
         return Ok((vec![], X));
     }
-    // Remove null-space components: x ← x − Σ_c (1_cᵀ D x / area_c) 1_c.
     for j in 0..r {
+        let col = X.col_as_slice_mut(j);
+        // Remove null-space components: x ← x − Σ_c (1_cᵀ D x / area_c) 1_c.
         let mut proj = vec![0.0; comp_area.len()];
         for v in 0..n {
-            proj[labels[v] as usize] += mass[v] * X[(v, j)];
+            proj[labels[v] as usize] += mass[v] * col[v];
         }
         for v in 0..n {
             let c = labels[v] as usize;
-            X[(v, j)] -= proj[c] / comp_area[c];
+            col[v] -= proj[c] / comp_area[c];
+        }
+        let norm = col.iter().zip(mass).map(|(x, m)| x * x * m).sum::<f64>().sqrt();
+        if norm > 0.0 {
+            col.iter_mut().for_each(|x| *x /= norm);
         }
     }
-    for _ in 0..2 {
-        let mut DX = X.clone();
-        scale_rows_by(DX.as_mut(), mass);
-        let mut G = Mat::<f64>::zeros(r, r);
-        matmul(G.as_mut(), Accum::Replace, X.transpose(), DX.as_ref(), 1.0, par);
-        let llt = G.llt(Side::Lower).map_err(|e| {
-            SpectralError::Dense(format!("Gram matrix not positive definite: {e:?}"))
-        })?;
-        let L = llt.L();
-        // X ← X L⁻ᵀ  ⇔  solve L Yᵀ = Xᵀ
-        let mut Xt = X.transpose().to_owned();
-        faer::linalg::triangular_solve::solve_lower_triangular_in_place(L, Xt.as_mut(), par);
-        X = Xt.transpose().to_owned();
-    }
+    let mut DX = X.clone();
+    scale_rows(DX.as_mut(), mass);
+    let mut G = Mat::<f64>::zeros(r, r);
+    matmul(G.as_mut(), Accum::Replace, X.transpose(), DX.as_ref(), 1.0, par);
+    drop(DX);
     let mut SX = Mat::<f64>::zeros(n, r);
     sparse_dense_matmul(SX.as_mut(), Accum::Replace, lap.stiffness.as_ref(), X.as_ref(), 1.0, par);
     let mut Hs = Mat::<f64>::zeros(r, r);
     matmul(Hs.as_mut(), Accum::Replace, X.transpose(), SX.as_ref(), 1.0, par);
-    let Hs = Mat::<f64>::from_fn(r, r, |i, j| 0.5 * (Hs[(i, j)] + Hs[(j, i)]));
+    drop(SX);
+    let G = Mat::<f64>::from_fn(r, r, |i, j| 0.5 * (G[(i, j)] + G[(j, i)]));
+    let llt = G.llt(Side::Lower).map_err(|e| {
+        SpectralError::Dense(format!(
+            "Gram matrix of the Ritz block is not positive definite: {e:?}"
+        ))
+    })?;
+    let L = llt.L();
+    // C = L⁻¹ Hs L⁻ᵀ, symmetrised.
+    let mut C = Hs;
+    faer::linalg::triangular_solve::solve_lower_triangular_in_place(L, C.as_mut(), par);
+    let mut Ct = C.transpose().to_owned();
+    faer::linalg::triangular_solve::solve_lower_triangular_in_place(L, Ct.as_mut(), par);
+    let C = Mat::<f64>::from_fn(r, r, |i, j| 0.5 * (Ct[(i, j)] + Ct[(j, i)]));
     let evd =
-        Hs.self_adjoint_eigen(Side::Lower).map_err(|e| SpectralError::Dense(format!("{e:?}")))?;
+        C.self_adjoint_eigen(Side::Lower).map_err(|e| SpectralError::Dense(format!("{e:?}")))?;
     let lam: Vec<f64> = (0..r).map(|i| evd.S().column_vector()[i]).collect();
+    // Z = L⁻ᵀ U
+    let mut Z = evd.U().to_owned();
+    faer::linalg::triangular_solve::solve_upper_triangular_in_place(L.transpose(), Z.as_mut(), par);
     let mut Y = Mat::<f64>::zeros(n, r);
-    matmul(Y.as_mut(), Accum::Replace, X.as_ref(), evd.U(), 1.0, par);
+    matmul(Y.as_mut(), Accum::Replace, X.as_ref(), Z.as_ref(), 1.0, par);
     Ok((lam, Y))
-}
-
-fn scale_rows_by(mut w: MatMut<'_, f64>, s: &[f64]) {
-    scale_rows(w.rb_mut(), s)
 }
 
 /// Flips columns `from..` so that the entry of largest magnitude is positive.
