@@ -29,7 +29,7 @@
 
 #![allow(non_snake_case)]
 
-mod cholesky;
+pub(crate) mod cholesky;
 mod lanczos;
 
 use std::time::Instant;
