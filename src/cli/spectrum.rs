@@ -16,7 +16,9 @@ pub struct Args {
     /// Number of eigenpairs, including the null space (one zero eigenvalue per component).
     #[arg(long, default_value_t = 100)]
     k: usize,
-    /// Threads (0 = all cores).
+    /// Threads offered to faer's parallel kernels (0 = all cores). The tall-and-thin products
+    /// and small block solves of the Lanczos loop stay sequential: on the 2-core development
+    /// machine splitting them was measured slower, and `--threads 1` is the fastest setting.
     #[arg(long, default_value_t = 0)]
     threads: usize,
     /// Write the eigenvectors as an |V|×k float64 .npy file (row v = vertex v).
@@ -34,6 +36,15 @@ pub struct Args {
     /// Eigensolver.
     #[arg(long, value_enum, default_value = "auto")]
     solver: SolverArg,
+    /// Largest accepted vertex count.
+    #[arg(long, default_value_t = MeshOptions::default().max_vertices)]
+    max_vertices: usize,
+    /// Largest accepted face count (after triangulation).
+    #[arg(long, default_value_t = MeshOptions::default().max_faces)]
+    max_faces: usize,
+    /// Largest accepted file size in bytes.
+    #[arg(long, default_value_t = MeshOptions::default().max_bytes)]
+    max_bytes: usize,
 }
 
 #[derive(Debug, Clone, Copy, clap::ValueEnum)]
@@ -56,7 +67,13 @@ fn parse_format(s: &str) -> Result<Format, String> {
 pub fn run(a: Args) -> Result<(), String> {
     let t_start = Instant::now();
     let par = super::parallelism(a.threads);
-    let mopts = MeshOptions { allow_degenerate: a.mollify, ..Default::default() };
+    let mopts = MeshOptions {
+        allow_degenerate: a.mollify,
+        max_vertices: a.max_vertices,
+        max_faces: a.max_faces,
+        max_bytes: a.max_bytes,
+        ..Default::default()
+    };
     let t = Instant::now();
     let mesh =
         mesh::read(&a.mesh, a.format, &mopts).map_err(|e| format!("{}: {e}", a.mesh.display()))?;

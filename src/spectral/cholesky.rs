@@ -61,18 +61,23 @@ impl Cholesky {
         self.values.len()
     }
 
-    /// Solves `K X = B` in place for a block of right-hand sides.
+    /// Solves `K X = B` in place for a block of right-hand sides. Blocks of at most 16
+    /// columns are solved sequentially whatever the parallelism: splitting so little work
+    /// across threads was measured slower.
     pub fn solve_in_place(&self, rhs: MatMut<'_, f64>, mem: &mut Workspace) {
-        let need = self.symbolic.solve_in_place_scratch::<f64>(rhs.ncols(), self.par);
-        if mem.cols < rhs.ncols() || mem.buf.is_none() {
+        let par = if rhs.ncols() <= 16 { Par::Seq } else { self.par };
+        let need = self.symbolic.solve_in_place_scratch::<f64>(rhs.ncols(), par);
+        let seq = matches!(par, Par::Seq);
+        if mem.cols < rhs.ncols() || mem.seq != seq || mem.buf.is_none() {
             mem.buf = Some(MemBuffer::new(need));
             mem.cols = rhs.ncols();
+            mem.seq = seq;
         }
         let buf = mem.buf.as_mut().expect("workspace allocated above");
         LltRef::<'_, usize, f64>::new(&self.symbolic, &self.values).solve_in_place_with_conj(
             Conj::No,
             rhs,
-            self.par,
+            par,
             MemStack::new(buf),
         );
     }
@@ -83,4 +88,5 @@ impl Cholesky {
 pub(crate) struct Workspace {
     buf: Option<MemBuffer>,
     cols: usize,
+    seq: bool,
 }
