@@ -209,3 +209,37 @@ fn truncated_prefix_matches_smaller_run() {
         assert!((t.eigenvalues[i] - small.eigenvalues[i]).abs() <= 1e-9 * small.eigenvalues[i]);
     }
 }
+
+#[test]
+fn many_components_are_deflated_exactly() {
+    // 20 disjoint spheres of different sizes: 20 zero eigenvalues, then each sphere's l = 1
+    // triplet at 2/r².
+    let mut raw = synthetic::icosphere(2);
+    for i in 1..20 {
+        let s = synthetic::transform(
+            &synthetic::icosphere(2),
+            [0.0, 0.0, 1.0],
+            0.0,
+            1.0 + 0.05 * i as f64,
+            [5.0 * i as f64, 0.0, 0.0],
+        );
+        raw = synthetic::union(&raw, &s);
+    }
+    for solver in [SolverKind::Dense, SolverKind::Lanczos] {
+        let (_, lap, b) = basis(&raw, 50, solver);
+        check_contract(&lap, &b);
+        assert_eq!(b.n_components, 20);
+        assert!(b.eigenvalues[..20].iter().all(|&l| l == 0.0));
+        assert!(b.eigenvalues[20] > 0.5, "{solver:?}: λ_20 = {}", b.eigenvalues[20]);
+    }
+}
+
+#[test]
+fn cancellation_stops_the_solver() {
+    let raw = synthetic::torus(2.0, 0.7, 60, 24);
+    let m = TriMesh::try_new(raw.0, raw.1, &MeshOptions::default()).unwrap();
+    let lap = Laplacian::new(&m, &LaplacianOptions::default()).unwrap();
+    let opts = EigenOptions { k: 40, solver: SolverKind::Lanczos, ..Default::default() };
+    let e = cfm::spectral::eigenbasis_cancellable(&lap, &opts, &|| true).unwrap_err();
+    assert_eq!(e, SpectralError::Cancelled);
+}
