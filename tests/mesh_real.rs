@@ -3,17 +3,12 @@
 //! The folder is `$CFM_DATA_DIR`, by default `../shared/data` relative to the crate root.
 //! When it is absent the test prints why and passes.
 
-use std::path::PathBuf;
+mod common;
+use common::data_dir;
+
 use std::time::Instant;
 
 use cfm::mesh::{MeshOptions, read};
-
-fn data_dir() -> PathBuf {
-    match std::env::var_os("CFM_DATA_DIR") {
-        Some(d) => PathBuf::from(d),
-        None => PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/data"),
-    }
-}
 
 /// (file, vertices, faces, duplicate-position vertices) from the data README.
 const FILES: &[(&str, usize, usize, usize)] = &[

@@ -4,18 +4,12 @@
 //! eigenvalues 1..199 within 1e-8 relative, |λ0| ≤ 1e-10·λ199, largest relative residual
 //! ≤ 1e-9, ‖ΦᵀDΦ − I‖max ≤ 1e-10.
 
-use std::path::PathBuf;
+mod common;
+use common::data_dir;
 
 use cfm::mesh::{MeshOptions, read};
 use cfm::operators::{Laplacian, LaplacianOptions};
 use cfm::spectral::{EigenOptions, eigenbasis};
-
-fn data_dir() -> PathBuf {
-    match std::env::var_os("CFM_DATA_DIR") {
-        Some(d) => PathBuf::from(d),
-        None => PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/data"),
-    }
-}
 
 #[test]
 fn spectra_match_scipy_reference_at_k200() {

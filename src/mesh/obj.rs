@@ -11,7 +11,7 @@
 //! of first use and drops unused positions, which would silently change the vertex
 //! numbering of the file (and hide unreferenced vertices).
 
-use super::text::{Lines, parse_f64, parse_i64};
+use super::text::{Lines, parse_i64, parse_xyz};
 use super::{Format, MeshError, MeshOptions, PolyMesh};
 
 const F: Format = Format::Obj;
@@ -38,17 +38,7 @@ pub(crate) fn parse(bytes: &[u8], opts: &MeshOptions) -> Result<PolyMesh, MeshEr
             Some("v") => {
                 let vertex = vertices.len();
                 super::check_vertex_count(vertex as u64 + 1, opts)?;
-                let mut p = [0.0f64; 3];
-                for (found, c) in p.iter_mut().enumerate() {
-                    let tok = toks.next().ok_or(MeshError::MissingCoordinates {
-                        format: F,
-                        line,
-                        vertex,
-                        found,
-                    })?;
-                    *c = parse_f64(tok, F, line, "a coordinate")?;
-                }
-                vertices.push(p);
+                vertices.push(parse_xyz(&mut toks, F, line, vertex)?);
             }
             Some("f") => {
                 let face = faces.len();

@@ -13,7 +13,7 @@
 //! and CRLF line ends are allowed; numbers may use scientific notation. Binary OFF is
 //! rejected with [`MeshError::UnsupportedEncoding`].
 
-use super::text::{Lines, parse_f64, parse_i64, snippet};
+use super::text::{Lines, parse_i64, parse_xyz, snippet};
 use super::{Format, MeshError, MeshOptions, PolyMesh};
 
 const F: Format = Format::Off;
@@ -104,18 +104,8 @@ pub(crate) fn parse(bytes: &[u8], opts: &MeshOptions) -> Result<PolyMesh, MeshEr
                 return Err(MeshError::TruncatedVertices { format: F, vertex, n_vertices: nv });
             }
         };
-        let mut p = [0.0f64; 3];
         let mut toks = text.split_ascii_whitespace();
-        for (found, c) in p.iter_mut().enumerate() {
-            let tok = toks.next().ok_or(MeshError::MissingCoordinates {
-                format: F,
-                line,
-                vertex,
-                found,
-            })?;
-            *c = parse_f64(tok, F, line, "a coordinate")?;
-        }
-        vertices.push(p);
+        vertices.push(parse_xyz(&mut toks, F, line, vertex)?);
     }
 
     let mut mesh = PolyMesh::with_capacity(vertices, super::capped_capacity(nf, bytes.len(), 8));

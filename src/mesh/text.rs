@@ -102,3 +102,19 @@ mod tests {
         assert_eq!(l.line(), 5);
     }
 }
+
+/// Reads the three coordinates of vertex `vertex` from the next tokens of line `line`.
+pub(crate) fn parse_xyz<'a>(
+    toks: &mut impl Iterator<Item = &'a str>,
+    format: Format,
+    line: usize,
+    vertex: usize,
+) -> Result<[f64; 3], MeshError> {
+    let mut p = [0.0f64; 3];
+    for (found, c) in p.iter_mut().enumerate() {
+        let tok =
+            toks.next().ok_or(MeshError::MissingCoordinates { format, line, vertex, found })?;
+        *c = parse_f64(tok, format, line, "a coordinate")?;
+    }
+    Ok(p)
+}
