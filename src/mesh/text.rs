@@ -89,20 +89,6 @@ pub(crate) fn parse_i64(
     })
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn lines_skip_comments_and_blank() {
-        let mut l = Lines::new(b"# a\r\n\r\n  x y # z\r\n\t\n last", Format::Off);
-        assert_eq!(l.next_line(), Some(Ok((3, "x y"))));
-        assert_eq!(l.next_line(), Some(Ok((5, "last"))));
-        assert_eq!(l.next_line(), None);
-        assert_eq!(l.line(), 5);
-    }
-}
-
 /// Reads the three coordinates of vertex `vertex` from the next tokens of line `line`.
 pub(crate) fn parse_xyz<'a>(
     toks: &mut impl Iterator<Item = &'a str>,
@@ -117,4 +103,18 @@ pub(crate) fn parse_xyz<'a>(
         *c = parse_f64(tok, format, line, "a coordinate")?;
     }
     Ok(p)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn lines_skip_comments_and_blank() {
+        let mut l = Lines::new(b"# a\r\n\r\n  x y # z\r\n\t\n last", Format::Off);
+        assert_eq!(l.next_line(), Some(Ok((3, "x y"))));
+        assert_eq!(l.next_line(), Some(Ok((5, "last"))));
+        assert_eq!(l.next_line(), None);
+        assert_eq!(l.line(), 5);
+    }
 }
