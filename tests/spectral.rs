@@ -243,3 +243,11 @@ fn cancellation_stops_the_solver() {
     let e = cfm::spectral::eigenbasis_cancellable(&lap, &opts, &|| true).unwrap_err();
     assert_eq!(e, SpectralError::Cancelled);
 }
+
+#[test]
+fn forced_lanczos_on_a_tiny_mesh_falls_back_to_dense() {
+    let raw = synthetic::icosphere(1); // 42 vertices
+    let (_, lap, b) = basis(&raw, 41, SolverKind::Lanczos);
+    check_contract(&lap, &b);
+    assert_eq!(b.report.solver, "dense");
+}

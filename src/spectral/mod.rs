@@ -98,7 +98,8 @@ pub enum SolverKind {
     /// Dense for small meshes, Lanczos otherwise.
     #[default]
     Auto,
-    /// Block thick-restart Lanczos on the shift-inverted operator.
+    /// Block thick-restart Lanczos on the shift-inverted operator (dense when the Krylov
+    /// basis would not fit in the mesh, i.e. for tiny meshes).
     Lanczos,
     /// Dense symmetric eigensolver (O(|V|³)).
     Dense,
@@ -269,10 +270,15 @@ pub fn eigenbasis_cancellable(
     let mut report = SolverReport { sigma, ..Default::default() };
     let mut seconds = StageSeconds::default();
 
+    // The Krylov basis lives in the (n − components)-dimensional complement of the null
+    // space; when it would not fit (tiny meshes), even a forced Lanczos run goes dense.
+    let fits = lanczos_size(nev, block) + n_comp + block <= n;
     let dense = match opts.solver {
         SolverKind::Dense => true,
-        SolverKind::Lanczos => false,
-        SolverKind::Auto => n <= opts.dense_below || lanczos_size(nev, block) + n_comp > n / 2,
+        SolverKind::Lanczos => !fits,
+        SolverKind::Auto => {
+            !fits || n <= opts.dense_below || lanczos_size(nev, block) + n_comp > n / 2
+        }
     };
 
     // Non-null eigenvectors in y-space (n×nev), not yet polished.
