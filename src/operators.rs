@@ -17,7 +17,7 @@ use faer::sparse::{SparseColMat, Triplet};
 use thiserror::Error;
 
 use crate::geometry::{corner_cotangents, face_edge_lengths, mollify_epsilon, triangle_area};
-use crate::mesh::TriMesh;
+use crate::mesh::{MeshId, TriMesh};
 
 /// Which diagonal mass matrix to build.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Hash)]
@@ -74,9 +74,24 @@ pub enum OperatorError {
     Assembly(String),
 }
 
+/// What identifies an eigenbasis for caching: the mesh content and the discretisation.
+/// Two requests with equal keys get the same `S`, `D` and hence the same eigenpairs (a basis
+/// with more pairs serves a request for fewer: its prefix).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct BasisKey {
+    /// Content hash of the validated mesh.
+    pub mesh: MeshId,
+    /// Mass matrix kind.
+    pub mass: MassKind,
+    /// Whether intrinsic mollification was requested.
+    pub mollify: bool,
+}
+
 /// The pair (S, D) of a mesh, plus what was done to build it.
 #[derive(Debug, Clone)]
 pub struct Laplacian {
+    /// Cache key of this discretisation (mesh hash + options).
+    pub key: BasisKey,
     /// Cotangent stiffness `S`, |V|×|V|, symmetric PSD, `S·1 = 0` (see module docs).
     pub stiffness: SparseColMat<usize, f64>,
     /// Diagonal of the mass matrix `D`, |V| entries, all positive; sums to the total area.
@@ -154,7 +169,10 @@ impl Laplacian {
         let stiffness = SparseColMat::try_new_from_triplets(n, n, &triplets)
             .map_err(|e| OperatorError::Assembly(format!("{e:?}")))?;
         let (n_components, components) = mesh.components();
+        let key =
+            BasisKey { mesh: mesh.content_hash(), mass: options.mass, mollify: options.mollify };
         Ok(Self {
+            key,
             stiffness,
             mass,
             face_areas: areas,

@@ -171,3 +171,20 @@ fn degenerate_face_is_an_error_unless_mollified() {
         assert!(row.iter().sum::<f64>().abs() < 1e-9);
     }
 }
+
+#[test]
+fn basis_key_follows_content_and_options() {
+    let raw = synthetic::torus(2.0, 0.7, 16, 8);
+    let a = Laplacian::new(&mesh(raw.clone()), &LaplacianOptions::default()).unwrap();
+    let b = Laplacian::new(&mesh(raw.clone()), &LaplacianOptions::default()).unwrap();
+    assert_eq!(a.key, b.key);
+    let v = Laplacian::new(
+        &mesh(raw.clone()),
+        &LaplacianOptions { mass: MassKind::Voronoi, ..Default::default() },
+    )
+    .unwrap();
+    assert_ne!(a.key, v.key);
+    let moved = synthetic::transform(&raw, [0.0, 0.0, 1.0], 0.0, 1.0, [1e-9, 0.0, 0.0]);
+    let c = Laplacian::new(&mesh(moved), &LaplacianOptions::default()).unwrap();
+    assert_ne!(a.key.mesh, c.key.mesh);
+}

@@ -42,7 +42,7 @@ use faer::{Accum, Mat, MatMut, Par, Side};
 use serde::Serialize;
 use thiserror::Error;
 
-use crate::operators::Laplacian;
+use crate::operators::{BasisKey, Laplacian};
 
 /// Errors of the eigensolver.
 #[derive(Debug, Error, Clone, PartialEq)]
@@ -181,9 +181,11 @@ pub struct SolverReport {
     pub seconds: StageSeconds,
 }
 
-/// A computed eigenbasis: the reusable value the service caches.
+/// A computed eigenbasis: the reusable value the service caches under [`SpectralBasis::key`].
 #[derive(Debug, Clone)]
 pub struct SpectralBasis {
+    /// Mesh content hash and discretisation options this basis belongs to.
+    pub key: BasisKey,
     /// k eigenvalues, ascending, mesh units.
     pub eigenvalues: Vec<f64>,
     /// |V|×k, D-orthonormal columns.
@@ -205,6 +207,7 @@ impl SpectralBasis {
     pub fn truncated(&self, k: usize) -> SpectralBasis {
         let k = k.min(self.k());
         SpectralBasis {
+            key: self.key,
             eigenvalues: self.eigenvalues[..k].to_vec(),
             eigenvectors: self.eigenvectors.as_ref().subcols(0, k).to_owned(),
             mass: self.mass.clone(),
@@ -372,6 +375,7 @@ pub fn eigenbasis_cancellable(
         });
     }
     Ok(SpectralBasis {
+        key: lap.key,
         eigenvalues: values,
         eigenvectors: Phi,
         mass: mass.clone(),
