@@ -392,6 +392,19 @@ fn cfm_beats_fm_ls_with_outlier_descriptors() {
             r.stop,
             t.elapsed().as_secs_f64()
         );
+        let mut lb = CfmOptions { optimizer: CfmOptimizer::Lbfgs, ..Default::default() };
+        lb.optim.wolfe_c2 = 0.9;
+        lb.optim.max_iter = 5000;
+        let rl = cfm(a.as_ref(), b.as_ref(), &lb, &never).unwrap();
+        println!(
+            "    L-BFGS (5000 it budget): C1 {:.3e}, E {:.6e} vs NCG E {:.6e} vs E(C*) {:.6e}, {} it {:?}",
+            diff(&rl.c1, &c),
+            rl.objective,
+            r.objective,
+            cfm_energy(a.as_ref(), b.as_ref(), c.as_ref(), ci.as_ref(), &opts, None).unwrap(),
+            rl.iterations,
+            rl.stop
+        );
         if e_cfm < 0.5 * e_fm {
             wins += 1;
         }

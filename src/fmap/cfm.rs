@@ -120,6 +120,11 @@ pub struct CfmOptions {
     /// Optimiser.
     pub optimizer: CfmOptimizer,
     /// Optimiser settings (per stage). Default: §5.6 NCG defaults with `max_iter = 1000`.
+    ///
+    /// Measured budget (release, one core, synthetic k = q = 100 with 10 outlier columns): one
+    /// energy+gradient evaluation costs 0.6–1.4 ms, NCG uses ≈ 2.2 evaluations per iteration,
+    /// so `max_iter = 80` stays under 0.3 s; the energy is flat there and the error to the
+    /// ground truth moved only from 6.16 (25 it) to 6.07 (80 it) and 5.67 (1000 it).
     pub optim: OptimOptions,
 }
 
