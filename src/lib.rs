@@ -37,6 +37,7 @@
 //! ```
 #![warn(missing_docs)]
 
+pub mod fmap;
 pub mod geometry;
 pub mod mesh;
 pub mod operators;
