@@ -2,6 +2,7 @@
 #![forbid(unsafe_code)]
 #![warn(missing_docs)]
 
+pub mod descriptors;
 pub mod geodesic;
 pub mod geometry;
 pub mod mesh;
