@@ -38,6 +38,10 @@
 //!
 //! Accuracy (tested): ≈1–3% of the diameter against exact distances on a fine flat grid and
 //! on the unit sphere; always below the edge-graph Dijkstra distance up to a few %.
+//! Multi-source queries ([`HeatGeodesics::distances_from`] with several sources) are less
+//! accurate near the cut locus between sources (up to ≈6% of the diameter on a coarse
+//! sphere), because the Poisson step smooths the kink of the true distance there; take the
+//! minimum over [`HeatGeodesics::distances_from_each`] columns when that matters.
 
 use std::cmp::Ordering;
 use std::collections::BinaryHeap;
