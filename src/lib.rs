@@ -37,7 +37,9 @@
 //! ```
 #![warn(missing_docs)]
 
+pub mod descriptors;
 pub mod fmap;
+pub mod geodesic;
 pub mod geometry;
 pub mod mesh;
 pub mod operators;
