@@ -5,5 +5,7 @@
 pub mod geometry;
 pub mod mesh;
 pub mod operators;
+pub mod pointmap;
+pub mod refine;
 pub mod spectral;
 pub mod synthetic;
