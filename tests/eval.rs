@@ -194,3 +194,115 @@ fn shared_ground_truth_files_parse() {
         }
     }
 }
+
+#[test]
+fn wolf_pair_zoomout_end_to_end() {
+    // TOSCA wolf0 (X) ↔ wolf1 (Y, randomly renumbered), ground truth from the data folder.
+    // Skipped when the development data is absent.
+    use cfm::operators::{Laplacian, LaplacianOptions};
+    use cfm::pointmap::{fmap_from_pointmap, pointmap_from_c1, pointmap_from_c2};
+    use cfm::refine::{ZoomOutOptions, farthest_point_sample, zoomout, zoomout_subsampled};
+    use cfm::spectral::{EigenOptions, eigenbasis};
+    use std::time::Instant;
+    let dir = std::path::Path::new("/work/shared/data");
+    let (Ok(mx), Ok(my0), Ok(gt)) = (
+        cfm::mesh::read(&dir.join("tosca/wolf0.off"), None, &MeshOptions::default()),
+        cfm::mesh::read(&dir.join("tosca/wolf1.off"), None, &MeshOptions::default()),
+        std::fs::read_to_string(dir.join("gt/tosca_wolf0_wolf1.txt")),
+    ) else {
+        eprintln!("skipping: development data not found");
+        return;
+    };
+    let ((vy, fy), perm) = synthetic::permute(&(my0.vertices().to_vec(), my0.faces().to_vec()), 99);
+    let my = TriMesh::try_new(vy, fy, &MeshOptions::default()).unwrap();
+    // Ground truth rows (b, a) for the original B; renumber b.
+    let truth0 = parse_truth(&gt, my0.n_vertices(), mx.n_vertices()).unwrap();
+    let truth: Vec<(usize, usize)> = truth0.iter().map(|&(b, a)| (perm[b] as usize, a)).collect();
+    let mut pi_true = vec![0u32; my.n_vertices()];
+    for &(b, a) in &truth {
+        pi_true[b] = a as u32;
+    }
+    let t = Instant::now();
+    let k = 60;
+    let opts = EigenOptions { k, ..Default::default() };
+    let lx = Laplacian::new(&mx, &LaplacianOptions::default()).unwrap();
+    let ly = Laplacian::new(&my, &LaplacianOptions::default()).unwrap();
+    let bx = eigenbasis(&lx, &opts).unwrap();
+    let by = eigenbasis(&ly, &opts).unwrap();
+    let t_eig = t.elapsed().as_secs_f64();
+    let (phi, psi) = (bx.eigenvectors.as_ref(), by.eigenvectors.as_ref());
+    // Ground-truth map at k0 = 15, perturbed.
+    let k0 = 15;
+    let mut c0 = fmap_from_pointmap(phi.subcols(0, k0), psi.subcols(0, k0), &by.mass, &pi_true);
+    let mut rng = synthetic::SplitMix64::new(5);
+    for j in 0..k0 {
+        for i in 0..k0 {
+            c0[(i, j)] += 0.1 * rng.next_signed();
+        }
+    }
+    let pi0 = pointmap_from_c1(phi, psi, c0.as_ref());
+    let t = Instant::now();
+    let z =
+        zoomout(phi, psi, &by.mass, c0.as_ref(), &ZoomOutOptions { k_final: k, step: 1 }, &|| {
+            false
+        })
+        .unwrap();
+    let t_zo = t.elapsed().as_secs_f64();
+    // Evaluate on 300 FPS queries of Y (state it), Dijkstra distances on X, scale sqrt(area_X).
+    let queries = farthest_point_sample(my.vertices(), 300, 0);
+    let sub: Vec<(usize, usize)> =
+        queries.iter().map(|&y| (y as usize, pi_true[y as usize] as usize)).collect();
+    let g = EdgeGraph::new(&mx);
+    let scale = mx.total_area().sqrt();
+    let e0 = geodesic_errors(&pi0, &sub, &|a| g.distances(a), scale).unwrap();
+    let ez = geodesic_errors(&z.pi_yx, &sub, &|a| g.distances(a), scale).unwrap();
+    let (s0, sz) =
+        (summarize(&e0, &CurveOptions::default()), summarize(&ez, &CurveOptions::default()));
+    // CFM-style second map from the transpose (C1 orthogonal-ish), for the cycle diagnostics.
+    let c2 = z.c1.transpose().to_owned();
+    let pi_xy = pointmap_from_c2(phi, psi, c2.as_ref());
+    let cyc = cycle_exact_fraction(&pi_xy, &z.pi_yx).unwrap();
+    let ring = cycle_one_ring_fraction(&pi_xy, &z.pi_yx, &mx).unwrap();
+    println!(
+        "wolf0↔wolf1 (n={}): eigenbases k={k} {:.2} s; init k0={k0}: mean {:.4} auc {:.3}; \
+         zoomout→{k}: mean {:.4} auc {:.3} ({:.0} ms); coverage {:.3}; cycle exact {:.3}, one-ring {:.3}",
+        mx.n_vertices(),
+        t_eig,
+        s0.mean,
+        s0.auc,
+        sz.mean,
+        sz.auc,
+        t_zo * 1e3,
+        coverage_area(&z.pi_yx, &bx.mass),
+        cyc,
+        ring
+    );
+    // Fast variant: 1000 FPS samples per shape, full-resolution conversion at the end.
+    let (sx, sy) = (
+        farthest_point_sample(mx.vertices(), 1000, 0),
+        farthest_point_sample(my.vertices(), 1000, 0),
+    );
+    let t = Instant::now();
+    let zs = zoomout_subsampled(
+        phi,
+        psi,
+        c0.as_ref(),
+        &sx,
+        &sy,
+        &ZoomOutOptions { k_final: k, step: 1 },
+        &|| false,
+    )
+    .unwrap();
+    let t_zs = t.elapsed().as_secs_f64();
+    let es = geodesic_errors(&zs.pi_yx, &sub, &|a| g.distances(a), scale).unwrap();
+    let ss = summarize(&es, &CurveOptions::default());
+    println!(
+        "  subsampled zoomout (1000 FPS): mean {:.4} auc {:.3} ({:.0} ms)",
+        ss.mean,
+        ss.auc,
+        t_zs * 1e3
+    );
+    assert!(ss.mean < s0.mean);
+    assert!(sz.mean < s0.mean, "zoomout did not improve: {} → {}", s0.mean, sz.mean);
+    assert!(sz.auc > s0.auc);
+}
