@@ -24,7 +24,7 @@ pub const QUERY_BLOCK: usize = 256;
 pub const REF_BLOCK: usize = 2048;
 /// Largest candidate list kept per query by the f32 filter before the query is recomputed
 /// entirely in f64.
-const MAX_CANDIDATES: usize = 32;
+const MAX_CANDIDATES: usize = 256;
 
 /// For every row `q_i` of `queries` (m×d), the index of the nearest row of `refs` (n×d):
 /// `argmin_j ‖q_i − r_j‖²`, exact in f64.
@@ -36,13 +36,14 @@ const MAX_CANDIDATES: usize = 32;
 /// score is within a few δ_i of the best; these candidates are rescored with the f64 distance
 /// `Σ_c (q_ic − r_jc)²` and the smallest wins, ties to the lowest `j`. The true minimiser is
 /// always among the candidates, so the result equals a naive f64 search. A query with more
-/// than 32 near-tied candidates (or non-finite scores) is instead settled by the f64 scores
-/// `‖r_j‖² − 2 q_i·r_j` of a blocked f64 GEMM (error ≈ d·2⁻⁵³·‖q‖‖r‖), ties to the lowest `j`. Sequential, deterministic; ≈ 2·m·n·d f32 flops.
+/// than 256 near-tied candidates (or non-finite scores) is settled by a direct f64 scan over
+/// all n rows (exact as well, O(n·d) per such query; only degenerate data, e.g. many coincident
+/// rows, gets there). Sequential, deterministic; ≈ 2·m·n·d f32 flops.
 ///
 /// Returns m indices in `[0, n)`. Rows containing NaN give an unspecified (but in-range) index.
 ///
 /// Memory beyond the output: f32 copies of `refs` (4·n·d bytes) and an f64 row-major copy
-/// (8·n·d bytes), one 256×2048 f32 tile (2 MiB), one query block and ≤ 32 candidates per
+/// (8·n·d bytes), one 256×2048 f32 tile (2 MiB), one query block and ≤ 256 candidates per
 /// query of a block; independent of m.
 ///
 /// # Panics
@@ -198,66 +199,25 @@ pub fn nearest_rows_cancellable(
             }
         }
     }
-    if !fallback.is_empty() {
-        let sub = Mat::<f64>::from_fn(fallback.len(), d, |i, c| queries[(fallback[i], c)]);
-        let res = nearest_rows_f64(sub.as_ref(), refs, cancel)?;
-        for (&i, &j) in fallback.iter().zip(&res) {
-            out[i] = j;
-        }
-    }
-    Some(out)
-}
-
-/// Blocked f64 search for the queries the f32 filter could not settle (many near-ties): the
-/// scores `‖r_j‖² − 2 q_i·r_j` in f64 by one GEMM per tile, ties to the lowest index.
-fn nearest_rows_f64(
-    queries: MatRef<'_, f64>,
-    refs: MatRef<'_, f64>,
-    cancel: &dyn Fn() -> bool,
-) -> Option<Vec<u32>> {
-    let (m, n, d) = (queries.nrows(), refs.nrows(), refs.ncols());
-    let mut norms = vec![0.0f64; n];
-    for c in 0..d {
-        let col = refs.col(c);
-        for (j, nj) in norms.iter_mut().enumerate() {
-            *nj += col[j] * col[j];
-        }
-    }
-    let mut out = vec![0u32; m];
-    let bq = QUERY_BLOCK.min(m.max(1));
-    let br = REF_BLOCK.min(n.max(1));
-    let mut tile = Mat::<f64>::zeros(bq, br);
-    let mut best_s = vec![f64::INFINITY; bq];
-    let mut best_j = vec![0u32; bq];
-    for q0 in (0..m).step_by(bq) {
-        if cancel() {
+    // Degenerate queries (more than MAX_CANDIDATES near-ties, non-finite scores): direct f64
+    // distances to every reference row, ties to the lowest index.
+    let mut q = vec![0.0f64; d];
+    for (t, &i) in fallback.iter().enumerate() {
+        if t % 64 == 63 && cancel() {
             return None;
         }
-        let qb = bq.min(m - q0);
-        best_s[..qb].fill(f64::INFINITY);
-        best_j[..qb].fill(0);
-        for r0 in (0..n).step_by(br) {
-            let rb = br.min(n - r0);
-            matmul(
-                tile.as_mut().submatrix_mut(0, 0, qb, rb),
-                Accum::Replace,
-                queries.subrows(q0, qb),
-                refs.subrows(r0, rb).transpose(),
-                -2.0,
-                Par::Seq,
-            );
-            for jj in 0..rb {
-                let nj = norms[r0 + jj];
-                let col = &tile.col_as_slice(jj)[..qb];
-                for ((sb, jb), &t) in best_s[..qb].iter_mut().zip(&mut best_j[..qb]).zip(col) {
-                    if nj + t < *sb {
-                        *sb = nj + t;
-                        *jb = (r0 + jj) as u32;
-                    }
-                }
+        for (c, qc) in q.iter_mut().enumerate() {
+            *qc = queries[(i, c)];
+        }
+        let mut win = (f64::INFINITY, 0u32);
+        for j in 0..n {
+            let r = &r_rows[j * d..(j + 1) * d];
+            let dist: f64 = q.iter().zip(r).map(|(a, b)| (a - b) * (a - b)).sum();
+            if dist < win.0 {
+                win = (dist, j as u32);
             }
         }
-        out[q0..q0 + qb].copy_from_slice(&best_j[..qb]);
+        out[i] = win.1;
     }
     Some(out)
 }

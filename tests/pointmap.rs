@@ -89,6 +89,23 @@ fn blocked_nn_matches_naive_on_random_data() {
 }
 
 #[test]
+fn blocked_nn_is_exact_below_f32_resolution() {
+    // Reference rows come in clusters of near-copies 1e-9 apart (far below f32 resolution),
+    // shifted by a large common offset: the f32 filter cannot separate them, the f64 rescoring
+    // must, and the answer must equal the naive f64 search.
+    let mut rng = SplitMix64::new(77);
+    let d = 30;
+    let base = random_mat(&mut rng, 60, d);
+    let r = Mat::<f64>::from_fn(3000, d, |i, j| 1e3 + base[(i % 60, j)] + 1e-9 * rng.next_signed());
+    let q = Mat::<f64>::from_fn(500, d, |i, j| 1e3 + base[(i % 60, j)] + 1e-9 * rng.next_signed());
+    assert_eq!(nearest_rows(q.as_ref(), r.as_ref()), naive_nearest(&q, &r));
+    // More near-copies than the candidate cap (4 clusters × 300 copies): the direct fallback.
+    let r = Mat::<f64>::from_fn(1200, d, |i, j| base[(i % 4, j)] + 1e-9 * rng.next_signed());
+    let q = Mat::<f64>::from_fn(100, d, |i, j| base[(i % 4, j)] + 1e-9 * rng.next_signed());
+    assert_eq!(nearest_rows(q.as_ref(), r.as_ref()), naive_nearest(&q, &r));
+}
+
+#[test]
 fn blocked_nn_breaks_ties_by_lowest_index() {
     // Duplicated reference rows: every query must get the first copy.
     let mut rng = SplitMix64::new(5);
