@@ -214,10 +214,19 @@ fn timing_pointmap_7k_k100() {
         gemm = gemm.min(t.elapsed().as_secs_f64());
         assert_eq!(p.nrows(), ny);
     }
+    let mut gemm64 = f64::INFINITY;
+    for _ in 0..3 {
+        let t = Instant::now();
+        let p = psi.as_ref() * phi.transpose();
+        gemm64 = gemm64.min(t.elapsed().as_secs_f64());
+        assert_eq!(p.nrows(), ny);
+    }
     println!(
-        "pointmap_from_c1 {ny}×{nx} at k={k}: best of 3 = {:.1} ms (bare f32 GEMM {ny}×{k}×{nx}: {:.1} ms)",
+        "pointmap_from_c1 {ny}×{nx} at k={k}: best of 3 = {:.1} ms (bare GEMM {ny}×{k}×{nx}: \
+         f32 {:.1} ms, f64 {:.1} ms)",
         best * 1e3,
-        gemm * 1e3
+        gemm * 1e3,
+        gemm64 * 1e3
     );
 }
 
