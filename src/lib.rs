@@ -38,10 +38,13 @@
 #![warn(missing_docs)]
 
 pub mod descriptors;
+pub mod eval;
 pub mod fmap;
 pub mod geodesic;
 pub mod geometry;
 pub mod mesh;
 pub mod operators;
+pub mod pointmap;
+pub mod refine;
 pub mod spectral;
 pub mod synthetic;
