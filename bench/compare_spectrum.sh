@@ -98,12 +98,20 @@ for case in "${CASES[@]}"; do
     cfm_rc=skipped
     wall=""
     if [ "$CFM_OK" = 1 ]; then
-        echo "[$i/${#CASES[@]}] cfm spectrum $(basename "$mesh") --k $k --threads 1" >&2
-        t0=$(date +%s.%N)
-        "$CFM" spectrum "$mesh" --k "$k" --threads 1 > "$WORK/cfm_$i.json" 2> "$WORK/cfm_$i.err"
-        cfm_rc=$?
-        t1=$(date +%s.%N)
-        wall=$("$PY" -c "import sys; print(float(sys.argv[2]) - float(sys.argv[1]))" "$t0" "$t1")
+        echo "[$i/${#CASES[@]}] cfm spectrum $(basename "$mesh") --k $k --threads 1 (best of $REPEAT)" >&2
+        # Same number of repeats as the scipy side; keep the run with the smallest wall time.
+        for rep in $(seq "$REPEAT"); do
+            t0=$(date +%s.%N)
+            "$CFM" spectrum "$mesh" --k "$k" --threads 1 > "$WORK/cfm_try.json" 2> "$WORK/cfm_$i.err"
+            cfm_rc=$?
+            t1=$(date +%s.%N)
+            w=$("$PY" -c "import sys; print(float(sys.argv[2]) - float(sys.argv[1]))" "$t0" "$t1")
+            [ "$cfm_rc" = 0 ] || break
+            if [ -z "$wall" ] || "$PY" -c "import sys; sys.exit(0 if float(sys.argv[1]) < float(sys.argv[2]) else 1)" "$w" "$wall"; then
+                wall=$w
+                cp "$WORK/cfm_try.json" "$WORK/cfm_$i.json"
+            fi
+        done
         if [ "$cfm_rc" != 0 ]; then
             echo "  cfm exited with status $cfm_rc; stderr:" >&2
             sed -n '1,20p' "$WORK/cfm_$i.err" | sed 's/^/    /' >&2

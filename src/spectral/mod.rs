@@ -138,7 +138,7 @@ impl Default for EigenOptions {
             k: 100,
             solver: SolverKind::Auto,
             sigma_rel: 1e-8,
-            tol: 1e-12,
+            tol: 1e-10,
             max_residual: 1e-8,
             block: 0,
             max_restarts: 300,
