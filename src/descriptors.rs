@@ -18,7 +18,7 @@
 //!
 //! # Defaults (pyFM)
 //! HKS: 100 log-spaced times, scaled. WKS: 100 energies, σ factor 7, scaled. Landmark
-//! kernels: **[choice]** [`LANDMARK_NUM_SCALES`] = 10 scales per landmark (pyFM computes 100
+//! kernels: **(choice)** [`LANDMARK_NUM_SCALES`] = 10 scales per landmark (pyFM computes 100
 //! per landmark and then subsamples columns; 10 keeps `q = 10·L` comparable to the
 //! 100-column full descriptors for ~10 landmarks). Gaussian blobs: σ_b = 0.05
 //! ([`DEFAULT_BLOB_SIGMA`]).

@@ -7,20 +7,20 @@
 //!
 //! * [`fm`]: least squares, row-decoupled regularised closed form, pyFM-style energy (L-BFGS).
 //! * [`funnel`]: the funnel weight `W` of paper eq. (14) and the standard masks.
-//! * [`cfm`]: Coupled Functional Maps (paper eq. 10), nonlinear CG with strong-Wolfe search.
-//! * [`fmn`]: FMN for two shapes (paper eq. 11), ADMM with singular value thresholding.
+//! * [`coupled`]: Coupled Functional Maps (paper eq. 10), nonlinear CG with strong-Wolfe search.
+//! * [`fmn`](mod@fmn): FMN for two shapes (paper eq. 11), ADMM with singular value thresholding.
 //! * [`optim`]: the shared smooth optimisers (NCG, L-BFGS) and strong-Wolfe line search.
 //!
 //! No function here panics on bad input shapes or non-finite values: they return
 //! [`FmapError`].
 
-pub mod cfm;
+pub mod coupled;
 pub mod fm;
 pub mod fmn;
 pub mod funnel;
 pub mod optim;
 
-pub use cfm::{
+pub use coupled::{
     CfmInit, CfmOptimizer, CfmOptions, CfmResult, DataNorm, L21Groups, cfm, cfm_energy,
     cfm_initial_maps,
 };

@@ -1,4 +1,4 @@
-//! Smooth unconstrained optimisers shared by [`crate::fmap::fm`] and [`crate::fmap::cfm`]:
+//! Smooth unconstrained optimisers shared by [`crate::fmap::fm`] and [`crate::fmap::coupled`]:
 //! nonlinear conjugate gradients (Polak–Ribière+ or Hestenes–Stiefel+, ALGORITHMS.md §5.6),
 //! L-BFGS (two-loop recursion), and a strong-Wolfe line search (bracketing + zoom with
 //! safeguarded cubic interpolation, Nocedal–Wright Alg. 3.5/3.6).
