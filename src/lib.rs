@@ -44,6 +44,7 @@ pub mod geodesic;
 pub mod geometry;
 pub mod mesh;
 pub mod operators;
+pub mod pipeline;
 pub mod pointmap;
 pub mod refine;
 pub mod spectral;

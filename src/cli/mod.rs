@@ -1,5 +1,6 @@
 //! Command-line interface: argument parsing and one module per subcommand.
 
+mod matching;
 mod spectrum;
 
 use clap::{Parser, Subcommand};
@@ -16,12 +17,18 @@ pub struct Cli {
 enum Command {
     /// Laplace–Beltrami eigenbasis of a mesh: prints one JSON object.
     Spectrum(spectrum::Args),
+    /// Dense correspondence between two meshes: prints one JSON object.
+    Match(matching::MatchArgs),
+    /// Geodesic error of a `cfm match` result against a ground truth.
+    Eval(matching::EvalArgs),
 }
 
 /// Runs the parsed command.
 pub fn run(cli: Cli) -> Result<(), String> {
     match cli.command {
         Command::Spectrum(a) => spectrum::run(a),
+        Command::Match(a) => matching::run_match(a),
+        Command::Eval(a) => matching::run_eval(a),
     }
 }
 

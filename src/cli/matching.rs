@@ -1,0 +1,226 @@
+//! `cfm match SOURCE TARGET ...` and `cfm eval SOURCE TRUTH MAP.json`.
+
+use std::io::Write;
+use std::path::PathBuf;
+use std::time::Instant;
+
+use cfm::eval::{self, CurveOptions};
+use cfm::geodesic::{HeatGeodesics, HeatOptions};
+use cfm::mesh::{self, MeshOptions};
+use cfm::pipeline::{self, MatchOptions, Method, Refinement};
+use serde_json::{Value, json};
+
+#[derive(Debug, clap::Args)]
+pub struct MatchArgs {
+    /// Source mesh X (OFF, PLY or OBJ).
+    source: PathBuf,
+    /// Target mesh Y.
+    target: PathBuf,
+    /// Initial-map method.
+    #[arg(long, value_enum, default_value = "cfm")]
+    method: MethodArg,
+    /// Final basis size (ZoomOut target).
+    #[arg(long, default_value_t = 100)]
+    k: usize,
+    /// Basis size of the initial maps.
+    #[arg(long, default_value_t = 30)]
+    k_init: usize,
+    /// Descriptors: WKS; landmark wave kernels are added when --landmarks is given.
+    #[arg(long, value_enum, default_value = "wks")]
+    descriptors: DescriptorArg,
+    /// Landmark file: one `source_vertex target_vertex` pair per line (0-based).
+    #[arg(long)]
+    landmarks: Option<PathBuf>,
+    /// Refinement of the initial maps.
+    #[arg(long, value_enum, default_value = "zoomout")]
+    refine: RefineArg,
+    /// Threads (0 = all cores); see `cfm spectrum --help`.
+    #[arg(long, default_value_t = 0)]
+    threads: usize,
+}
+
+#[derive(Debug, Clone, Copy, clap::ValueEnum)]
+enum MethodArg {
+    Cfm,
+    Fm,
+    Fmn,
+}
+
+#[derive(Debug, Clone, Copy, clap::ValueEnum)]
+enum DescriptorArg {
+    Wks,
+    Landmarks,
+}
+
+#[derive(Debug, Clone, Copy, clap::ValueEnum)]
+enum RefineArg {
+    None,
+    Zoomout,
+    Icp,
+}
+
+/// Parses a landmark file: `source target` per line, 0-based; blank lines and `#` comments
+/// are skipped. An empty list is an error.
+fn read_landmarks(path: &PathBuf) -> Result<Vec<(usize, usize)>, String> {
+    let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let mut out = Vec::new();
+    for (i, line) in text.lines().enumerate() {
+        let line = line.split('#').next().unwrap_or("").trim();
+        if line.is_empty() {
+            continue;
+        }
+        let toks: Vec<&str> = line.split_whitespace().collect();
+        let parse = |t: &str| {
+            t.parse::<usize>().map_err(|_| {
+                format!("{}: line {}: '{t}' is not a vertex index", path.display(), i + 1)
+            })
+        };
+        if toks.len() != 2 {
+            return Err(format!(
+                "{}: line {}: expected 'source_vertex target_vertex', found {} fields",
+                path.display(),
+                i + 1,
+                toks.len()
+            ));
+        }
+        out.push((parse(toks[0])?, parse(toks[1])?));
+    }
+    if out.is_empty() {
+        return Err(format!("{}: the landmark file has no landmarks", path.display()));
+    }
+    Ok(out)
+}
+
+pub fn run_match(a: MatchArgs) -> Result<(), String> {
+    let t_start = Instant::now();
+    super::parallelism(a.threads);
+    let t = Instant::now();
+    let mopts = MeshOptions::default();
+    let src =
+        mesh::read(&a.source, None, &mopts).map_err(|e| format!("{}: {e}", a.source.display()))?;
+    let tgt =
+        mesh::read(&a.target, None, &mopts).map_err(|e| format!("{}: {e}", a.target.display()))?;
+    let t_read = t.elapsed().as_secs_f64();
+    let landmarks = match (&a.landmarks, a.descriptors) {
+        (Some(p), _) => read_landmarks(p)?,
+        (None, DescriptorArg::Landmarks) => {
+            return Err("--descriptors landmarks needs --landmarks FILE".into());
+        }
+        (None, DescriptorArg::Wks) => Vec::new(),
+    };
+    let opts = MatchOptions {
+        k: a.k,
+        k_init: a.k_init,
+        method: match a.method {
+            MethodArg::Cfm => Method::Cfm,
+            MethodArg::Fm => Method::Fm,
+            MethodArg::Fmn => Method::Fmn,
+        },
+        refine: match a.refine {
+            RefineArg::None => Refinement::None,
+            RefineArg::Zoomout => Refinement::Zoomout,
+            RefineArg::Icp => Refinement::Icp,
+        },
+        landmarks,
+        ..Default::default()
+    };
+    let r = pipeline::match_shapes(&src, &tgt, &opts).map_err(|e| e.to_string())?;
+    let mut seconds = serde_json::Map::new();
+    seconds.insert("read".into(), json!(t_read));
+    for (name, s) in &r.seconds {
+        seconds.insert((*name).into(), json!(s));
+    }
+    seconds.insert("total".into(), json!(t_start.elapsed().as_secs_f64()));
+    let out = json!({
+        "source": a.source.display().to_string(),
+        "target": a.target.display().to_string(),
+        "n_source": src.n_vertices(),
+        "n_target": tgt.n_vertices(),
+        "method": opts.method,
+        "refine": opts.refine,
+        "k": opts.k,
+        "k_init": opts.k_init,
+        "target_to_source": r.target_to_source,
+        "source_to_target": r.source_to_target,
+        "c1": matrix_json(&r.c1, "source -> target: maps source coefficients to target coefficients (C1 A = B)"),
+        "c2": matrix_json(&r.c2, "target -> source: maps target coefficients to source coefficients (C2 B = A)"),
+        "diagnostics": r.diagnostics,
+        "seconds": seconds,
+    });
+    print_json(&out)
+}
+
+fn matrix_json(m: &faer::Mat<f64>, direction: &str) -> Value {
+    let data: Vec<f64> = (0..m.nrows())
+        .flat_map(|i| (0..m.ncols()).map(move |j| (i, j)))
+        .map(|(i, j)| m[(i, j)])
+        .collect();
+    json!({ "rows": m.nrows(), "cols": m.ncols(), "order": "row-major", "direction": direction, "data": data })
+}
+
+fn print_json(v: &Value) -> Result<(), String> {
+    let mut stdout = std::io::stdout().lock();
+    serde_json::to_writer(&mut stdout, v).map_err(|e| e.to_string())?;
+    writeln!(stdout).map_err(|e| e.to_string())
+}
+
+#[derive(Debug, clap::Args)]
+pub struct EvalArgs {
+    /// Source mesh X (the errors are geodesic distances on it).
+    source: PathBuf,
+    /// Ground truth: lines `target_vertex source_vertex`, or one source vertex per target line.
+    truth: PathBuf,
+    /// Output of `cfm match` (its `target_to_source` is evaluated).
+    map: PathBuf,
+    /// Largest threshold of the curve, in units of sqrt(area).
+    #[arg(long, default_value_t = 0.25)]
+    t_max: f64,
+}
+
+pub fn run_eval(a: EvalArgs) -> Result<(), String> {
+    let src = mesh::read(&a.source, None, &MeshOptions::default())
+        .map_err(|e| format!("{}: {e}", a.source.display()))?;
+    let map_text =
+        std::fs::read_to_string(&a.map).map_err(|e| format!("{}: {e}", a.map.display()))?;
+    let map: Value =
+        serde_json::from_str(&map_text).map_err(|e| format!("{}: {e}", a.map.display()))?;
+    let t2s: Vec<u32> = map["target_to_source"]
+        .as_array()
+        .ok_or_else(|| format!("{}: no 'target_to_source' array", a.map.display()))?
+        .iter()
+        .enumerate()
+        .map(|(i, v)| {
+            v.as_u64().and_then(|x| u32::try_from(x).ok()).ok_or_else(|| {
+                format!("{}: target_to_source[{i}] is not a vertex index", a.map.display())
+            })
+        })
+        .collect::<Result<_, _>>()?;
+    if let Some(&bad) = t2s.iter().find(|&&x| x as usize >= src.n_vertices()) {
+        return Err(format!(
+            "{}: target_to_source refers to source vertex {bad}, but the source has {} vertices",
+            a.map.display(),
+            src.n_vertices()
+        ));
+    }
+    let truth_text =
+        std::fs::read_to_string(&a.truth).map_err(|e| format!("{}: {e}", a.truth.display()))?;
+    let truth = eval::parse_truth(&truth_text, t2s.len(), src.n_vertices())
+        .map_err(|e| format!("{}: {e}", a.truth.display()))?;
+    let geo = HeatGeodesics::from_mesh(&src, &HeatOptions::default()).map_err(|e| e.to_string())?;
+    let dist =
+        |s: usize| geo.distances_from(&[s]).unwrap_or_else(|_| vec![f64::NAN; src.n_vertices()]);
+    let scale = src.total_area().sqrt();
+    let errors = eval::geodesic_errors(&t2s, &truth, &dist, scale).map_err(|e| e.to_string())?;
+    let s = eval::summarize(&errors, &CurveOptions { t_max: a.t_max, steps: 101 });
+    let out = json!({
+        "n_truth_rows": truth.len(),
+        "mean_error": s.mean,
+        "auc": s.auc,
+        "t_max": a.t_max,
+        "thresholds": s.thresholds,
+        "curve": s.curve,
+        "coverage": eval::coverage_vertices(&t2s, src.n_vertices()),
+        "distance": "heat-method geodesic on the source / sqrt(source area)",
+    });
+    print_json(&out)
+}

@@ -1,0 +1,117 @@
+//! End-to-end tests of `cfm match` and `cfm eval` through the real binary, on a synthetic
+//! asymmetric shape and its permuted, rotated and scaled copy.
+
+use std::path::PathBuf;
+use std::process::Command;
+
+use cfm::synthetic::{self, RawMesh};
+
+fn tmp(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("cfm-cli-match-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir.join(name)
+}
+
+fn write_off(path: &PathBuf, m: &RawMesh) {
+    let mut s = format!("OFF\n{} {} 0\n", m.0.len(), m.1.len());
+    for p in &m.0 {
+        s += &format!("{:e} {:e} {:e}\n", p[0], p[1], p[2]);
+    }
+    for t in &m.1 {
+        s += &format!("3 {} {} {}\n", t[0], t[1], t[2]);
+    }
+    std::fs::write(path, s).unwrap();
+}
+
+/// A torus with an asymmetric bump (no intrinsic symmetry to confuse the matcher).
+fn bumpy_torus() -> RawMesh {
+    let (v, f) = synthetic::torus(2.0, 0.8, 40, 16);
+    let v = v
+        .iter()
+        .map(|p| {
+            let s = 1.0
+                + 0.25 * (-((p[0] - 2.0).powi(2) + p[1].powi(2))).exp()
+                + 0.1 * (0.9 * p[1]).sin();
+            [p[0] * s, p[1] * s, p[2] * s]
+        })
+        .collect();
+    (v, f)
+}
+
+fn cfm(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_cfm")).args(args).output().unwrap()
+}
+
+#[test]
+fn match_then_eval_on_a_permuted_rotated_scaled_copy() {
+    let src = bumpy_torus();
+    let moved = synthetic::transform(&src, [1.0, 2.0, 0.5], 0.8, 2.5, [3.0, -1.0, 0.5]);
+    let (tgt, perm) = synthetic::permute(&moved, 5);
+    let (sp, tp, truth) = (tmp("src.off"), tmp("tgt.off"), tmp("truth.txt"));
+    write_off(&sp, &src);
+    write_off(&tp, &tgt);
+    // truth lines: target_vertex source_vertex (perm[old] = new)
+    let mut t = String::new();
+    for (old, &new) in perm.iter().enumerate() {
+        t += &format!("{new} {old}\n");
+    }
+    std::fs::write(&truth, t).unwrap();
+
+    let out = cfm(&[
+        "match",
+        sp.to_str().unwrap(),
+        tp.to_str().unwrap(),
+        "--k",
+        "30",
+        "--k-init",
+        "12",
+        "--threads",
+        "1",
+    ]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let json: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let n = src.0.len();
+    let t2s = json["target_to_source"].as_array().unwrap();
+    let s2t = json["source_to_target"].as_array().unwrap();
+    assert_eq!((t2s.len(), s2t.len()), (n, n));
+    assert!(t2s.iter().chain(s2t).all(|v| (v.as_u64().unwrap() as usize) < n));
+    assert_eq!(json["c1"]["rows"], 30);
+    assert_eq!(json["c1"]["data"].as_array().unwrap().len(), 900);
+    assert!(json["diagnostics"]["coupling_residual"].as_f64().unwrap().is_finite());
+    let map = tmp("map.json");
+    std::fs::write(&map, &out.stdout).unwrap();
+
+    let ev = cfm(&["eval", sp.to_str().unwrap(), truth.to_str().unwrap(), map.to_str().unwrap()]);
+    assert!(ev.status.success(), "{}", String::from_utf8_lossy(&ev.stderr));
+    let e: serde_json::Value = serde_json::from_slice(&ev.stdout).unwrap();
+    assert_eq!(e["n_truth_rows"], n);
+    let mean = e["mean_error"].as_f64().unwrap();
+    let auc = e["auc"].as_f64().unwrap();
+    println!("bumpy torus: mean error {mean:.4}, AUC {auc:.3}, coverage {}", e["coverage"]);
+    // A random map has mean error ≈ 0.3 on this shape; the baseline must do far better.
+    assert!(mean < 0.1, "mean geodesic error {mean}");
+    assert!(auc > 0.6, "AUC {auc}");
+}
+
+#[test]
+fn match_rejects_bad_landmarks_and_k() {
+    let src = bumpy_torus();
+    let sp = tmp("src2.off");
+    write_off(&sp, &src);
+    let s = sp.to_str().unwrap();
+    let empty = tmp("empty.txt");
+    std::fs::write(&empty, "# nothing\n\n").unwrap();
+    let out = cfm(&["match", s, s, "--landmarks", empty.to_str().unwrap()]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("no landmarks"));
+    let bad = tmp("bad.txt");
+    std::fs::write(&bad, "0 1\n5 99999\n").unwrap();
+    let out =
+        cfm(&["match", s, s, "--landmarks", bad.to_str().unwrap(), "--k", "20", "--k-init", "10"]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("landmark 1") && err.contains("99999"), "{err}");
+    let out = cfm(&["match", s, s, "--k", "5000"]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("k = 5000"));
+}
