@@ -130,6 +130,7 @@ pub fn run(a: Args) -> Result<(), String> {
             "sigma": r.sigma,
             "restarts": r.restarts,
             "operator_applications": r.operator_applications,
+            "factor_nnz": r.factor_nnz,
             "mollify_epsilon": lap.mollify_epsilon,
         },
         "threads": a.threads,
