@@ -68,6 +68,11 @@ pub(crate) fn block_lanczos(
     let mut rng = SplitMix64::new(prm.seed);
 
     let mut V = Mat::<f64>::zeros(n, m);
+    // Single-precision shadow of V, used only to apply the full re-orthogonalisation's
+    // correction, whose coefficients are rounding-level (see below).
+    let mut V32 = Mat::<f32>::zeros(n, m);
+    let mut tmp32 = Mat::<f32>::zeros(n, b);
+    let mut ht32 = Mat::<f32>::zeros(b, m);
     let mut H = Mat::<f64>::zeros(m, m);
     let mut Qres = Mat::<f64>::zeros(n, b);
     let mut Rres = Mat::<f64>::zeros(b, b);
@@ -91,6 +96,7 @@ pub(crate) fn block_lanczos(
         prm.par,
     );
     V.as_mut().subcols_mut(0, b).copy_from(&W);
+    set_shadow(&mut V32, &V, 0, b);
 
     let trace = std::env::var_os("CFM_LANCZOS_TRACE").is_some();
 
@@ -130,7 +136,36 @@ pub(crate) fn block_lanczos(
                 orth_against(W.as_mut(), Z, zbuf.as_mut(), THIN);
                 let mut ht = htbuf.as_mut().subcols_mut(0, cur);
                 gram_t(ht.rb_mut(), W.as_ref(), Vc, THIN);
-                matmul(W.as_mut(), Accum::Add, Vc, ht.rb().transpose(), -1.0, THIN);
+                // The correction W −= V·hᵀ: when every coefficient is below 1e-6·‖W‖ (the usual
+                // case: only rounding-level components are left after the local pass), it is
+                // applied with the f32 shadow of V, which streams half the bytes; its error,
+                // ≈ 1e-7·‖h‖ ≤ 1e-13·‖W‖, is far below what the next full pass removes anyway.
+                let hmax = (0..cur)
+                    .flat_map(|r| (0..b).map(move |c| (r, c)))
+                    .fold(0.0f64, |acc, (r, c)| acc.max(ht[(c, r)].abs()));
+                if hmax <= 1e-6 * before {
+                    for r in 0..cur {
+                        for c in 0..b {
+                            ht32[(c, r)] = ht[(c, r)] as f32;
+                        }
+                    }
+                    matmul(
+                        tmp32.as_mut(),
+                        Accum::Replace,
+                        V32.as_ref().subcols(0, cur),
+                        ht32.as_ref().subcols(0, cur).transpose(),
+                        1.0f32,
+                        THIN,
+                    );
+                    for c in 0..b {
+                        let w = W.col_as_slice_mut(c);
+                        for (wi, ti) in w.iter_mut().zip(tmp32.col_as_slice(c)) {
+                            *wi -= *ti as f64;
+                        }
+                    }
+                } else {
+                    matmul(W.as_mut(), Accum::Add, Vc, ht.rb().transpose(), -1.0, THIN);
+                }
                 let mut Hcol = H.as_mut().submatrix_mut(0, j, cur, b);
                 for c in 0..b {
                     for r in 0..cur {
@@ -145,6 +180,7 @@ pub(crate) fn block_lanczos(
             orthonormalize_block(&mut W, R.as_mut(), &ref_norm, Z, Vc, &mut rng, THIN);
             if cur < m {
                 V.as_mut().subcols_mut(cur, b).copy_from(&W);
+                set_shadow(&mut V32, &V, cur, b);
                 H.as_mut().submatrix_mut(cur, j, b, b).copy_from(&R);
             } else {
                 Qres.copy_from(&W);
@@ -221,6 +257,7 @@ pub(crate) fn block_lanczos(
             r0 += rows;
         }
         V.as_mut().subcols_mut(p, b).copy_from(&Qres);
+        set_shadow(&mut V32, &V, 0, p + b);
         H.fill(0.0);
         for i in 0..p {
             H[(i, i)] = theta[i];
@@ -238,6 +275,16 @@ pub(crate) fn block_lanczos(
 /// 2.5× faster than the `Vᵀ W` orientation (measured: n = 6890, 300 columns, b = 8).
 fn gram_t(ht: MatMut<'_, f64>, W: MatRef<'_, f64>, V: MatRef<'_, f64>, par: Par) {
     matmul(ht, Accum::Replace, W.transpose(), V, 1.0, par);
+}
+
+/// Copies columns `start..start+len` of `V` into the f32 shadow.
+fn set_shadow(V32: &mut Mat<f32>, V: &Mat<f64>, start: usize, len: usize) {
+    for c in start..start + len {
+        let src = V.col_as_slice(c);
+        for (d, s) in V32.col_as_slice_mut(c).iter_mut().zip(src) {
+            *d = *s as f32;
+        }
+    }
 }
 
 /// `W ← W − Q (Qᵀ W)` using `buf` (Q.ncols × W.ncols) as scratch.
