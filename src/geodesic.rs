@@ -43,9 +43,6 @@
 //! sphere), because the Poisson step smooths the kink of the true distance there; take the
 //! minimum over [`HeatGeodesics::distances_from_each`] columns when that matters.
 
-use std::cmp::Ordering;
-use std::collections::BinaryHeap;
-
 use faer::sparse::{SparseColMat, Triplet};
 use faer::{Mat, Par};
 use thiserror::Error;
@@ -456,24 +453,6 @@ impl HeatGeodesics {
     }
 }
 
-#[derive(PartialEq)]
-struct Entry(f64, usize);
-
-impl Eq for Entry {}
-
-impl PartialOrd for Entry {
-    fn partial_cmp(&self, other: &Self) -> Option<Ordering> {
-        Some(self.cmp(other))
-    }
-}
-
-impl Ord for Entry {
-    /// Reversed: the smallest distance is the greatest (max-heap → min-heap).
-    fn cmp(&self, other: &Self) -> Ordering {
-        other.0.total_cmp(&self.0).then_with(|| other.1.cmp(&self.1))
-    }
-}
-
 /// Shortest-path distances from `source` along mesh edges (Euclidean edge lengths, mesh
 /// units): |V| entries, `f64::INFINITY` for vertices in other components. Always `≥` the
 /// true geodesic distance (it is the length of a path on the surface), so it is an upper
@@ -483,42 +462,5 @@ pub fn dijkstra_edge_graph(mesh: &TriMesh, source: usize) -> Result<Vec<f64>, Ge
     if source >= n {
         return Err(GeodesicError::SourceOutOfRange { index: 0, vertex: source, n_vertices: n });
     }
-    let pos = mesh.vertices();
-    let edges = mesh.edges();
-    // CSR adjacency.
-    let mut start = vec![0usize; n + 1];
-    for &[a, b] in &edges {
-        start[a as usize + 1] += 1;
-        start[b as usize + 1] += 1;
-    }
-    for i in 0..n {
-        start[i + 1] += start[i];
-    }
-    let mut fill = start.clone();
-    let mut adj = vec![(0usize, 0.0f64); 2 * edges.len()];
-    for &[a, b] in &edges {
-        let (a, b) = (a as usize, b as usize);
-        let w = norm(sub(pos[a], pos[b]));
-        adj[fill[a]] = (b, w);
-        fill[a] += 1;
-        adj[fill[b]] = (a, w);
-        fill[b] += 1;
-    }
-    let mut dist = vec![f64::INFINITY; n];
-    dist[source] = 0.0;
-    let mut heap = BinaryHeap::new();
-    heap.push(Entry(0.0, source));
-    while let Some(Entry(d, v)) = heap.pop() {
-        if d > dist[v] {
-            continue;
-        }
-        for &(w, len) in &adj[start[v]..start[v + 1]] {
-            let nd = d + len;
-            if nd < dist[w] {
-                dist[w] = nd;
-                heap.push(Entry(nd, w));
-            }
-        }
-    }
-    Ok(dist)
+    Ok(crate::eval::EdgeGraph::new(mesh).distances(source))
 }
