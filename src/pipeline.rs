@@ -143,7 +143,35 @@ pub enum MatchError {
     Fmap(#[from] FmapError),
     /// Refinement failed.
     #[error("refinement: {0}")]
-    Refine(#[from] RefineError),
+    Refine(RefineError),
+    /// A basis handed to [`match_bases`] does not fit its mesh or has too few pairs.
+    #[error(
+        "{which} basis has {k} pairs on {rows} vertices; need at least {need_k} pairs on {n_vertices} vertices"
+    )]
+    BasisMismatch {
+        /// "source" or "target".
+        which: &'static str,
+        /// Pairs in the basis.
+        k: usize,
+        /// Rows of its eigenvectors.
+        rows: usize,
+        /// Pairs needed (`opts.k`).
+        need_k: usize,
+        /// Vertices of the mesh.
+        n_vertices: usize,
+    },
+    /// The caller's cancel flag was raised.
+    #[error("cancelled")]
+    Cancelled,
+}
+
+impl From<RefineError> for MatchError {
+    fn from(e: RefineError) -> Self {
+        match e {
+            RefineError::Cancelled => MatchError::Cancelled,
+            e => MatchError::Refine(e),
+        }
+    }
 }
 
 /// Solver diagnostics of the initial maps.
@@ -178,11 +206,22 @@ pub struct MatchResult {
     pub seconds: Vec<(&'static str, f64)>,
 }
 
-fn basis_of(mesh: &TriMesh, k: usize, which: &'static str) -> Result<SpectralBasis, MatchError> {
+/// The eigenbasis the pipeline uses for `mesh`: default Laplacian options (cotangent S, lumped
+/// mass), `k` pairs. `which` ("source" or "target") names the shape in errors. This is the
+/// value a cache may keep and hand to [`match_bases`].
+pub fn basis(
+    mesh: &TriMesh,
+    k: usize,
+    which: &'static str,
+    cancel: &dyn Fn() -> bool,
+) -> Result<SpectralBasis, MatchError> {
     let lap = Laplacian::new(mesh, &LaplacianOptions::default())
         .map_err(|source| MatchError::Operator { which, source })?;
-    spectral::eigenbasis(&lap, &EigenOptions { k, ..Default::default() })
-        .map_err(|source| MatchError::Spectral { which, source })
+    spectral::eigenbasis_cancellable(&lap, &EigenOptions { k, ..Default::default() }, cancel)
+        .map_err(|source| match source {
+            SpectralError::Cancelled => MatchError::Cancelled,
+            source => MatchError::Spectral { which, source },
+        })
 }
 
 /// Matches `source` (X) to `target` (Y); see the module docs.
@@ -191,6 +230,32 @@ pub fn match_shapes(
     target: &TriMesh,
     opts: &MatchOptions,
 ) -> Result<MatchResult, MatchError> {
+    match_shapes_cancellable(source, target, opts, &|| false)
+}
+
+/// As [`match_shapes`], polling `cancel` in every long loop; returns
+/// [`MatchError::Cancelled`] when it says so.
+pub fn match_shapes_cancellable(
+    source: &TriMesh,
+    target: &TriMesh,
+    opts: &MatchOptions,
+    cancel: &dyn Fn() -> bool,
+) -> Result<MatchResult, MatchError> {
+    check_options(source, target, opts)?;
+    let t = Instant::now();
+    let bx = basis(source, opts.k, "source", cancel)?;
+    let by = basis(target, opts.k, "target", cancel)?;
+    let secs = t.elapsed().as_secs_f64();
+    let mut r = match_bases(source, target, &bx, &by, opts, cancel)?;
+    r.seconds.insert(0, ("eigenbases", secs));
+    Ok(r)
+}
+
+fn check_options(
+    source: &TriMesh,
+    target: &TriMesh,
+    opts: &MatchOptions,
+) -> Result<(), MatchError> {
     let max = spectral::max_k(source.n_vertices().min(target.n_vertices()));
     if opts.k_init < 2 || opts.k_init > opts.k || opts.k > max {
         return Err(MatchError::InvalidK { k_init: opts.k_init, k: opts.k, max });
@@ -204,22 +269,52 @@ pub fn match_shapes(
             }
         }
     }
+    Ok(())
+}
+
+/// The pipeline after the eigenbases: `bx` and `by` are the bases of `source` and `target`
+/// (as from [`basis`], possibly cached) with at least `opts.k` pairs each; only their first
+/// `opts.k` pairs are used. The result's `seconds` has no "eigenbases" stage.
+pub fn match_bases(
+    source: &TriMesh,
+    target: &TriMesh,
+    bx: &SpectralBasis,
+    by: &SpectralBasis,
+    opts: &MatchOptions,
+    cancel: &dyn Fn() -> bool,
+) -> Result<MatchResult, MatchError> {
+    check_options(source, target, opts)?;
+    for (which, b, mesh) in [("source", bx, source), ("target", by, target)] {
+        if b.k() < opts.k || b.eigenvectors.nrows() != mesh.n_vertices() {
+            return Err(MatchError::BasisMismatch {
+                which,
+                k: b.k(),
+                rows: b.eigenvectors.nrows(),
+                need_k: opts.k,
+                n_vertices: mesh.n_vertices(),
+            });
+        }
+    }
+    let (tx, ty);
+    let (bx, by) = if bx.k() > opts.k || by.k() > opts.k {
+        tx = bx.truncated(opts.k);
+        ty = by.truncated(opts.k);
+        (&tx, &ty)
+    } else {
+        (bx, by)
+    };
     let mut seconds = Vec::new();
-    let t = Instant::now();
-    let bx = basis_of(source, opts.k, "source")?;
-    let by = basis_of(target, opts.k, "target")?;
-    seconds.push(("eigenbases", t.elapsed().as_secs_f64()));
 
     // Descriptors on the full basis, D-normalised per shape, zero columns dropped on both.
     let t = Instant::now();
     let wopts = WksOptions::default();
-    let mut f = descriptors::wks(&bx, &wopts)?;
-    let mut g = descriptors::wks(&by, &wopts)?;
+    let mut f = descriptors::wks(bx, &wopts)?;
+    let mut g = descriptors::wks(by, &wopts)?;
     if !opts.landmarks.is_empty() {
         let lx: Vec<usize> = opts.landmarks.iter().map(|p| p.0).collect();
         let ly: Vec<usize> = opts.landmarks.iter().map(|p| p.1).collect();
-        let lf = descriptors::landmark_wks(&bx, &lx, &WksOptions::landmarks())?;
-        let lg = descriptors::landmark_wks(&by, &ly, &WksOptions::landmarks())?;
+        let lf = descriptors::landmark_wks(bx, &lx, &WksOptions::landmarks())?;
+        let lg = descriptors::landmark_wks(by, &ly, &WksOptions::landmarks())?;
         f = hstack(&f, &lf);
         g = hstack(&g, &lg);
     }
@@ -229,8 +324,8 @@ pub fn match_shapes(
     // Everything below works on unit-area copies (ALGORITHMS §1.1): Φ·sqrt(A_X), D_X/A_X and
     // the same on Y, so that C1 is orthogonal for an isometry whatever the two shapes' units,
     // and the spectral embeddings of both shapes have the same scale for nearest neighbours.
-    let (phi_u, mass_x) = unit_area_basis(&bx);
-    let (psi_u, mass_y) = unit_area_basis(&by);
+    let (phi_u, mass_x) = unit_area_basis(bx);
+    let (psi_u, mass_y) = unit_area_basis(by);
     let ki = opts.k_init;
     let phi_i = phi_u.as_ref().subcols(0, ki);
     let psi_i = psi_u.as_ref().subcols(0, ki);
@@ -243,8 +338,8 @@ pub fn match_shapes(
         Method::Fm => {
             let lx = &bx.eigenvalues[..ki];
             let ly = &by.eigenvalues[..ki];
-            let ux: Vec<f64> = lx.iter().map(|l| l * area(&bx)).collect();
-            let uy: Vec<f64> = ly.iter().map(|l| l * area(&by)).collect();
+            let ux: Vec<f64> = lx.iter().map(|l| l * area(bx)).collect();
+            let uy: Vec<f64> = ly.iter().map(|l| l * area(by)).collect();
             let m1 = fmap::funnel::laplacian_mask(&ux, &uy)?;
             let m2 = fmap::funnel::laplacian_mask(&uy, &ux)?;
             let c1 = fmap::fm::fm_regularized(a.as_ref(), b.as_ref(), m1.as_ref(), opts.fm_mu)?;
@@ -252,7 +347,10 @@ pub fn match_shapes(
             (c1, c2, 0, f64::NAN)
         }
         Method::Cfm => {
-            let r = fmap::coupled::cfm(a.as_ref(), b.as_ref(), &opts.cfm, &|| false)?;
+            let r = fmap::coupled::cfm(a.as_ref(), b.as_ref(), &opts.cfm, cancel)?;
+            if cancel() {
+                return Err(MatchError::Cancelled);
+            }
             (r.c1, r.c2, r.iterations, r.objective)
         }
         Method::Fmn => {
@@ -266,7 +364,7 @@ pub fn match_shapes(
     let t = Instant::now();
     let phi = phi_u.as_ref();
     let psi = psi_u.as_ref();
-    let no = &|| false;
+    let no = cancel;
     let (c1, c2, t2s, s2t) = match opts.refine {
         Refinement::None => {
             let t2s = pointmap::pointmap_from_c1(phi_i, psi_i, c1.as_ref());
