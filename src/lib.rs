@@ -37,6 +37,7 @@
 //! ```
 #![warn(missing_docs)]
 
+pub mod basis_store;
 pub mod descriptors;
 pub mod eval;
 pub mod fmap;
