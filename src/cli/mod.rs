@@ -1,5 +1,6 @@
 //! Command-line interface: argument parsing and one module per subcommand.
 
+mod healthcheck;
 mod matching;
 mod spectrum;
 
@@ -21,6 +22,8 @@ enum Command {
     Match(matching::MatchArgs),
     /// Geodesic error of a `cfm match` result against a ground truth.
     Eval(matching::EvalArgs),
+    /// Probes a running service: exit 0 when `GET URL` answers 200 (the container HEALTHCHECK).
+    Healthcheck(healthcheck::Args),
 }
 
 /// Runs the parsed command.
@@ -29,6 +32,7 @@ pub fn run(cli: Cli) -> Result<(), String> {
         Command::Spectrum(a) => spectrum::run(a),
         Command::Match(a) => matching::run_match(a),
         Command::Eval(a) => matching::run_eval(a),
+        Command::Healthcheck(a) => healthcheck::run(a),
     }
 }
 
