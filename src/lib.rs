@@ -48,5 +48,6 @@ pub mod operators;
 pub mod pipeline;
 pub mod pointmap;
 pub mod refine;
+pub mod shot;
 pub mod spectral;
 pub mod synthetic;
