@@ -1,0 +1,35 @@
+# Runs the cfm service with resource limits and a persistent eigenbasis cache.
+#   docker compose -f docker/compose.yaml up --build
+# then, from the host: docker/client.sh http://127.0.0.1:8080 source.off target.off
+services:
+  cfm:
+    build:
+      context: ..
+      dockerfile: Dockerfile
+    image: cfm:latest
+    ports:
+      - "8080:8080"
+    environment:
+      CFM_ADDR: "0.0.0.0:8080"
+      CFM_WORKERS: "2"
+      CFM_QUEUE: "16"
+      CFM_CACHE_BYTES: "1073741824"      # in-memory eigenbasis cache: 1 GiB
+      CFM_STORE_BYTES: "268435456"       # uploaded meshes: 256 MiB
+      CFM_CACHE_DIR: "/var/cache/cfm"    # persistent eigenbases (the volume below)
+      CFM_DEADLINE_SECS: "120"
+      CFM_GRACE_SECS: "30"
+      CFM_LOG_FORMAT: "json"
+    volumes:
+      - cfm-cache:/var/cache/cfm
+    # Let a running job finish: SIGTERM, then up to CFM_GRACE_SECS before the engine kills.
+    stop_signal: SIGTERM
+    stop_grace_period: 40s
+    deploy:
+      resources:
+        limits:
+          cpus: "2"
+          memory: 3g
+    restart: unless-stopped
+
+volumes:
+  cfm-cache:
