@@ -26,9 +26,10 @@ use crate::synthetic::SplitMix64;
 /// `par` is used for the compute-bound restart products and the dense eigensolver.
 const THIN: Par = Par::Seq;
 
-/// What the Lanczos iteration returns: Ritz values of `Â` (descending) and vectors in y-space.
+/// What the Lanczos iteration returns.
 pub(crate) struct LanczosOutput {
-    /// Ritz vectors, n×nev, orthonormal, in y-space.
+    /// `Â x_i` for the Ritz vectors `x_i` of the nev largest Ritz values (descending), n×nev,
+    /// in y-space: orthogonal to rounding, column norms θ_i (not normalised).
     pub vectors: Mat<f64>,
     /// Restart cycles used.
     pub restarts: usize,
@@ -231,12 +232,24 @@ pub(crate) fn block_lanczos(
                     worst: max_rel,
                 });
             }
+            // Return Â x_i rather than the Ritz vectors x_i = V y_i: by the Krylov relation
+            // Â V = V H + Q_res R_res E_lastᵀ it is V (H y_i) + Q_res (R_res y_i[last block]),
+            // one step of inverse iteration without a solve. It cancels the high-frequency
+            // part of the Lanczos residual, which the θ-space test under-weights and which
+            // dominates the residual in S for the upper half of the wanted pairs (measured on
+            // FAUST at k = 100: worst residual of the Ritz vectors 1.9e-9, of these images
+            // 5.7e-11). It cannot remove the rounding noise of the basis itself, which limits
+            // the lowest pairs; see `eigenbasis_cancellable`.
+            let Yw = Y.as_ref().subcols(0, nev);
+            let mut HY = Mat::<f64>::zeros(m, nev);
+            matmul(HY.as_mut(), Accum::Replace, H.as_ref(), Yw, 1.0, prm.par);
             let mut X = Mat::<f64>::zeros(n, nev);
+            matmul(X.as_mut(), Accum::Replace, V.as_ref(), HY.as_ref(), 1.0, prm.par);
             matmul(
                 X.as_mut(),
-                Accum::Replace,
-                V.as_ref(),
-                Y.as_ref().subcols(0, nev),
+                Accum::Add,
+                Qres.as_ref(),
+                RY.as_ref().subcols(0, nev),
                 1.0,
                 prm.par,
             );
@@ -366,7 +379,7 @@ fn orthonormalize_block(
     }
 }
 
-fn dot(a: &[f64], b: &[f64]) -> f64 {
+pub(crate) fn dot(a: &[f64], b: &[f64]) -> f64 {
     let mut s = [0.0; 4];
     let mut ca = a.chunks_exact(4);
     let mut cb = b.chunks_exact(4);

@@ -284,7 +284,9 @@ pub fn eigenbasis_cancellable(
         }
     };
 
-    // Non-null eigenvectors in y-space (n×nev), not yet polished.
+    // Non-null eigenvectors in y-space (n×nev), not yet polished: from the dense solver in
+    // `Xy`, from Lanczos in `lanczos_out` (with the factorisation, for the finish).
+    let mut lanczos_out = None;
     let Xy: Mat<f64> = if nev == 0 {
         Mat::zeros(n, 0)
     } else if dense {
@@ -326,43 +328,44 @@ pub fn eigenbasis_cancellable(
             llt.solve_in_place(w.rb_mut(), &mut ws);
             scale_rows(w.rb_mut(), &sqrt_m);
         };
-        let mut out = lanczos::block_lanczos(n, Zy.as_ref(), apply, &prm, cancel)?;
+        let out = lanczos::block_lanczos(n, Zy.as_ref(), apply, &prm, cancel)?;
         report.restarts = out.restarts;
         report.operator_applications = out.n_apply;
-        // One step of inverse (subspace) iteration on the converged block: the Lanczos test in
-        // θ = 1/(λ−σ) space under-weights high-frequency error, which dominates the residual
-        // in S; one more application of the shift-inverted operator divides each such
-        // component by its λ. Rayleigh–Ritz in `polish` then restores the eigenbasis.
-        scale_rows(out.vectors.as_mut(), &sqrt_m);
-        llt.solve_in_place(out.vectors.as_mut(), &mut cholesky::Workspace::default());
-        scale_rows(out.vectors.as_mut(), &sqrt_m);
-        report.operator_applications += nev;
         seconds.iteration = t.elapsed().as_secs_f64();
-        out.vectors
+        lanczos_out = Some((out.vectors, llt));
+        Mat::zeros(n, 0)
     };
 
     let t = Instant::now();
-    // Back to φ-space and polish.
-    let mut X = Xy;
-    unscale_rows(X.as_mut(), &sqrt_m);
-    let (lam, X) = polish(lap, mass, labels, &comp_area, X, opts.par)?;
-    let mut values = vec![0.0; k];
-    values[n_null..].copy_from_slice(&lam);
-    let mut Phi = Mat::<f64>::zeros(n, k);
-    for c in 0..n_null {
-        let s = 1.0 / comp_area[c].sqrt();
-        for v in 0..n {
-            if labels[v] as usize == c {
-                Phi[(v, c)] = s;
+    let (values, Phi, (worst_i, worst)) = match lanczos_out {
+        None => {
+            let mut X = Xy;
+            unscale_rows(X.as_mut(), &sqrt_m);
+            rayleigh_ritz_finish(lap, mass, labels, &comp_area, X, n_null, sigma, opts.par)?
+        }
+        Some((Xy, llt)) => {
+            let solve_phi = |mut X: MatMut<'_, f64>| {
+                // φ ← K⁻¹ D φ: the shift-inverted operator in φ-space.
+                scale_rows(X.rb_mut(), mass);
+                llt.solve_in_place(X.rb_mut(), &mut cholesky::Workspace::default());
+            };
+            let (values, Phi, res, resolved) = lanczos_finish(
+                lap, mass, labels, &comp_area, &Xy, &sqrt_m, n_null, sigma, solve_phi,
+            );
+            report.operator_applications += resolved;
+            if res.1 <= FAST_FINISH_LIMIT * opts.max_residual {
+                (values, Phi, res)
+            } else {
+                // Safety net (not reached on FAUST, TOSCA or the synthetic test meshes): one
+                // inverse-iteration step on every vector, then Rayleigh–Ritz with S.
+                let mut X = Phi.subcols(n_null, nev).to_owned();
+                drop(Phi);
+                solve_phi(X.as_mut());
+                report.operator_applications += nev;
+                rayleigh_ritz_finish(lap, mass, labels, &comp_area, X, n_null, sigma, opts.par)?
             }
         }
-    }
-    Phi.as_mut().subcols_mut(n_null, nev).copy_from(&X);
-    fix_signs(&mut Phi, n_null);
-
-    // Final check.
-    let lam_ref = if k > n_null { values[n_null].abs() } else { sigma.abs() };
-    let (worst_i, worst) = residuals(lap, mass, &Phi, &values, lam_ref, opts.par);
+    };
     report.max_relative_residual = worst;
     report.orthonormality_error = orthonormality_error(&Phi, mass, opts.par);
     seconds.postprocess = t.elapsed().as_secs_f64();
@@ -382,6 +385,174 @@ pub fn eigenbasis_cancellable(
         n_components: n_comp,
         report,
     })
+}
+
+/// Residual target of the Lanczos finish: pairs above it get one inverse-iteration step with a
+/// real solve. The images `Â x` that Lanczos returns carry the basis's rounding noise, about
+/// `1e-16` in every frequency; `S` amplifies its high-frequency part by up to `λ_max/λ`, so
+/// the lowest pairs end near 1e-10 (FAUST k = 100: 19 of 99 pairs above 1e-11, 5 above
+/// 3e-11, worst 5.7e-11; TOSCA horse k = 100: 61 above 1e-11, 18 above 3e-11, worst 5.0e-10).
+/// A solve damps that noise by `λ_1/λ_e` (after it the same pairs end at 5e-12–2e-11, as
+/// with a step on every vector), so only the pairs above this target are solved again.
+const POLISH_TARGET: f64 = 3e-11;
+
+/// The Lanczos finish is accepted when its worst residual is at most this fraction of
+/// `max_residual`; otherwise the Rayleigh–Ritz safety net runs.
+const FAST_FINISH_LIMIT: f64 = 0.1;
+
+/// Finishes a Lanczos run without a Rayleigh–Ritz step. The columns of `Xy` (y-space images
+/// `Â x_i` of the Ritz vectors) are normalised, mapped to φ-space and D-orthogonalised
+/// against the null vectors; they are orthonormal to rounding already (the Ritz vectors are,
+/// and each image adds only its residual, which is orthogonal to the Krylov basis and tiny).
+/// Eigenvalues are the Rayleigh quotients `φᵀSφ`. Pairs whose residual exceeds
+/// [`POLISH_TARGET`] get one inverse-iteration step through `solve_phi` (`φ ← K⁻¹Dφ`) and
+/// are re-evaluated. Columns are sorted by eigenvalue (rounding may swap two of a cluster).
+/// Returns the values, `Φ`, the worst residual and the number of columns solved.
+#[allow(clippy::too_many_arguments)]
+fn lanczos_finish(
+    lap: &Laplacian,
+    mass: &[f64],
+    labels: &[u32],
+    comp_area: &[f64],
+    Xy: &Mat<f64>,
+    sqrt_m: &[f64],
+    n_null: usize,
+    sigma: f64,
+    mut solve_phi: impl FnMut(MatMut<'_, f64>),
+) -> (Vec<f64>, Mat<f64>, (usize, f64), usize) {
+    let n = Xy.nrows();
+    let nev = Xy.ncols();
+    let k = n_null + nev;
+    let mut Phi = null_block(labels, comp_area, n, k, n_null);
+    for j in 0..nev {
+        let dst = Phi.col_as_slice_mut(n_null + j);
+        for ((d, &x), &s) in dst.iter_mut().zip(Xy.col_as_slice(j)).zip(sqrt_m) {
+            *d = x / s;
+        }
+        remove_null(dst, mass, labels, comp_area);
+    }
+    fix_signs(&mut Phi, n_null);
+    let mut SX = Mat::<f64>::zeros(n, k);
+    sparse_dense_matmul(
+        SX.as_mut(),
+        Accum::Replace,
+        lap.stiffness.as_ref(),
+        Phi.as_ref(),
+        1.0,
+        Par::Seq,
+    );
+    let mut values = vec![0.0; k];
+    for j in n_null..k {
+        values[j] = lanczos::dot(Phi.col_as_slice(j), SX.col_as_slice(j));
+    }
+    let lam_ref = lam_ref_of(&values, n_null, sigma);
+    let mut res: Vec<f64> =
+        (0..k).map(|j| column_residual(&SX, mass, &Phi, &values, lam_ref, j)).collect();
+    let redo: Vec<usize> = (n_null..k).filter(|&j| !(res[j] <= POLISH_TARGET)).collect();
+    if !redo.is_empty() {
+        let q = redo.len();
+        let mut B = Mat::<f64>::from_fn(n, q, |r, c| Phi[(r, redo[c])]);
+        solve_phi(B.as_mut());
+        for c in 0..q {
+            remove_null(B.col_as_slice_mut(c), mass, labels, comp_area);
+        }
+        fix_signs(&mut B, 0);
+        let mut SB = Mat::<f64>::zeros(n, q);
+        sparse_dense_matmul(
+            SB.as_mut(),
+            Accum::Replace,
+            lap.stiffness.as_ref(),
+            B.as_ref(),
+            1.0,
+            Par::Seq,
+        );
+        for (c, &j) in redo.iter().enumerate() {
+            Phi.col_as_slice_mut(j).copy_from_slice(B.col_as_slice(c));
+            SX.col_as_slice_mut(j).copy_from_slice(SB.col_as_slice(c));
+            values[j] = lanczos::dot(B.col_as_slice(c), SB.col_as_slice(c));
+        }
+        let lam_ref = lam_ref_of(&values, n_null, sigma);
+        for j in 0..k {
+            res[j] = column_residual(&SX, mass, &Phi, &values, lam_ref, j);
+        }
+    }
+    drop(SX);
+    if values[n_null..].windows(2).any(|w| w[0] > w[1]) {
+        let mut order: Vec<usize> = (n_null..k).collect();
+        order.sort_by(|&a, &b| values[a].total_cmp(&values[b]));
+        let P = Phi.clone();
+        let (vals, rs) = (values.clone(), res.clone());
+        for (dst, &src) in (n_null..k).zip(&order) {
+            Phi.col_as_slice_mut(dst).copy_from_slice(P.col_as_slice(src));
+            values[dst] = vals[src];
+            res[dst] = rs[src];
+        }
+    }
+    let worst = worst_of(&res);
+    (values, Phi, worst, redo.len())
+}
+
+/// The first `n_null` columns hold the exact null vectors; the rest are zero.
+fn null_block(labels: &[u32], comp_area: &[f64], n: usize, k: usize, n_null: usize) -> Mat<f64> {
+    let mut Phi = Mat::<f64>::zeros(n, k);
+    for c in 0..n_null {
+        let s = 1.0 / comp_area[c].sqrt();
+        for v in 0..n {
+            if labels[v] as usize == c {
+                Phi[(v, c)] = s;
+            }
+        }
+    }
+    Phi
+}
+
+/// Removes the null-space components of `col` (φ-space),
+/// `x ← x − Σ_c (1_cᵀ D x / area_c) 1_c`, and scales it to unit D-norm.
+fn remove_null(col: &mut [f64], mass: &[f64], labels: &[u32], comp_area: &[f64]) {
+    let mut proj = vec![0.0; comp_area.len()];
+    for v in 0..col.len() {
+        proj[labels[v] as usize] += mass[v] * col[v];
+    }
+    for v in 0..col.len() {
+        let c = labels[v] as usize;
+        col[v] -= proj[c] / comp_area[c];
+    }
+    let norm = col.iter().zip(mass).map(|(x, m)| x * x * m).sum::<f64>().sqrt();
+    if norm > 0.0 {
+        col.iter_mut().for_each(|x| *x /= norm);
+    }
+}
+
+/// The residual scale `λ_ref` (module docs): the first non-null eigenvalue, or `|σ|` when
+/// there is none.
+fn lam_ref_of(values: &[f64], n_null: usize, sigma: f64) -> f64 {
+    if values.len() > n_null { values[n_null].abs() } else { sigma.abs() }
+}
+
+/// Polishes the φ-space vectors `X` by Rayleigh–Ritz with `S`, builds the full basis (null
+/// vectors first, signs fixed) and checks its residuals.
+#[allow(clippy::too_many_arguments)]
+fn rayleigh_ritz_finish(
+    lap: &Laplacian,
+    mass: &[f64],
+    labels: &[u32],
+    comp_area: &[f64],
+    X: Mat<f64>,
+    n_null: usize,
+    sigma: f64,
+    par: Par,
+) -> Result<(Vec<f64>, Mat<f64>, (usize, f64)), SpectralError> {
+    let n = X.nrows();
+    let nev = X.ncols();
+    let k = n_null + nev;
+    let (lam, X) = polish(lap, mass, labels, comp_area, X, par)?;
+    let mut values = vec![0.0; k];
+    values[n_null..].copy_from_slice(&lam);
+    let mut Phi = null_block(labels, comp_area, n, k, n_null);
+    Phi.as_mut().subcols_mut(n_null, nev).copy_from(&X);
+    fix_signs(&mut Phi, n_null);
+    let res = residuals(lap, mass, &Phi, &values, lam_ref_of(&values, n_null, sigma), par);
+    Ok((values, Phi, res))
 }
 
 fn lanczos_size(nev: usize, b: usize) -> usize {
@@ -463,20 +634,7 @@ fn polish(
         return Ok((vec![], X));
     }
     for j in 0..r {
-        let col = X.col_as_slice_mut(j);
-        // Remove null-space components: x ← x − Σ_c (1_cᵀ D x / area_c) 1_c.
-        let mut proj = vec![0.0; comp_area.len()];
-        for v in 0..n {
-            proj[labels[v] as usize] += mass[v] * col[v];
-        }
-        for v in 0..n {
-            let c = labels[v] as usize;
-            col[v] -= proj[c] / comp_area[c];
-        }
-        let norm = col.iter().zip(mass).map(|(x, m)| x * x * m).sum::<f64>().sqrt();
-        if norm > 0.0 {
-            col.iter_mut().for_each(|x| *x /= norm);
-        }
+        remove_null(X.col_as_slice_mut(j), mass, labels, comp_area);
     }
     let mut DX = X.clone();
     scale_rows(DX.as_mut(), mass);
@@ -529,7 +687,6 @@ fn fix_signs(phi: &mut Mat<f64>, from: usize) {
 }
 
 /// Largest relative residual `‖Sφ − λDφ‖_{D⁻¹} / max(|λ|, λ_ref)` and its index.
-#[allow(non_snake_case)]
 fn residuals(
     lap: &Laplacian,
     mass: &[f64],
@@ -538,9 +695,7 @@ fn residuals(
     lam_ref: f64,
     par: Par,
 ) -> (usize, f64) {
-    let n = phi.nrows();
-    let k = phi.ncols();
-    let mut SX = Mat::<f64>::zeros(n, k);
+    let mut SX = Mat::<f64>::zeros(phi.nrows(), phi.ncols());
     sparse_dense_matmul(
         SX.as_mut(),
         Accum::Replace,
@@ -549,18 +704,36 @@ fn residuals(
         1.0,
         par,
     );
+    let res: Vec<f64> =
+        (0..phi.ncols()).map(|j| column_residual(&SX, mass, phi, lam, lam_ref, j)).collect();
+    worst_of(&res)
+}
+
+/// Relative residual of pair `j` given `SX = S·Φ`.
+fn column_residual(
+    SX: &Mat<f64>,
+    mass: &[f64],
+    phi: &Mat<f64>,
+    lam: &[f64],
+    lam_ref: f64,
+    j: usize,
+) -> f64 {
+    let sx = SX.col_as_slice(j);
+    let x = phi.col_as_slice(j);
+    let mut acc = 0.0;
+    for v in 0..x.len() {
+        let r = sx[v] - lam[j] * mass[v] * x[v];
+        acc += r * r / mass[v];
+    }
+    acc.sqrt() / lam[j].abs().max(lam_ref)
+}
+
+/// Index and value of the largest entry (NaN counts as the largest).
+fn worst_of(res: &[f64]) -> (usize, f64) {
     let mut worst = (0, 0.0f64);
-    for j in 0..k {
-        let sx = SX.col_as_slice(j);
-        let x = phi.col_as_slice(j);
-        let mut acc = 0.0;
-        for v in 0..n {
-            let r = sx[v] - lam[j] * mass[v] * x[v];
-            acc += r * r / mass[v];
-        }
-        let rel = acc.sqrt() / lam[j].abs().max(lam_ref);
-        if !(rel <= worst.1) {
-            worst = (j, rel);
+    for (j, &r) in res.iter().enumerate() {
+        if !(r <= worst.1) {
+            worst = (j, r);
         }
     }
     worst
