@@ -39,6 +39,7 @@
 
 pub mod descriptors;
 pub mod eval;
+pub mod experiment;
 pub mod fmap;
 pub mod geodesic;
 pub mod geometry;

@@ -1,5 +1,6 @@
 //! Command-line interface: argument parsing and one module per subcommand.
 
+mod experiment;
 mod matching;
 mod spectrum;
 
@@ -21,6 +22,8 @@ enum Command {
     Match(matching::MatchArgs),
     /// Geodesic error of a `cfm match` result against a ground truth.
     Eval(matching::EvalArgs),
+    /// Reproducible experiments of the paper (`fig3`).
+    Experiment(experiment::ExperimentArgs),
 }
 
 /// Runs the parsed command.
@@ -29,6 +32,7 @@ pub fn run(cli: Cli) -> Result<(), String> {
         Command::Spectrum(a) => spectrum::run(a),
         Command::Match(a) => matching::run_match(a),
         Command::Eval(a) => matching::run_eval(a),
+        Command::Experiment(a) => experiment::run(a),
     }
 }
 

@@ -23,6 +23,7 @@ use super::{
     FmapError, check_descriptors, check_finite, check_nonneg, check_shape, coupling_residual,
 };
 use faer::linalg::matmul::matmul;
+use faer::linalg::solvers::DenseSolveCore;
 use faer::reborrow::{Reborrow, ReborrowMut};
 use faer::{Accum, Mat, MatMut, MatRef, Par};
 
@@ -533,5 +534,110 @@ pub fn cfm(
         stop: rep.stop,
         stages: n_stages,
         history,
+    })
+}
+
+/// Largest accepted `‖C1‖_F·‖C1⁻¹‖_F / k` (a cheap condition-number bound) in [`cfm_exact`].
+pub const EXACT_MAX_COND: f64 = 1e8;
+
+/// CFM with **exact** coupling (ALGORITHMS.md §5.7, the paper's "biorthogonal manifold"):
+/// minimises over invertible `C1` (square, k×k) with `C2 := C1⁻¹`
+/// ```text
+/// Ẽ(C1) = ‖C1 A − B‖_{2,1,ε} + ‖A − C1⁻¹ B‖_{2,1,ε} + μ2 (‖C1∘W‖² + ‖C1⁻¹∘W‖²)
+/// ```
+/// with gradient `∇Ẽ = G1 − C1⁻ᵀ G2 C1⁻ᵀ`, where `G1`, `G2` are the partial gradients of
+/// [`cfm_energy`] (μ1 = 0) at `(C1, C1⁻¹)`. `C1⁻¹` comes from a partially pivoted LU at every
+/// evaluation; a trial point with `‖C1‖_F·‖C1⁻¹‖_F / k > EXACT_MAX_COND` (or a non-finite
+/// inverse) gets the value +∞, so the line search backs off from singular maps.
+///
+/// `start` is the initial C1 (k×k, e.g. the penalised [`cfm`] solution). `opts.mu1` and the
+/// continuations are ignored; ε, μ2, grouping, data norm, σ, optimiser settings are used.
+/// The result's `c2` is `C1⁻¹` and its `coupling_residual` is at rounding level.
+///
+/// Errors: non-square bases ([`FmapError::ShapeMismatch`]), a start that is singular or too
+/// ill-conditioned ([`FmapError::InvalidParameter`] named "cond(C1 start)").
+pub fn cfm_exact(
+    a: MatRef<'_, f64>,
+    b: MatRef<'_, f64>,
+    start: MatRef<'_, f64>,
+    opts: &CfmOptions,
+    cancel: &dyn Fn() -> bool,
+) -> Result<CfmResult, FmapError> {
+    let (kx, ky, _q) = check_descriptors(a, b)?;
+    if kx != ky {
+        return Err(FmapError::ShapeMismatch {
+            what: "B (exact coupling needs k_Y = k_X)",
+            expected: (kx, b.ncols()),
+            got: (ky, b.ncols()),
+        });
+    }
+    check_shape("C1 start (k×k)", start, (kx, kx))?;
+    check_finite("C1 start", start)?;
+    let k = kx;
+    let mut o = opts.clone();
+    o.mu1 = 0.0;
+    let mut ev = CfmEval::new(a, b, &o)?;
+    ev.eps = opts.eps;
+    let inverse = |c1: MatRef<'_, f64>| -> Option<(Mat<f64>, f64)> {
+        let inv = c1.partial_piv_lu().inverse();
+        let (n1, n2) = (super::fro(c1), super::fro(inv.as_ref()));
+        let cond = n1 * n2 / k as f64;
+        if !cond.is_finite() || cond > EXACT_MAX_COND {
+            return None;
+        }
+        Some((inv, cond))
+    };
+    if inverse(start).is_none() {
+        return Err(FmapError::InvalidParameter {
+            what: "cond(C1 start)",
+            value: super::fro(start) * super::fro(start.partial_piv_lu().inverse().as_ref())
+                / k as f64,
+        });
+    }
+    let n1 = k * k;
+    let mut x = vec![0.0; n1];
+    for i in 0..k {
+        for j in 0..k {
+            x[i * k + j] = start[(i, j)];
+        }
+    }
+    let mut g1 = Mat::<f64>::zeros(k, k);
+    let mut g2 = Mat::<f64>::zeros(k, k);
+    let mut tmp = Mat::<f64>::zeros(k, k);
+    let fun = |xv: &[f64], gv: &mut [f64]| -> f64 {
+        let c1 = MatRef::from_row_major_slice(xv, k, k);
+        let Some((c2, _)) = inverse(c1) else {
+            gv.iter_mut().for_each(|g| *g = 0.0);
+            return f64::INFINITY;
+        };
+        let e = ev.eval(c1, c2.as_ref(), g1.as_mut(), g2.as_mut());
+        // ∇ = G1 − C2ᵀ G2 C2ᵀ.
+        matmul(tmp.as_mut(), Accum::Replace, c2.transpose(), g2.as_ref(), 1.0, Par::Seq);
+        let mut gm = MatMut::from_row_major_slice_mut(gv, k, k);
+        gm.copy_from(&g1);
+        matmul(gm.rb_mut(), Accum::Add, tmp.as_ref(), c2.transpose(), -1.0, Par::Seq);
+        e
+    };
+    let rep = match opts.optimizer {
+        CfmOptimizer::Ncg => optim::ncg(fun, &mut x, &opts.optim, cancel),
+        CfmOptimizer::Lbfgs => optim::lbfgs(fun, &mut x, &opts.optim, cancel),
+    };
+    let c1 = Mat::from_fn(k, k, |i, j| x[i * k + j]);
+    let c2 = match inverse(c1.as_ref()) {
+        Some((inv, _)) => inv,
+        None => c1.partial_piv_lu().inverse(),
+    };
+    Ok(CfmResult {
+        coupling_residual: coupling_residual(c1.as_ref(), c2.as_ref()),
+        c1,
+        c2,
+        iterations: rep.iterations,
+        evaluations: rep.evaluations,
+        objective: rep.objective,
+        grad_norm: rep.grad_norm,
+        converged: rep.stop.is_converged(),
+        stop: rep.stop,
+        stages: 1,
+        history: rep.history,
     })
 }
