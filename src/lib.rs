@@ -40,6 +40,7 @@
 pub mod basis_store;
 pub mod descriptors;
 pub mod eval;
+pub mod experiment;
 pub mod fmap;
 pub mod geodesic;
 pub mod geometry;
