@@ -47,5 +47,7 @@ pub mod operators;
 pub mod pipeline;
 pub mod pointmap;
 pub mod refine;
+pub mod report;
+pub mod service;
 pub mod spectral;
 pub mod synthetic;

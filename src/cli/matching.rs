@@ -127,35 +127,17 @@ pub fn run_match(a: MatchArgs) -> Result<(), String> {
     let r = pipeline::match_shapes(&src, &tgt, &opts).map_err(|e| e.to_string())?;
     let mut seconds = serde_json::Map::new();
     seconds.insert("read".into(), json!(t_read));
-    for (name, s) in &r.seconds {
-        seconds.insert((*name).into(), json!(s));
-    }
     seconds.insert("total".into(), json!(t_start.elapsed().as_secs_f64()));
-    let out = json!({
-        "source": a.source.display().to_string(),
-        "target": a.target.display().to_string(),
-        "n_source": src.n_vertices(),
-        "n_target": tgt.n_vertices(),
-        "method": opts.method,
-        "refine": opts.refine,
-        "k": opts.k,
-        "k_init": opts.k_init,
-        "target_to_source": r.target_to_source,
-        "source_to_target": r.source_to_target,
-        "c1": matrix_json(&r.c1, "source -> target: maps source coefficients to target coefficients (C1 A = B)"),
-        "c2": matrix_json(&r.c2, "target -> source: maps target coefficients to source coefficients (C2 B = A)"),
-        "diagnostics": r.diagnostics,
-        "seconds": seconds,
-    });
+    let out = cfm::report::match_json(
+        &a.source.display().to_string(),
+        &a.target.display().to_string(),
+        src.n_vertices(),
+        tgt.n_vertices(),
+        &opts,
+        &r,
+        seconds,
+    );
     print_json(&out)
-}
-
-fn matrix_json(m: &faer::Mat<f64>, direction: &str) -> Value {
-    let data: Vec<f64> = (0..m.nrows())
-        .flat_map(|i| (0..m.ncols()).map(move |j| (i, j)))
-        .map(|(i, j)| m[(i, j)])
-        .collect();
-    json!({ "rows": m.nrows(), "cols": m.ncols(), "order": "row-major", "direction": direction, "data": data })
 }
 
 fn print_json(v: &Value) -> Result<(), String> {

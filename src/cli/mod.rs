@@ -1,6 +1,7 @@
 //! Command-line interface: argument parsing and one module per subcommand.
 
 mod matching;
+mod serve;
 mod spectrum;
 
 use clap::{Parser, Subcommand};
@@ -21,6 +22,8 @@ enum Command {
     Match(matching::MatchArgs),
     /// Geodesic error of a `cfm match` result against a ground truth.
     Eval(matching::EvalArgs),
+    /// The REST service (see the README's "Service" section).
+    Serve(serve::ServeArgs),
 }
 
 /// Runs the parsed command.
@@ -29,6 +32,7 @@ pub fn run(cli: Cli) -> Result<(), String> {
         Command::Spectrum(a) => spectrum::run(a),
         Command::Match(a) => matching::run_match(a),
         Command::Eval(a) => matching::run_eval(a),
+        Command::Serve(a) => serve::run(a),
     }
 }
 

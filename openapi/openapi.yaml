@@ -1,0 +1,1230 @@
+components:
+  schemas:
+    CacheStatus:
+      description: Where a basis came from.
+      enum:
+      - hit
+      - miss
+      - shared
+      - tier
+      type: string
+    CfmDiagnostics:
+      description: Solver diagnostics of `POST /cfm`.
+      properties:
+        converged:
+          description: Whether the solver stopped on a convergence test.
+          type: boolean
+        coupling_residual:
+          description: '`‖C2 C1 − I‖_F` (null if not finite).'
+          format: double
+          type:
+          - number
+          - 'null'
+        evaluations:
+          description: Energy/gradient evaluations.
+          minimum: 0
+          type: integer
+        grad_norm:
+          description: Final gradient norm (null if not finite).
+          format: double
+          type:
+          - number
+          - 'null'
+        iterations:
+          description: NCG iterations.
+          minimum: 0
+          type: integer
+        objective:
+          description: Final energy (null if not finite).
+          format: double
+          type:
+          - number
+          - 'null'
+      required:
+      - iterations
+      - evaluations
+      - converged
+      type: object
+    CfmRequest:
+      additionalProperties: false
+      description: '`POST /cfm`.'
+      properties:
+        descriptors:
+          $ref: '#/components/schemas/DescriptorSpec'
+          description: Descriptors (default WKS with 100 energies).
+        iterations:
+          description: Largest number of NCG iterations (default 80).
+          minimum: 0
+          type: integer
+        k:
+          description: Basis size on both shapes (default 30).
+          minimum: 0
+          type: integer
+        mu1:
+          description: Coupling weight μ1 (default 10).
+          format: double
+          type: number
+        mu2:
+          description: Funnel weight μ2 (default 0.01).
+          format: double
+          type: number
+        source:
+          description: Id of the stored source mesh X.
+          type: string
+        target:
+          description: Id of the stored target mesh Y.
+          type: string
+      required:
+      - source
+      - target
+      type: object
+    CfmResponse:
+      description: Answer of `POST /cfm`.
+      properties:
+        c1:
+          $ref: '#/components/schemas/Matrix'
+          description: '`C1` (k_Y×k_X, source → target coefficients, unit-area bases).'
+        c2:
+          $ref: '#/components/schemas/Matrix'
+          description: '`C2` (k_X×k_Y, target → source coefficients).'
+        cache:
+          $ref: '#/components/schemas/PairCache'
+          description: Whether the bases came from the cache.
+        descriptors:
+          description: Descriptor columns used.
+          minimum: 0
+          type: integer
+        diagnostics:
+          $ref: '#/components/schemas/CfmDiagnostics'
+          description: Solver diagnostics.
+        k:
+          description: Basis size.
+          minimum: 0
+          type: integer
+        seconds:
+          description: Wall-clock seconds spent on the request.
+          format: double
+          type: number
+        source:
+          description: Source id.
+          type: string
+        target:
+          description: Target id.
+          type: string
+      required:
+      - source
+      - target
+      - k
+      - c1
+      - c2
+      - descriptors
+      - diagnostics
+      - cache
+      - seconds
+      type: object
+    DescriptorKind:
+      description: Descriptor family.
+      enum:
+      - wks
+      - hks
+      type: string
+    DescriptorSpec:
+      additionalProperties: false
+      description: Which descriptors drive the functional map.
+      properties:
+        count:
+          description: Number of energies (WKS) or times (HKS), default 100.
+          minimum: 0
+          type: integer
+        kind:
+          $ref: '#/components/schemas/DescriptorKind'
+          description: Family (default `wks`).
+        landmarks:
+          description: |-
+            Optional landmark pairs `[source_vertex, target_vertex]` (0-based); each adds 10
+            landmark kernel columns of the same family.
+          items:
+            items:
+              minimum: 0
+              type: integer
+            type: array
+          type: array
+      type: object
+    FmapMethod:
+      description: Closed-form functional-map method of `POST /fmap`.
+      enum:
+      - fm
+      - least_squares
+      type: string
+    FmapRequest:
+      additionalProperties: false
+      description: '`POST /fmap`.'
+      properties:
+        descriptors:
+          $ref: '#/components/schemas/DescriptorSpec'
+          description: Descriptors (default WKS with 100 energies).
+        k:
+          description: Basis size on both shapes (default 30).
+          minimum: 0
+          type: integer
+        method:
+          $ref: '#/components/schemas/FmapMethod'
+          description: Method (default `fm`).
+        mu:
+          description: Mask weight μ of `fm` (default 0.1).
+          format: double
+          type: number
+        source:
+          description: Id of the stored source mesh X.
+          type: string
+        target:
+          description: Id of the stored target mesh Y.
+          type: string
+      required:
+      - source
+      - target
+      type: object
+    FmapResponse:
+      description: Answer of `POST /fmap`.
+      properties:
+        c1:
+          $ref: '#/components/schemas/Matrix'
+          description: |-
+            `C1` (k_Y×k_X) in the unit-area bases: maps source coefficients to target
+            coefficients.
+        cache:
+          $ref: '#/components/schemas/PairCache'
+          description: Whether the bases came from the cache.
+        descriptors:
+          description: Descriptor columns used (after dropping zero columns).
+          minimum: 0
+          type: integer
+        direction:
+          description: '`source_to_target` (C1 maps source coefficients to target coefficients).'
+          type: string
+        k:
+          description: Basis size.
+          minimum: 0
+          type: integer
+        seconds:
+          description: Wall-clock seconds spent on the request.
+          format: double
+          type: number
+        shape:
+          description: '`[rows, cols]` of `C1`.'
+          items:
+            minimum: 0
+            type: integer
+          type: array
+        source:
+          description: Source id.
+          type: string
+        target:
+          description: Target id.
+          type: string
+      required:
+      - source
+      - target
+      - k
+      - c1
+      - shape
+      - direction
+      - descriptors
+      - cache
+      - seconds
+      type: object
+    Health:
+      description: Answer of the probes.
+      properties:
+        queue_depth:
+          description: Jobs waiting for a worker.
+          minimum: 0
+          type: integer
+        running:
+          description: Jobs running.
+          minimum: 0
+          type: integer
+        status:
+          description: '`ok` (healthz), `ready` or `overloaded` (readyz).'
+          type: string
+      required:
+      - status
+      - queue_depth
+      - running
+      type: object
+    MapDirection:
+      description: Which map a `POST /pointmap` matrix is.
+      enum:
+      - source_to_target
+      - target_to_source
+      type: string
+    MatchDiagnostics:
+      description: Pipeline diagnostics in `/match` answers (as `cfm match`).
+      properties:
+        coupling_residual:
+          description: '`‖C2 C1 − I‖_F` of the final maps.'
+          format: double
+          type:
+          - number
+          - 'null'
+        coupling_residual_initial:
+          description: '`‖C2 C1 − I‖_F` of the initial maps.'
+          format: double
+          type:
+          - number
+          - 'null'
+        descriptors:
+          description: Descriptor columns used.
+          minimum: 0
+          type: integer
+        iterations:
+          description: Iterations of the method's solver.
+          minimum: 0
+          type: integer
+        objective:
+          description: Final objective (null for closed-form methods).
+          format: double
+          type:
+          - number
+          - 'null'
+      required:
+      - iterations
+      - descriptors
+      type: object
+    MatchJsonRequest:
+      additionalProperties: false
+      description: '`POST /match` with stored meshes.'
+      properties:
+        options:
+          $ref: '#/components/schemas/MatchOptionsSpec'
+          description: Options.
+        source:
+          description: Id of the stored source mesh X.
+          type: string
+        target:
+          description: Id of the stored target mesh Y.
+          type: string
+      required:
+      - source
+      - target
+      type: object
+    MatchMethod:
+      description: Initial-map method of `/match`.
+      enum:
+      - cfm
+      - fm
+      - fmn
+      type: string
+    MatchMultipart:
+      description: |-
+        `POST /match` with uploads: parts `source` and `target` (mesh files; the format from
+        the part's Content-Type, its file name, or sniffed) and an optional JSON part `options`.
+      properties:
+        options:
+          oneOf:
+          - type: 'null'
+          - $ref: '#/components/schemas/MatchOptionsSpec'
+            description: Options as JSON.
+        source:
+          contentMediaType: application/octet-stream
+          description: Source mesh file.
+          items:
+            format: int32
+            minimum: 0
+            type: integer
+          type: array
+        target:
+          contentMediaType: application/octet-stream
+          description: Target mesh file.
+          items:
+            format: int32
+            minimum: 0
+            type: integer
+          type: array
+      required:
+      - source
+      - target
+      type: object
+    MatchOptionsSpec:
+      additionalProperties: false
+      description: Options of `/match`, with the defaults of `cfm match`.
+      properties:
+        k:
+          description: Final basis size (default 100).
+          minimum: 0
+          type:
+          - integer
+          - 'null'
+        k_init:
+          description: Basis size of the initial maps (default 30).
+          minimum: 0
+          type:
+          - integer
+          - 'null'
+        landmarks:
+          description: Landmark pairs `[source_vertex, target_vertex]` (0-based).
+          items:
+            items:
+              minimum: 0
+              type: integer
+            type: array
+          type: array
+        method:
+          oneOf:
+          - type: 'null'
+          - $ref: '#/components/schemas/MatchMethod'
+            description: Initial-map method (default `cfm`).
+        refine:
+          oneOf:
+          - type: 'null'
+          - $ref: '#/components/schemas/MatchRefine'
+            description: Refinement (default `zoomout`).
+      type: object
+    MatchRefine:
+      description: Refinement of `/match`.
+      enum:
+      - none
+      - zoomout
+      - icp
+      type: string
+    MatchResponse:
+      description: 'Answer of `POST /match`: the object `cfm match` prints.'
+      properties:
+        c1:
+          $ref: '#/components/schemas/Matrix'
+          description: Final `C1` (k×k, source → target coefficients).
+        c2:
+          $ref: '#/components/schemas/Matrix'
+          description: Final `C2` (k×k, target → source coefficients).
+        diagnostics:
+          $ref: '#/components/schemas/MatchDiagnostics'
+          description: Diagnostics.
+        k:
+          description: Final basis size.
+          minimum: 0
+          type: integer
+        k_init:
+          description: Initial basis size.
+          minimum: 0
+          type: integer
+        method:
+          $ref: '#/components/schemas/MatchMethod'
+          description: Method used.
+        n_source:
+          description: Source vertices.
+          minimum: 0
+          type: integer
+        n_target:
+          description: Target vertices.
+          minimum: 0
+          type: integer
+        refine:
+          $ref: '#/components/schemas/MatchRefine'
+          description: Refinement used.
+        seconds:
+          additionalProperties:
+            format: double
+            type: number
+          description: |-
+            Seconds per stage (`read`, `eigenbases`, `descriptors`, `initial_maps`,
+            `refine_and_pointmaps`, `total`).
+          propertyNames:
+            type: string
+          type: object
+        source:
+          description: 'The source: its id, or the upload''s file name (else `source`).'
+          type: string
+        source_to_target:
+          description: For each source vertex, a target vertex.
+          items:
+            format: int32
+            minimum: 0
+            type: integer
+          type: array
+        target:
+          description: The target, likewise.
+          type: string
+        target_to_source:
+          description: For each target vertex, a source vertex.
+          items:
+            format: int32
+            minimum: 0
+            type: integer
+          type: array
+      required:
+      - source
+      - target
+      - n_source
+      - n_target
+      - method
+      - refine
+      - k
+      - k_init
+      - target_to_source
+      - source_to_target
+      - c1
+      - c2
+      - diagnostics
+      - seconds
+      type: object
+    Matrix:
+      additionalProperties: false
+      description: |-
+        A dense matrix, row-major. As input, `order` may be omitted (only `row-major` is
+        accepted) and `direction` is ignored.
+      properties:
+        cols:
+          description: Columns.
+          minimum: 0
+          type: integer
+        data:
+          description: '`rows × cols` entries, row after row.'
+          items:
+            format: double
+            type: number
+          type: array
+        direction:
+          description: What the matrix maps (output only).
+          type:
+          - string
+          - 'null'
+        order:
+          description: Always `row-major`.
+          type: string
+        rows:
+          description: Rows.
+          minimum: 0
+          type: integer
+      required:
+      - rows
+      - cols
+      - data
+      type: object
+    MeshInfo:
+      description: What `POST /meshes` and `GET /meshes/{id}` report about a stored mesh.
+      properties:
+        area:
+          description: Total surface area, in the mesh's units squared.
+          format: double
+          type: number
+        boundary_edges:
+          description: Boundary edges (edges with one incident face).
+          minimum: 0
+          type: integer
+        components:
+          description: Connected components.
+          minimum: 0
+          type: integer
+        format:
+          description: Format the mesh was read from (`off`, `ply` or `obj`).
+          type: string
+        id:
+          description: 'Content hash (64 hex digits): the mesh''s id.'
+          type: string
+        n_faces:
+          description: Triangle count (after fan triangulation of polygons).
+          minimum: 0
+          type: integer
+        n_vertices:
+          description: Vertex count.
+          minimum: 0
+          type: integer
+        nonmanifold_edges:
+          description: Edges with more than two incident faces.
+          minimum: 0
+          type: integer
+      required:
+      - id
+      - n_vertices
+      - n_faces
+      - area
+      - components
+      - boundary_edges
+      - nonmanifold_edges
+      - format
+      type: object
+    PairCache:
+      description: Cache status of the two bases of a request.
+      properties:
+        source:
+          $ref: '#/components/schemas/CacheStatus'
+          description: Source basis.
+        target:
+          $ref: '#/components/schemas/CacheStatus'
+          description: Target basis.
+      required:
+      - source
+      - target
+      type: object
+    PointmapRequest:
+      additionalProperties: false
+      description: '`POST /pointmap`.'
+      properties:
+        adjoint:
+          description: Use the adjoint relation (`Ψ C1` against `Φ`) instead of the standard one.
+          type: boolean
+        direction:
+          $ref: '#/components/schemas/MapDirection'
+          description: Which map `map` is.
+        map:
+          $ref: '#/components/schemas/Matrix'
+          description: The functional map, in the unit-area bases (as returned by `/fmap` and `/cfm`).
+        source:
+          description: Id of the stored source mesh X.
+          type: string
+        target:
+          description: Id of the stored target mesh Y.
+          type: string
+      required:
+      - source
+      - target
+      - map
+      - direction
+      type: object
+    PointmapResponse:
+      description: 'Answer of `POST /pointmap`: one of the two maps, as asked.'
+      properties:
+        cache:
+          $ref: '#/components/schemas/PairCache'
+          description: Whether the bases came from the cache.
+        seconds:
+          description: Wall-clock seconds spent on the request.
+          format: double
+          type: number
+        source:
+          description: Source id.
+          type: string
+        source_to_target:
+          description: For each source vertex, its target vertex (from `C2`).
+          items:
+            format: int32
+            minimum: 0
+            type: integer
+          type:
+          - array
+          - 'null'
+        target:
+          description: Target id.
+          type: string
+        target_to_source:
+          description: For each target vertex, its source vertex (from `C1`).
+          items:
+            format: int32
+            minimum: 0
+            type: integer
+          type:
+          - array
+          - 'null'
+      required:
+      - source
+      - target
+      - cache
+      - seconds
+      type: object
+    Problem:
+      description: |-
+        A problem details object (RFC 9457). `type` is a URN naming the problem class; `field`
+        (an extension member) names the offending request field, multipart part or parameter
+        when there is one.
+      properties:
+        detail:
+          description: What went wrong with this request.
+          type: string
+        field:
+          description: The offending field, part or parameter, when known.
+          type:
+          - string
+          - 'null'
+        retry_after:
+          description: Seconds to wait before retrying (503 only; also sent as `Retry-After`).
+          format: int64
+          minimum: 0
+          type:
+          - integer
+          - 'null'
+        status:
+          description: HTTP status code.
+          format: int32
+          minimum: 0
+          type: integer
+        title:
+          description: Short human-readable summary of the class.
+          type: string
+        type:
+          description: Problem class, e.g. `urn:cfm:problem:invalid-mesh`.
+          type: string
+      required:
+      - type
+      - title
+      - status
+      - detail
+      type: object
+    SpectrumRequest:
+      additionalProperties: false
+      description: '`POST /spectrum`.'
+      properties:
+        eigenvectors:
+          description: Also return the eigenvectors (|V|×k), default false.
+          type: boolean
+        k:
+          description: Number of eigenpairs (including the null space), default 100.
+          minimum: 0
+          type: integer
+        mesh:
+          description: Id of a stored mesh.
+          type: string
+      required:
+      - mesh
+      type: object
+    SpectrumResponse:
+      description: Answer of `POST /spectrum`.
+      properties:
+        cache:
+          $ref: '#/components/schemas/CacheStatus'
+          description: Whether the basis came from the cache.
+        eigenvalues:
+          description: Eigenvalues of `S φ = λ D φ`, ascending, in the mesh's units.
+          items:
+            format: double
+            type: number
+          type: array
+        eigenvectors:
+          oneOf:
+          - type: 'null'
+          - $ref: '#/components/schemas/Matrix'
+            description: The D-orthonormal eigenvectors, |V|×k (when asked for).
+        k:
+          description: Number of eigenpairs returned.
+          minimum: 0
+          type: integer
+        mesh:
+          description: The mesh id.
+          type: string
+        n_components:
+          description: Connected components (zero eigenvalues).
+          minimum: 0
+          type: integer
+        seconds:
+          description: Wall-clock seconds spent on the request.
+          format: double
+          type: number
+      required:
+      - mesh
+      - k
+      - eigenvalues
+      - n_components
+      - cache
+      - seconds
+      type: object
+info:
+  description: Dense shape correspondence with (coupled) functional maps. Every error is an RFC 9457 problem (application/problem+json). Functional maps are in the unit-area eigenbases (the basis of a mesh scaled to area 1); C1 is k_Y×k_X and maps source coefficients to target coefficients.
+  license:
+    identifier: MIT OR Apache-2.0
+    name: MIT OR Apache-2.0
+  title: cfm service
+  version: 0.1.0
+openapi: 3.1.0
+paths:
+  /cfm:
+    post:
+      operationId: cfm
+      requestBody:
+        content:
+          application/json:
+            schema:
+              $ref: '#/components/schemas/CfmRequest'
+        required: true
+      responses:
+        '200':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/CfmResponse'
+          description: C1, C2 and diagnostics
+        '400':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: Malformed JSON
+        '404':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: Unknown mesh id
+        '413':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: Body larger than the limit
+        '415':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: Not JSON
+        '422':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: Invalid parameter (names it)
+        '503':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: Overloaded
+        '504':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: Deadline exceeded
+      summary: Coupled functional maps `C1`, `C2` (paper eq. 10).
+      tags:
+      - compute
+  /fmap:
+    post:
+      operationId: fmap
+      requestBody:
+        content:
+          application/json:
+            schema:
+              $ref: '#/components/schemas/FmapRequest'
+        required: true
+      responses:
+        '200':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/FmapResponse'
+          description: C1 with its shape and direction
+        '400':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: Malformed JSON
+        '404':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: Unknown mesh id
+        '413':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: Body larger than the limit
+        '415':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: Not JSON
+        '422':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: Invalid parameter (names it)
+        '503':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: Overloaded
+        '504':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: Deadline exceeded
+      summary: A functional map `C1` (source → target coefficients) by a closed-form method.
+      tags:
+      - compute
+  /healthz:
+    get:
+      operationId: healthz
+      responses:
+        '200':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Health'
+          description: Alive
+      summary: 'Liveness: the process answers.'
+      tags:
+      - probes
+  /match:
+    post:
+      operationId: match_shapes
+      requestBody:
+        content:
+          application/json:
+            schema:
+              $ref: '#/components/schemas/MatchJsonRequest'
+          multipart/form-data:
+            schema:
+              $ref: '#/components/schemas/MatchMultipart'
+        description: Either multipart with parts `source`, `target` (mesh files) and optional `options` (JSON), or JSON naming two stored meshes.
+        required: true
+      responses:
+        '200':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/MatchResponse'
+          description: The match, as `cfm match` prints it. Header `x-cfm-basis-cache` says where the bases came from.
+          headers:
+            x-cfm-basis-cache:
+              description: e.g. `source=hit, target=miss`
+              schema:
+                type: string
+        '400':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: Malformed JSON or multipart
+        '404':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: Unknown mesh id
+        '413':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: Body larger than the limit
+        '415':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: Neither JSON nor multipart, or an unknown mesh format
+        '422':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: Invalid mesh or parameter (names it)
+        '503':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: Overloaded
+        '504':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: Deadline exceeded
+      summary: 'Dense correspondence between two meshes: the object `cfm match` prints.'
+      tags:
+      - compute
+  /meshes:
+    post:
+      operationId: upload_mesh
+      parameters:
+      - description: |-
+          Mesh format (`off`, `ply`, `obj`); overrides the Content-Type. Omitted with a generic
+          Content-Type (or none), the format is sniffed from the content.
+        in: query
+        name: format
+        required: false
+        schema:
+          type: string
+      requestBody:
+        content:
+          application/octet-stream: {}
+          model/obj: {}
+          model/off: {}
+          model/ply: {}
+          text/plain: {}
+        description: A mesh file (OFF, PLY or OBJ). The format comes from the `format` query parameter, the Content-Type (model/obj, model/ply, model/off, ...), or is sniffed.
+      responses:
+        '201':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/MeshInfo'
+          description: Stored (the same content always gets the same id)
+          headers:
+            location:
+              description: /meshes/{id}
+              schema:
+                type: string
+        '400':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: Malformed query
+        '413':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: Body larger than the limit
+        '415':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: Unknown format
+        '422':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: Invalid mesh (names the face, vertex or line)
+        '503':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: Overloaded
+        '504':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: Deadline exceeded
+      summary: Uploads a mesh file; stores it under its content hash.
+      tags:
+      - meshes
+  /meshes/{id}:
+    delete:
+      operationId: delete_mesh
+      parameters:
+      - description: Mesh id (64 hex digits)
+        in: path
+        name: id
+        required: true
+        schema:
+          type: string
+      responses:
+        '204':
+          description: Removed
+        '404':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: Unknown or evicted id
+      summary: Removes a stored mesh (its cached bases stay until evicted).
+      tags:
+      - meshes
+    get:
+      operationId: get_mesh
+      parameters:
+      - description: Mesh id (64 hex digits)
+        in: path
+        name: id
+        required: true
+        schema:
+          type: string
+      responses:
+        '200':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/MeshInfo'
+          description: The mesh
+        '404':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: Unknown or evicted id
+      summary: A stored mesh's summary.
+      tags:
+      - meshes
+  /metrics:
+    get:
+      operationId: metrics
+      responses:
+        '200':
+          content:
+            text/plain:
+              schema:
+                type: string
+          description: Requests and latencies by route and status, queue depth, running jobs, cache hits/misses/bytes
+      summary: Prometheus metrics (text format 0.0.4).
+      tags:
+      - probes
+  /openapi.json:
+    get:
+      operationId: openapi_json
+      responses:
+        '200':
+          content:
+            application/json:
+              schema:
+                type: object
+          description: The OpenAPI 3.1 document
+      summary: This OpenAPI document, as JSON.
+      tags:
+      - probes
+  /openapi.yaml:
+    get:
+      operationId: openapi_yaml
+      responses:
+        '200':
+          content:
+            application/yaml:
+              schema:
+                type: string
+          description: The OpenAPI 3.1 document
+      summary: This OpenAPI document, as YAML (the committed openapi/openapi.yaml).
+      tags:
+      - probes
+  /pointmap:
+    post:
+      operationId: pointmap
+      requestBody:
+        content:
+          application/json:
+            schema:
+              $ref: '#/components/schemas/PointmapRequest'
+        required: true
+      responses:
+        '200':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/PointmapResponse'
+          description: '`target_to_source` (from C1) or `source_to_target` (from C2)'
+        '400':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: Malformed JSON
+        '404':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: Unknown mesh id
+        '413':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: Body larger than the limit
+        '415':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: Not JSON
+        '422':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: Invalid parameter (names it, e.g. map.data[12])
+        '503':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: Overloaded
+        '504':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: Deadline exceeded
+      summary: The point map of a functional map.
+      tags:
+      - compute
+  /readyz:
+    get:
+      operationId: readyz
+      responses:
+        '200':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Health'
+          description: Ready
+        '503':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Health'
+          description: The compute queue is full
+      summary: 'Readiness: 200 while the compute queue has room, 503 when it is full.'
+      tags:
+      - probes
+  /spectrum:
+    post:
+      operationId: spectrum
+      requestBody:
+        content:
+          application/json:
+            schema:
+              $ref: '#/components/schemas/SpectrumRequest'
+        required: true
+      responses:
+        '200':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/SpectrumResponse'
+          description: The eigenpairs; `cache` says whether the basis came from the cache
+        '400':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: Malformed JSON
+        '404':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: Unknown mesh id
+        '413':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: Body larger than the limit
+        '415':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: Not JSON
+        '422':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: Invalid parameter (names it)
+        '503':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: Overloaded
+        '504':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: Deadline exceeded
+      summary: Eigenvalues (and optionally eigenvectors) of a stored mesh's Laplacian.
+      tags:
+      - compute

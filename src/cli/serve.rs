@@ -1,0 +1,84 @@
+//! `cfm serve`: the REST service (see `cfm::service` and the README's "Service" section).
+
+use std::time::Duration;
+
+use cfm::service::{self, AppState, ServiceConfig};
+
+#[derive(Debug, clap::Args)]
+pub struct ServeArgs {
+    /// Address to listen on.
+    #[arg(long, env = "CFM_ADDR", default_value = "127.0.0.1:8080")]
+    addr: String,
+    /// Compute workers (jobs running at once); 0 = the number of cores.
+    #[arg(long, env = "CFM_WORKERS", default_value_t = 0)]
+    workers: usize,
+    /// Jobs that may wait for a worker; beyond that requests get 503 at once.
+    #[arg(long, env = "CFM_QUEUE", default_value_t = 32)]
+    queue: usize,
+    /// Byte cap of the eigenbasis cache.
+    #[arg(long, env = "CFM_CACHE_BYTES", default_value_t = 1 << 30)]
+    cache_bytes: u64,
+    /// Byte cap of the mesh store.
+    #[arg(long, env = "CFM_STORE_BYTES", default_value_t = 512 << 20)]
+    store_bytes: u64,
+    /// Largest request body in bytes.
+    #[arg(long, env = "CFM_BODY_LIMIT", default_value_t = 64 << 20)]
+    body_limit: usize,
+    /// Largest mesh vertex count.
+    #[arg(long, env = "CFM_MAX_VERTICES", default_value_t = 250_000)]
+    max_vertices: usize,
+    /// Largest basis size k a request may ask for.
+    #[arg(long, env = "CFM_MAX_K", default_value_t = 300)]
+    max_k: usize,
+    /// Request deadline in seconds (then 504 and the job is cancelled).
+    #[arg(long, env = "CFM_DEADLINE", default_value_t = 120.0)]
+    deadline: f64,
+    /// Requests handled at once (probes excluded); beyond that 503 at once.
+    #[arg(long, env = "CFM_MAX_INFLIGHT", default_value_t = 64)]
+    max_inflight: usize,
+}
+
+pub fn run(a: ServeArgs) -> Result<(), String> {
+    if !(a.deadline.is_finite() && a.deadline > 0.0) {
+        return Err(format!("--deadline {} must be a positive number of seconds", a.deadline));
+    }
+    let config = ServiceConfig {
+        workers: if a.workers == 0 { ServiceConfig::default_workers() } else { a.workers },
+        queue: a.queue,
+        cache_bytes: a.cache_bytes,
+        store_bytes: a.store_bytes,
+        body_limit: a.body_limit,
+        max_vertices: a.max_vertices,
+        max_k: a.max_k.max(1),
+        deadline: Duration::from_secs_f64(a.deadline),
+        max_inflight: a.max_inflight.max(1),
+        ..ServiceConfig::default()
+    };
+    // Parallelism comes from the pool: every job runs its kernels on one thread.
+    faer::set_global_parallelism(faer::Par::Seq);
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_env("CFM_LOG")
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+        .map_err(|e| format!("cannot start the runtime: {e}"))?;
+    rt.block_on(async move {
+        let listener = tokio::net::TcpListener::bind(&a.addr)
+            .await
+            .map_err(|e| format!("cannot listen on {}: {e}", a.addr))?;
+        let local = listener.local_addr().map_err(|e| e.to_string())?;
+        tracing::info!(target: "cfm::http", addr = %local, workers = config.workers, queue = config.queue, "cfm serve listening");
+        eprintln!("cfm serve: listening on http://{local}");
+        let state = AppState::new(config);
+        service::serve(listener, state, async {
+            let _ = tokio::signal::ctrl_c().await;
+        })
+        .await
+        .map_err(|e| e.to_string())
+    })
+}

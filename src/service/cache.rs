@@ -1,0 +1,312 @@
+//! The eigenbasis cache: bases keyed by [`BasisKey`] (mesh hash + Laplacian options), weighted
+//! by their bytes under a cap (moka), with single-flight computation.
+//!
+//! * A request for `k` pairs is served by any cached basis of the same key with `k' ≥ k`
+//!   (the caller uses its first `k` pairs). A computed basis replaces a smaller one.
+//! * Concurrent requests for one key share one computation when its `k` is large enough
+//!   ([`CacheStatus::Shared`]). The computation is a task of its own, so a request that is
+//!   dropped (deadline, disconnect) does not restart it for the others; it is cancelled only
+//!   when its last waiter is gone.
+//! * A second tier ([`BasisTier`], e.g. a future on-disk store) can be consulted before
+//!   computing and fed after computing; both calls run on the compute pool, where blocking
+//!   file I/O is fine.
+
+use std::collections::HashMap;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex, MutexGuard};
+use std::time::Instant;
+
+use serde::Serialize;
+use tokio::sync::watch;
+use utoipa::ToSchema;
+
+use super::pool::{Cancel, JobError, Pool};
+use super::problem::Problem;
+use crate::mesh::TriMesh;
+use crate::operators::BasisKey;
+use crate::pipeline::{self, MatchError};
+use crate::spectral::SpectralBasis;
+
+/// Where a basis came from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, ToSchema)]
+#[serde(rename_all = "lowercase")]
+pub enum CacheStatus {
+    /// Found in the cache (possibly a larger basis whose prefix is used).
+    Hit,
+    /// Computed for this request.
+    Miss,
+    /// Computed once for this and other concurrent requests; this one joined a computation
+    /// already running.
+    Shared,
+    /// Loaded from the second tier.
+    Tier,
+}
+
+/// A slower, larger store behind the in-memory cache (for instance files on disk). Both
+/// methods are called on a compute worker and may block.
+pub trait BasisTier: Send + Sync + std::fmt::Debug {
+    /// A stored basis for `key` with at least `k` pairs, if any.
+    fn load(&self, key: &BasisKey, k: usize) -> Option<SpectralBasis>;
+    /// Stores a freshly computed basis (errors are the tier's to log; they do not fail the
+    /// request).
+    fn save(&self, basis: &SpectralBasis);
+}
+
+type FlightResult = Option<Result<(Arc<SpectralBasis>, bool), Problem>>;
+
+struct Flight {
+    id: u64,
+    k: usize,
+    waiters: usize,
+    cancel: Cancel,
+    rx: watch::Receiver<FlightResult>,
+}
+
+/// Counters of the cache, for `/metrics`.
+#[derive(Debug, Default)]
+pub struct CacheStats {
+    /// Requests served from memory.
+    pub hits: AtomicU64,
+    /// Requests that started a computation.
+    pub misses: AtomicU64,
+    /// Requests that joined a running computation.
+    pub shared: AtomicU64,
+    /// Computations that finished with a basis.
+    pub computed: AtomicU64,
+    /// Bases loaded from the second tier.
+    pub tier_loads: AtomicU64,
+}
+
+/// The cache. Share it behind an `Arc`.
+pub struct BasisCache {
+    store: moka::sync::Cache<BasisKey, Arc<SpectralBasis>>,
+    flights: Mutex<HashMap<BasisKey, Flight>>,
+    next_id: AtomicU64,
+    stats: CacheStats,
+    tier: Option<Arc<dyn BasisTier>>,
+}
+
+impl std::fmt::Debug for BasisCache {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("BasisCache")
+            .field("entries", &self.store.entry_count())
+            .field("bytes", &self.store.weighted_size())
+            .finish()
+    }
+}
+
+/// Bytes a basis is charged in the cache (its matrices plus a fixed overhead).
+pub fn basis_weight(b: &SpectralBasis) -> u32 {
+    (b.heap_bytes() + 512).min(u32::MAX as usize) as u32
+}
+
+/// Decrements the waiter count of a flight when a request stops waiting; the last one
+/// cancels the computation.
+struct Waiter<'a> {
+    cache: &'a BasisCache,
+    key: BasisKey,
+    id: u64,
+}
+
+impl Drop for Waiter<'_> {
+    fn drop(&mut self) {
+        let mut map = self.cache.lock();
+        if let Some(f) = map.get_mut(&self.key) {
+            if f.id == self.id {
+                f.waiters = f.waiters.saturating_sub(1);
+                if f.waiters == 0 {
+                    f.cancel.set();
+                    map.remove(&self.key);
+                }
+            }
+        }
+        // Otherwise the flight already finished, or was replaced by a larger one and keeps
+        // running for the waiters it has (it then ends with them: its result is cached).
+    }
+}
+
+impl BasisCache {
+    /// A cache of at most `max_bytes` bytes of bases.
+    pub fn new(max_bytes: u64, tier: Option<Arc<dyn BasisTier>>) -> Self {
+        let store = moka::sync::Cache::builder()
+            .max_capacity(max_bytes)
+            .weigher(|_k: &BasisKey, v: &Arc<SpectralBasis>| basis_weight(v))
+            .build();
+        Self {
+            store,
+            flights: Mutex::new(HashMap::new()),
+            next_id: AtomicU64::new(1),
+            stats: CacheStats::default(),
+            tier,
+        }
+    }
+
+    fn lock(&self) -> MutexGuard<'_, HashMap<BasisKey, Flight>> {
+        self.flights.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    /// The counters.
+    pub fn stats(&self) -> &CacheStats {
+        &self.stats
+    }
+    /// Bytes held (after pending evictions are applied).
+    pub fn bytes(&self) -> u64 {
+        self.store.run_pending_tasks();
+        self.store.weighted_size()
+    }
+    /// Bases held.
+    pub fn entries(&self) -> u64 {
+        self.store.entry_count()
+    }
+    /// Computations running.
+    pub fn in_flight(&self) -> usize {
+        self.lock().len()
+    }
+
+    /// A cached basis for `key` with at least `k` pairs, if any (counts no hit).
+    pub fn peek(&self, key: &BasisKey, k: usize) -> Option<Arc<SpectralBasis>> {
+        self.store.get(key).filter(|b| b.k() >= k)
+    }
+
+    /// The basis of `mesh` (whose content hash is in `key`) with at least `k` pairs: from
+    /// the cache, from a running computation, or computed now on `pool`. `which` names the
+    /// mesh in errors (`"source"`, `"target"`, `"mesh"`).
+    pub async fn get(
+        self: &Arc<Self>,
+        pool: &Arc<Pool>,
+        mesh: Arc<TriMesh>,
+        key: BasisKey,
+        k: usize,
+        which: &'static str,
+    ) -> Result<(Arc<SpectralBasis>, CacheStatus), Problem> {
+        let (mut rx, waiter, status) = {
+            let mut map = self.lock();
+            // Checked under the lock: a finished flight inserts into the store before it
+            // leaves the map, so a miss here with no flight means nobody is computing it.
+            if let Some(b) = self.peek(&key, k) {
+                self.stats.hits.fetch_add(1, Ordering::Relaxed);
+                return Ok((b, CacheStatus::Hit));
+            }
+            match map.get_mut(&key) {
+                Some(f) if f.k >= k && !f.cancel.is_set() => {
+                    f.waiters += 1;
+                    self.stats.shared.fetch_add(1, Ordering::Relaxed);
+                    let w = Waiter { cache: self, key, id: f.id };
+                    (f.rx.clone(), w, CacheStatus::Shared)
+                }
+                _ => {
+                    self.stats.misses.fetch_add(1, Ordering::Relaxed);
+                    let id = self.next_id.fetch_add(1, Ordering::Relaxed);
+                    let cancel = Cancel::new();
+                    let (tx, rx) = watch::channel(None);
+                    // A smaller flight of the same key keeps running for its own waiters; it
+                    // just leaves the map.
+                    map.insert(
+                        key,
+                        Flight { id, k, waiters: 1, cancel: cancel.clone(), rx: rx.clone() },
+                    );
+                    self.spawn_flight(pool.clone(), mesh, key, k, which, id, cancel.clone(), tx);
+                    (rx, Waiter { cache: self, key, id }, CacheStatus::Miss)
+                }
+            }
+        };
+        let out = match rx.wait_for(|v| v.is_some()).await {
+            Ok(v) => v.clone().unwrap_or_else(|| Err(Problem::internal())),
+            Err(_) => Err(Problem::internal()),
+        };
+        drop(waiter);
+        let (b, from_tier) = out?;
+        let status =
+            if from_tier && status == CacheStatus::Miss { CacheStatus::Tier } else { status };
+        Ok((b, status))
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn spawn_flight(
+        self: &Arc<Self>,
+        pool: Arc<Pool>,
+        mesh: Arc<TriMesh>,
+        key: BasisKey,
+        k: usize,
+        which: &'static str,
+        id: u64,
+        cancel: Cancel,
+        tx: watch::Sender<FlightResult>,
+    ) {
+        let cache = self.clone();
+        tokio::spawn(async move {
+            let tier = cache.tier.clone();
+            let job = pool
+                .run(cancel.clone(), move |c| {
+                    if let Some(t) = &tier {
+                        if let Some(b) = t.load(&key, k) {
+                            if b.key == key
+                                && b.k() >= k
+                                && b.eigenvectors.nrows() == mesh.n_vertices()
+                            {
+                                return Ok((b, true));
+                            }
+                        }
+                    }
+                    let t0 = Instant::now();
+                    let r = pipeline::basis(&mesh, k, which, &|| c.is_set());
+                    if let (Ok(b), Some(t)) = (&r, &tier) {
+                        t.save(b);
+                    }
+                    tracing::debug!(
+                        which,
+                        k,
+                        seconds = t0.elapsed().as_secs_f64(),
+                        "basis computed"
+                    );
+                    r.map(|b| (b, false))
+                })
+                .await;
+            let out = match job {
+                Ok(Ok((b, from_tier))) => {
+                    let b = Arc::new(b);
+                    if from_tier {
+                        cache.stats.tier_loads.fetch_add(1, Ordering::Relaxed);
+                    } else {
+                        cache.stats.computed.fetch_add(1, Ordering::Relaxed);
+                    }
+                    let keep = cache.store.get(&key).is_none_or(|old| old.k() < b.k());
+                    if keep {
+                        cache.store.insert(key, b.clone());
+                        cache.store.run_pending_tasks();
+                    }
+                    Ok((b, from_tier))
+                }
+                Ok(Err(e)) => Err(basis_problem(which, &e)),
+                Err(JobError::Overloaded) => Err(Problem::overloaded(1)),
+                Err(JobError::Cancelled) => Err(Problem::overloaded(1)),
+                Err(JobError::Panicked) => Err(Problem::internal()),
+            };
+            {
+                let mut map = cache.lock();
+                if map.get(&key).is_some_and(|f| f.id == id) {
+                    map.remove(&key);
+                }
+            }
+            let _ = tx.send(Some(out));
+        });
+    }
+}
+
+/// The problem for a failed basis computation of mesh `which`.
+pub fn basis_problem(which: &str, e: &MatchError) -> Problem {
+    match e {
+        MatchError::Cancelled => Problem::overloaded(1),
+        MatchError::Spectral {
+            source: crate::spectral::SpectralError::InvalidK { .. }, ..
+        } => Problem::invalid("k", e.to_string()),
+        MatchError::Operator { .. } => Problem::invalid_mesh(which, e.to_string()),
+        _ => Problem::new(
+            axum::http::StatusCode::UNPROCESSABLE_ENTITY,
+            "computation-failed",
+            "Computation failed",
+            e.to_string(),
+        )
+        .with_field(which),
+    }
+}
