@@ -49,6 +49,8 @@ pub mod operators;
 pub mod pipeline;
 pub mod pointmap;
 pub mod refine;
+pub mod report;
+pub mod service;
 pub mod shot;
 pub mod spectral;
 pub mod synthetic;

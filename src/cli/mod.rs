@@ -3,6 +3,7 @@
 mod experiment;
 mod healthcheck;
 mod matching;
+mod serve;
 mod spectrum;
 
 use clap::{Parser, Subcommand};
@@ -27,6 +28,8 @@ enum Command {
     Experiment(experiment::ExperimentArgs),
     /// Probes a running service: exit 0 when `GET URL` answers 200 (the container HEALTHCHECK).
     Healthcheck(healthcheck::Args),
+    /// The REST service (see the README's "Service" section).
+    Serve(serve::ServeArgs),
 }
 
 /// Runs the parsed command.
@@ -37,6 +40,7 @@ pub fn run(cli: Cli) -> Result<(), String> {
         Command::Eval(a) => matching::run_eval(a),
         Command::Experiment(a) => experiment::run(a),
         Command::Healthcheck(a) => healthcheck::run(a),
+        Command::Serve(a) => serve::run(a),
     }
 }
 
