@@ -33,6 +33,10 @@ pub struct ServeArgs {
     /// Request deadline in seconds (then 504 and the job is cancelled).
     #[arg(long, env = "CFM_DEADLINE", default_value_t = 120.0)]
     deadline: f64,
+    /// Threads of the dense kernels (faer's shared pool, 0 = all cores): a lone job uses them
+    /// all, concurrent jobs share them.
+    #[arg(long, env = "CFM_THREADS", default_value_t = 0)]
+    threads: usize,
     /// Requests handled at once (probes excluded); beyond that 503 at once.
     #[arg(long, env = "CFM_MAX_INFLIGHT", default_value_t = 64)]
     max_inflight: usize,
@@ -54,8 +58,7 @@ pub fn run(a: ServeArgs) -> Result<(), String> {
         max_inflight: a.max_inflight.max(1),
         ..ServiceConfig::default()
     };
-    // Parallelism comes from the pool: every job runs its kernels on one thread.
-    faer::set_global_parallelism(faer::Par::Seq);
+    super::parallelism(a.threads);
     tracing_subscriber::fmt()
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_env("CFM_LOG")
