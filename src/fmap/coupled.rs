@@ -578,53 +578,31 @@ pub fn cfm_exact(
     o.mu1 = 0.0;
     let mut ev = CfmEval::new(a, b, &o)?;
     ev.eps = opts.eps;
-    let inverse = |c1: MatRef<'_, f64>| -> Option<(Mat<f64>, f64)> {
-        let inv = c1.partial_piv_lu().inverse();
-        let (n1, n2) = (super::fro(c1), super::fro(inv.as_ref()));
-        let cond = n1 * n2 / k as f64;
-        if !cond.is_finite() || cond > EXACT_MAX_COND {
-            return None;
-        }
-        Some((inv, cond))
-    };
-    if inverse(start).is_none() {
+    if exact_inverse(start).is_none() {
         return Err(FmapError::InvalidParameter {
             what: "cond(C1 start)",
             value: super::fro(start) * super::fro(start.partial_piv_lu().inverse().as_ref())
                 / k as f64,
         });
     }
-    let n1 = k * k;
-    let mut x = vec![0.0; n1];
+    let mut x = vec![0.0; k * k];
     for i in 0..k {
         for j in 0..k {
             x[i * k + j] = start[(i, j)];
         }
     }
-    let mut g1 = Mat::<f64>::zeros(k, k);
-    let mut g2 = Mat::<f64>::zeros(k, k);
-    let mut tmp = Mat::<f64>::zeros(k, k);
+    let mut work = ExactWork::new(k);
     let fun = |xv: &[f64], gv: &mut [f64]| -> f64 {
         let c1 = MatRef::from_row_major_slice(xv, k, k);
-        let Some((c2, _)) = inverse(c1) else {
-            gv.iter_mut().for_each(|g| *g = 0.0);
-            return f64::INFINITY;
-        };
-        let e = ev.eval(c1, c2.as_ref(), g1.as_mut(), g2.as_mut());
-        // ∇ = G1 − C2ᵀ G2 C2ᵀ.
-        matmul(tmp.as_mut(), Accum::Replace, c2.transpose(), g2.as_ref(), 1.0, Par::Seq);
-        let mut gm = MatMut::from_row_major_slice_mut(gv, k, k);
-        gm.copy_from(&g1);
-        matmul(gm.rb_mut(), Accum::Add, tmp.as_ref(), c2.transpose(), -1.0, Par::Seq);
-        e
+        exact_eval(&mut ev, &mut work, c1, MatMut::from_row_major_slice_mut(gv, k, k))
     };
     let rep = match opts.optimizer {
         CfmOptimizer::Ncg => optim::ncg(fun, &mut x, &opts.optim, cancel),
         CfmOptimizer::Lbfgs => optim::lbfgs(fun, &mut x, &opts.optim, cancel),
     };
     let c1 = Mat::from_fn(k, k, |i, j| x[i * k + j]);
-    let c2 = match inverse(c1.as_ref()) {
-        Some((inv, _)) => inv,
+    let c2 = match exact_inverse(c1.as_ref()) {
+        Some(inv) => inv,
         None => c1.partial_piv_lu().inverse(),
     };
     Ok(CfmResult {
@@ -639,5 +617,84 @@ pub fn cfm_exact(
         stop: rep.stop,
         stages: 1,
         history: rep.history,
+    })
+}
+
+/// `C1⁻¹` by partially pivoted LU, or `None` when `‖C1‖_F·‖C1⁻¹‖_F / k > EXACT_MAX_COND` or
+/// the inverse is not finite.
+fn exact_inverse(c1: MatRef<'_, f64>) -> Option<Mat<f64>> {
+    let k = c1.nrows().max(1);
+    let inv = c1.partial_piv_lu().inverse();
+    let cond = super::fro(c1) * super::fro(inv.as_ref()) / k as f64;
+    if !cond.is_finite() || cond > EXACT_MAX_COND {
+        return None;
+    }
+    Some(inv)
+}
+
+struct ExactWork {
+    g1: Mat<f64>,
+    g2: Mat<f64>,
+    tmp: Mat<f64>,
+}
+
+impl ExactWork {
+    fn new(k: usize) -> Self {
+        Self { g1: Mat::zeros(k, k), g2: Mat::zeros(k, k), tmp: Mat::zeros(k, k) }
+    }
+}
+
+/// Ẽ(C1) and its gradient `G1 − C2ᵀ G2 C2ᵀ` (C2 = C1⁻¹); +∞ (zero gradient) when C1 is too
+/// ill-conditioned.
+fn exact_eval(
+    ev: &mut CfmEval<'_>,
+    w: &mut ExactWork,
+    c1: MatRef<'_, f64>,
+    mut grad: MatMut<'_, f64>,
+) -> f64 {
+    let Some(c2) = exact_inverse(c1) else {
+        grad.fill(0.0);
+        return f64::INFINITY;
+    };
+    let e = ev.eval(c1, c2.as_ref(), w.g1.as_mut(), w.g2.as_mut());
+    matmul(w.tmp.as_mut(), Accum::Replace, c2.transpose(), w.g2.as_ref(), 1.0, Par::Seq);
+    grad.copy_from(&w.g1);
+    matmul(grad.rb_mut(), Accum::Add, w.tmp.as_ref(), c2.transpose(), -1.0, Par::Seq);
+    e
+}
+
+/// The exact-coupling energy Ẽ(C1) of [`cfm_exact`] (μ1 ignored) for a square C1 (k×k); if
+/// `grad` is given, `∇Ẽ` (k×k) is written into it. +∞ when C1 is singular or
+/// `‖C1‖_F‖C1⁻¹‖_F/k > EXACT_MAX_COND`.
+pub fn cfm_exact_energy(
+    a: MatRef<'_, f64>,
+    b: MatRef<'_, f64>,
+    c1: MatRef<'_, f64>,
+    opts: &CfmOptions,
+    grad: Option<MatMut<'_, f64>>,
+) -> Result<f64, FmapError> {
+    let (kx, ky, _q) = check_descriptors(a, b)?;
+    check_shape("C1 (k×k)", c1, (ky, kx))?;
+    if kx != ky {
+        return Err(FmapError::ShapeMismatch {
+            what: "B (exact coupling needs k_Y = k_X)",
+            expected: (kx, b.ncols()),
+            got: (ky, b.ncols()),
+        });
+    }
+    check_finite("C1", c1)?;
+    let mut o = opts.clone();
+    o.mu1 = 0.0;
+    let mut ev = CfmEval::new(a, b, &o)?;
+    let mut w = ExactWork::new(kx);
+    Ok(match grad {
+        Some(g) => {
+            check_shape("gradient (k×k)", g.rb(), (kx, kx))?;
+            exact_eval(&mut ev, &mut w, c1, g)
+        }
+        None => {
+            let mut g = Mat::zeros(kx, kx);
+            exact_eval(&mut ev, &mut w, c1, g.as_mut())
+        }
     })
 }

@@ -21,8 +21,8 @@ pub mod funnel;
 pub mod optim;
 
 pub use coupled::{
-    CfmInit, CfmOptimizer, CfmOptions, CfmResult, DataNorm, L21Groups, cfm, cfm_energy,
-    cfm_initial_maps,
+    CfmInit, CfmOptimizer, CfmOptions, CfmResult, DataNorm, L21Groups, cfm, cfm_energy, cfm_exact,
+    cfm_exact_energy, cfm_initial_maps,
 };
 pub use fm::{
     PyFmOptions, PyFmProblem, PyFmResult, fm_least_squares, fm_pyfm, fm_regularized, pyfm_energy,
