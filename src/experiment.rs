@@ -513,12 +513,14 @@ impl Fig3Options {
 }
 
 impl Default for Fig3Options {
+    /// k = 40, 80, 120, 200; σ_b = 0.05; fm, fmn, cfm-ls, cfm; CFM budget 300 iterations
+    /// (measured in bench/FIG3.md: AUC moves by ≤ 0.013 between 100 and 2000 iterations).
     fn default() -> Self {
         Self {
             k_values: vec![40, 80, 120, 200],
             sigmas: vec![0.05],
             methods: vec![Method::Fm, Method::Fmn, Method::CfmLs, Method::Cfm],
-            cfm: Self::default_cfm(2000),
+            cfm: Self::default_cfm(300),
             fmn: FmnOptions::default(),
             eval_chunk: 256,
         }

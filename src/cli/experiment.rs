@@ -51,8 +51,9 @@ pub struct Fig3Args {
     /// CFM optimiser.
     #[arg(long, value_enum, default_value = "lbfgs")]
     cfm_optimizer: OptimizerArg,
-    /// CFM iteration budget (per stage).
-    #[arg(long, default_value_t = 2000)]
+    /// CFM iteration budget (per stage). 300 was chosen by measuring AUC against 100–2000
+    /// iterations (bench/FIG3.md: changes ≤ 0.013 AUC); the §5.5 prototype used 2000.
+    #[arg(long, default_value_t = 300)]
     cfm_max_iter: usize,
     /// CFM coupling weight μ1.
     #[arg(long, default_value_t = 10.0)]
