@@ -40,12 +40,56 @@ pub struct ServeArgs {
     /// Requests handled at once (probes excluded); beyond that 503 at once.
     #[arg(long, env = "CFM_MAX_INFLIGHT", default_value_t = 64)]
     max_inflight: usize,
+    /// Directory of the persistent eigenbasis cache (content-addressed, checksummed files that
+    /// survive restarts). None: memory only.
+    #[arg(long, env = "CFM_CACHE_DIR", value_name = "DIR")]
+    cache_dir: Option<std::path::PathBuf>,
+    /// Seconds that running requests get to finish after SIGTERM (or Ctrl-C) before the
+    /// process exits anyway. New connections are refused as soon as the signal arrives.
+    #[arg(long, env = "CFM_GRACE", default_value_t = 30.0)]
+    grace: f64,
+    /// Log format on stderr: `text` or `json` (one JSON object per line).
+    #[arg(long, env = "CFM_LOG_FORMAT", value_enum, default_value = "text")]
+    log_format: LogFormat,
+}
+
+#[derive(Debug, Clone, Copy, clap::ValueEnum)]
+enum LogFormat {
+    Text,
+    Json,
+}
+
+/// Resolves when SIGTERM or SIGINT arrives.
+async fn termination() {
+    #[cfg(unix)]
+    {
+        use tokio::signal::unix::{SignalKind, signal};
+        match signal(SignalKind::terminate()) {
+            Ok(mut term) => {
+                tokio::select! {
+                    _ = term.recv() => {}
+                    _ = tokio::signal::ctrl_c() => {}
+                }
+            }
+            Err(_) => {
+                let _ = tokio::signal::ctrl_c().await;
+            }
+        }
+    }
+    #[cfg(not(unix))]
+    {
+        let _ = tokio::signal::ctrl_c().await;
+    }
 }
 
 pub fn run(a: ServeArgs) -> Result<(), String> {
     if !(a.deadline.is_finite() && a.deadline > 0.0) {
         return Err(format!("--deadline {} must be a positive number of seconds", a.deadline));
     }
+    if !(a.grace.is_finite() && a.grace >= 0.0) {
+        return Err(format!("--grace {} must be a non-negative number of seconds", a.grace));
+    }
+    let grace = Duration::from_secs_f64(a.grace);
     let config = ServiceConfig {
         workers: if a.workers == 0 { ServiceConfig::default_workers() } else { a.workers },
         queue: a.queue,
@@ -59,13 +103,21 @@ pub fn run(a: ServeArgs) -> Result<(), String> {
         ..ServiceConfig::default()
     };
     super::parallelism(a.threads);
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_env("CFM_LOG")
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
-        )
-        .with_writer(std::io::stderr)
-        .init();
+    let filter = tracing_subscriber::EnvFilter::try_from_env("CFM_LOG")
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    let logs = tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr);
+    match a.log_format {
+        LogFormat::Text => logs.init(),
+        LogFormat::Json => logs.json().flatten_event(true).with_ansi(false).init(),
+    }
+    let tier: Option<std::sync::Arc<dyn service::cache::BasisTier>> = match &a.cache_dir {
+        Some(dir) => {
+            let store = cfm::basis_store::BasisStore::open(dir)
+                .map_err(|e| format!("--cache-dir {}: {e}", dir.display()))?;
+            Some(std::sync::Arc::new(store))
+        }
+        None => None,
+    };
     let rt = tokio::runtime::Builder::new_multi_thread()
         .enable_all()
         .build()
@@ -76,12 +128,37 @@ pub fn run(a: ServeArgs) -> Result<(), String> {
             .map_err(|e| format!("cannot listen on {}: {e}", a.addr))?;
         let local = listener.local_addr().map_err(|e| e.to_string())?;
         tracing::info!(target: "cfm::http", addr = %local, workers = config.workers, queue = config.queue, "cfm serve listening");
-        eprintln!("cfm serve: listening on http://{local}");
-        let state = AppState::new(config);
-        service::serve(listener, state, async {
-            let _ = tokio::signal::ctrl_c().await;
-        })
-        .await
-        .map_err(|e| e.to_string())
-    })
+        if matches!(a.log_format, LogFormat::Text) {
+            eprintln!("cfm serve: listening on http://{local}");
+        }
+        let state = AppState::with_tier(config, tier);
+        // On the signal: stop accepting, let running requests finish, and give up after the
+        // grace period (exit 0 either way: the stop was asked for).
+        let (tx, rx) = tokio::sync::watch::channel(false);
+        tokio::spawn(async move {
+            termination().await;
+            tracing::info!(target: "cfm::http", grace_secs = grace.as_secs_f64(), "shutting down");
+            let _ = tx.send(true);
+        });
+        let mut stop = rx.clone();
+        let server = service::serve(listener, state, async move {
+            let _ = stop.wait_for(|s| *s).await;
+        });
+        let mut expired = rx;
+        tokio::select! {
+            r = server => r.map_err(|e| e.to_string())?,
+            _ = async move {
+                let _ = expired.wait_for(|s| *s).await;
+                tokio::time::sleep(grace).await;
+            } => {
+                tracing::warn!(target: "cfm::http", "grace period over: exiting with requests still running");
+            }
+        }
+        tracing::info!(target: "cfm::http", "stopped");
+        Ok::<(), String>(())
+    })?;
+    // Jobs still running on blocking threads (only after an expired grace period) are not
+    // waited for.
+    rt.shutdown_timeout(Duration::from_millis(100));
+    Ok(())
 }

@@ -15,6 +15,7 @@
 pub mod api;
 pub mod cache;
 pub mod config;
+pub mod disk;
 pub mod handlers;
 pub mod metrics;
 pub mod pool;
