@@ -21,8 +21,16 @@
 //! Small problems (|V| at most `dense_below`, or a basis that would not fit) go to a dense
 //! symmetric eigensolver on `D^{-1/2} S D^{-1/2}`.
 //!
-//! Every result is polished by a Rayleigh–Ritz step with `S` (after a Cholesky-QR
-//! D-orthonormalisation) and then checked: the relative residual of every pair
+//! Lanczos returns the images `Â x` of its Ritz vectors, obtained from the Krylov relation
+//! without a solve (one inverse-iteration step); normalised they are orthonormal to
+//! rounding, their eigenvalues are the Rayleigh quotients with `S`, and only the pairs whose
+//! residual is still above 3e-11 (the lowest ones, where the basis's rounding noise is
+//! amplified most) get one real inverse-iteration step; see `lanczos_finish`. Operator
+//! applications per run, before → after this scheme: FAUST k = 100 419 → ~325, k = 200
+//! 839 → ~650, TOSCA horse k = 100 419 → ~340. Dense results (and Lanczos results that
+//! miss the residual target by 10×, a safety net) are polished by a Rayleigh–Ritz step with
+//! `S` (after a Cholesky-QR D-orthonormalisation). Every result is then checked: the
+//! relative residual of every pair
 //! `‖Sφ − λDφ‖_{D⁻¹} / max(λ, λ_ref)` must not exceed `max_residual`, where `λ_ref` is the
 //! first non-null eigenvalue (so that the exact null vectors, whose residual is rounding, are
 //! measured against the scale of the spectrum). A run that does not meet it is an error.
