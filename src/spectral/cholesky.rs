@@ -35,9 +35,10 @@ pub(crate) struct Cholesky {
 }
 
 /// Groups of fewer than 8 right-hand sides use the interleaved solve only for factors with at
-/// most this many nonzeros. Measured (best of 12, 200 columns): FAUST (125k nonzeros)
-/// 4 columns 0.033 s vs faer 0.046 s, 8 columns 0.023 vs 0.042; TOSCA horse (428k)
-/// 4 columns 0.206 vs 0.181 (slower), 8 columns 0.197 vs 0.202 and 0.230 vs 0.283.
+/// most this many nonzeros. Measured (best of 12 runs of 200 right-hand sides, two sessions,
+/// loaded machine): FAUST (125k nonzeros) 4 columns 0.044/0.067 s vs faer 0.047/0.073,
+/// 8 columns 0.042/0.026 vs 0.053/0.041; TOSCA horse (428k) 4 columns 0.205/0.363 vs
+/// 0.178/0.282 (slower), 8 columns 0.192/0.230 vs 0.279/0.283.
 const SMALL_FACTOR: usize = 1 << 18;
 
 /// A simplicial factor `L` (AMD-permuted) stored for gather-only triangular solves: the
