@@ -537,6 +537,9 @@ fn lam_ref_of(values: &[f64], n_null: usize, sigma: f64) -> f64 {
     if values.len() > n_null { values[n_null].abs() } else { sigma.abs() }
 }
 
+/// A finished basis: eigenvalues, `Φ`, and the index and value of the worst residual.
+type Finished = (Vec<f64>, Mat<f64>, (usize, f64));
+
 /// Polishes the φ-space vectors `X` by Rayleigh–Ritz with `S`, builds the full basis (null
 /// vectors first, signs fixed) and checks its residuals.
 #[allow(clippy::too_many_arguments)]
@@ -549,7 +552,7 @@ fn rayleigh_ritz_finish(
     n_null: usize,
     sigma: f64,
     par: Par,
-) -> Result<(Vec<f64>, Mat<f64>, (usize, f64)), SpectralError> {
+) -> Result<Finished, SpectralError> {
     let n = X.nrows();
     let nev = X.ncols();
     let k = n_null + nev;
