@@ -16,12 +16,12 @@ services:
       CFM_CACHE_BYTES: "1073741824"      # in-memory eigenbasis cache: 1 GiB
       CFM_STORE_BYTES: "268435456"       # uploaded meshes: 256 MiB
       CFM_CACHE_DIR: "/var/cache/cfm"    # persistent eigenbases (the volume below)
-      CFM_DEADLINE_SECS: "120"
-      CFM_GRACE_SECS: "30"
+      CFM_DEADLINE: "120"
+      CFM_GRACE: "30"
       CFM_LOG_FORMAT: "json"
     volumes:
       - cfm-cache:/var/cache/cfm
-    # Let a running job finish: SIGTERM, then up to CFM_GRACE_SECS before the engine kills.
+    # Let a running job finish: SIGTERM, then up to CFM_GRACE before the engine kills.
     stop_signal: SIGTERM
     stop_grace_period: 40s
     deploy:
