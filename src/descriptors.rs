@@ -647,3 +647,156 @@ pub fn farthest_point_sampling(
         |v| Ok(geo.distances_from(&[v])?),
     )
 }
+
+/// Descriptor multiplication operators (§4.3): for every column `f_p` of `f` (n×q), the k×k
+/// matrix `Φᵀ D diag(f_p) Φ`, with `phi` n×k (D-orthonormal in `mass`). Cost O(q·n·k²).
+pub fn multiplication_operators(
+    phi: MatRef<'_, f64>,
+    mass: &[f64],
+    f: MatRef<'_, f64>,
+) -> Result<Vec<Mat<f64>>, DescriptorError> {
+    check_mass(phi.nrows(), mass)?;
+    if f.nrows() != phi.nrows() {
+        return Err(DescriptorError::WrongRows { expected: phi.nrows(), got: f.nrows() });
+    }
+    let (n, k) = (phi.nrows(), phi.ncols());
+    let mut w = Mat::<f64>::zeros(n, k);
+    Ok((0..f.ncols())
+        .map(|p| {
+            for j in 0..k {
+                for i in 0..n {
+                    w[(i, j)] = mass[i] * f[(i, p)] * phi[(i, j)];
+                }
+            }
+            let mut op = Mat::<f64>::zeros(k, k);
+            matmul(op.as_mut(), Accum::Replace, phi.transpose(), w.as_ref(), 1.0, Par::Seq);
+            op
+        })
+        .collect())
+}
+
+/// Sign of the enclosed volume `Σ_t p_i·(p_j × p_k)/6` (about the centroid) of a triangle
+/// list: +1 when the faces are wound with outward normals (or the volume is zero), −1 when
+/// inward. Used to make the orientation operators independent of each file's winding.
+pub fn winding_sign(vertices: &[[f64; 3]], faces: &[[u32; 3]]) -> f64 {
+    let n = vertices.len().max(1) as f64;
+    let mut c = [0.0; 3];
+    for p in vertices {
+        for d in 0..3 {
+            c[d] += p[d] / n;
+        }
+    }
+    let sub = |p: [f64; 3]| [p[0] - c[0], p[1] - c[1], p[2] - c[2]];
+    let mut vol = 0.0;
+    for t in faces {
+        let (a, b, d) = (
+            sub(vertices[t[0] as usize]),
+            sub(vertices[t[1] as usize]),
+            sub(vertices[t[2] as usize]),
+        );
+        vol += dot(a, cross(b, d));
+    }
+    if vol < 0.0 { -1.0 } else { 1.0 }
+}
+
+fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+    [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+}
+
+fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
+    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+}
+
+/// Orientation operators (§4.3, pyFM's construction; Ren et al. 2018): for every column
+/// `f_p` of `f` (n×q), the k×k matrix `R_p = Φᵀ D O_p Φ`, where
+/// `(O_p g)(v) = (1/D_v) Σ_{t∋v} (A_t/3) ⟨n_t × ∇f_p, ∇g⟩_t` with per-face gradients and
+/// per-face unit normals `n_t` from the winding. `phi` is n×k (D-orthonormal), `vertices` /
+/// `faces` the mesh. The result is multiplied by `sign` (pass [`winding_sign`] so that
+/// normals point outwards whatever the file's winding). Face gradients are invariant to
+/// scaling the mesh, and `A_t ⟨·,·⟩` too, so `R_p` depends on the basis and `f` only.
+/// Degenerate faces (zero area) contribute nothing. Cost O(q·m·k²) for m faces.
+pub fn orientation_operators(
+    vertices: &[[f64; 3]],
+    faces: &[[u32; 3]],
+    phi: MatRef<'_, f64>,
+    f: MatRef<'_, f64>,
+    sign: f64,
+) -> Result<Vec<Mat<f64>>, DescriptorError> {
+    let n = vertices.len();
+    if phi.nrows() != n {
+        return Err(DescriptorError::WrongRows { expected: n, got: phi.nrows() });
+    }
+    if f.nrows() != n {
+        return Err(DescriptorError::WrongRows { expected: n, got: f.nrows() });
+    }
+    let (m, k) = (faces.len(), phi.ncols());
+    // Per face: rotated edge vectors n×e_i / (2A) (the gradient of the hat function of corner
+    // i) and the area.
+    validate_field(f, n)?;
+    let mut hat = Vec::with_capacity(m);
+    let mut area = Vec::with_capacity(m);
+    let mut normal = Vec::with_capacity(m);
+    for t in faces {
+        let p = [vertices[t[0] as usize], vertices[t[1] as usize], vertices[t[2] as usize]];
+        let d = |a: [f64; 3], b: [f64; 3]| [a[0] - b[0], a[1] - b[1], a[2] - b[2]];
+        let e = [d(p[2], p[1]), d(p[0], p[2]), d(p[1], p[0])];
+        let nn = cross(e[2], d(p[2], p[0]));
+        let len = dot(nn, nn).sqrt();
+        if !(len > 0.0) || !len.is_finite() {
+            hat.push([[0.0; 3]; 3]);
+            area.push(0.0);
+            normal.push([0.0; 3]);
+            continue;
+        }
+        let nu = [nn[0] / len, nn[1] / len, nn[2] / len];
+        let s = 1.0 / len; // 1/(2A)
+        let g = |e: [f64; 3]| {
+            let c = cross(nu, e);
+            [c[0] * s, c[1] * s, c[2] * s]
+        };
+        hat.push([g(e[0]), g(e[1]), g(e[2])]);
+        area.push(0.5 * len);
+        normal.push(nu);
+    }
+    // S_w[t, :] = (A_t/3) Σ_{v∈t} Φ[v, :]  (m×k), shared by every descriptor.
+    let mut sw = Mat::<f64>::zeros(m, k);
+    for j in 0..k {
+        let col = phi.col(j);
+        for (ti, t) in faces.iter().enumerate() {
+            sw[(ti, j)] =
+                area[ti] / 3.0 * (col[t[0] as usize] + col[t[1] as usize] + col[t[2] as usize]);
+        }
+    }
+    let mut h = Mat::<f64>::zeros(m, k);
+    let mut c = vec![[0.0; 3]; m];
+    let mut out = Vec::with_capacity(f.ncols());
+    for p in 0..f.ncols() {
+        let fp = f.col(p);
+        for (ti, t) in faces.iter().enumerate() {
+            let hh = &hat[ti];
+            let mut grad = [0.0; 3];
+            for (i, &v) in t.iter().enumerate() {
+                let fv = fp[v as usize];
+                for d in 0..3 {
+                    grad[d] += fv * hh[i][d];
+                }
+            }
+            // X_t = n_t × ∇f; ⟨X_t, ∇g⟩ = Σ_i g_i ⟨X_t, hat_i⟩.
+            let x = cross(normal[ti], grad);
+            c[ti] = [dot(x, hh[0]), dot(x, hh[1]), dot(x, hh[2])];
+        }
+        for j in 0..k {
+            let col = phi.col(j);
+            for (ti, t) in faces.iter().enumerate() {
+                let ct = c[ti];
+                h[(ti, j)] = ct[0] * col[t[0] as usize]
+                    + ct[1] * col[t[1] as usize]
+                    + ct[2] * col[t[2] as usize];
+            }
+        }
+        let mut op = Mat::<f64>::zeros(k, k);
+        matmul(op.as_mut(), Accum::Replace, sw.transpose(), h.as_ref(), sign, Par::Seq);
+        out.push(op);
+    }
+    Ok(out)
+}

@@ -17,11 +17,12 @@
 
 use std::time::Instant;
 
-use faer::Mat;
+use faer::{Mat, MatRef};
 use serde::Serialize;
 use thiserror::Error;
 
-use crate::descriptors::{self, DescriptorError, WksOptions};
+use crate::descriptors::{self, DescriptorError, HksOptions, WksOptions};
+use crate::fmap::fm::{LapMask, PyFmOptions, PyFmProblem};
 use crate::fmap::{self, FmapError};
 use crate::mesh::TriMesh;
 use crate::operators::{Laplacian, LaplacianOptions, OperatorError};
@@ -33,9 +34,14 @@ use crate::spectral::{self, EigenOptions, SpectralBasis, SpectralError};
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Method {
-    /// Functional maps with the Laplacian-commutativity mask (closed form), each direction
-    /// solved on its own.
+    /// Functional maps with the pyFM-style energy (ALGORITHMS §4.3): descriptor
+    /// preservation, Laplacian and descriptor commutativity and the orientation-preserving
+    /// term, minimised by L-BFGS; each direction solved on its own.
     Fm,
+    /// Functional maps with the Laplacian-commutativity mask (closed form, §4.2), each
+    /// direction solved on its own.
+    #[serde(rename = "fm-reg")]
+    FmReg,
     /// Coupled functional maps (paper eq. 10).
     Cfm,
     /// Functional map network of the two shapes (paper eq. 11).
@@ -52,6 +58,18 @@ pub enum Refinement {
     Zoomout,
     /// ICP at `k_init`, in both directions.
     Icp,
+}
+
+/// Descriptor families of the pipeline.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Descriptors {
+    /// Wave kernel signature (plus landmark wave kernels when landmarks are given).
+    Wks,
+    /// Heat kernel signature (plus landmark heat kernels when landmarks are given).
+    Hks,
+    /// Landmark wave kernels only (needs landmarks).
+    Landmarks,
 }
 
 /// Options of [`match_shapes`].
@@ -71,6 +89,35 @@ pub struct MatchOptions {
     pub fm_mu: f64,
     /// CFM options (its iteration budget bounds the solve time).
     pub cfm: fmap::coupled::CfmOptions,
+    /// For [`Method::Cfm`]: start CFM from the oriented FM maps of [`Method::Fm`] instead of
+    /// `cfm.init` (CFM's energy has no orientation term of its own).
+    pub cfm_init_oriented: bool,
+    /// Descriptor family.
+    pub descriptors: Descriptors,
+    /// Keep every `descr_step`-th column of the WKS/HKS signature (pyFM `subsample_step`).
+    pub descr_step: usize,
+    /// Weights and L-BFGS settings of [`Method::Fm`] (`c00` is set by the pipeline).
+    pub pyfm: PyFmOptions,
+    /// ZoomOut on this many Euclidean farthest-point samples per shape, with one
+    /// full-resolution conversion at the end; 0 = every iteration at full resolution.
+    pub zoomout_samples: usize,
+    /// ZoomOut size increase per iteration.
+    pub zoomout_step: usize,
+    /// Full-resolution ZoomOut iterations at the final size `k` after the subsampled ones
+    /// (each costs one full nearest-neighbour search per direction).
+    pub zoomout_full_iters: usize,
+    /// For [`Method::Fm`]: solve and refine both directions independently (true), or only
+    /// C1 and derive both point maps from the refined C1 (false: `target_to_source` by R1
+    /// for each target vertex, `source_to_target` by R1 for each source vertex, and C2 the
+    /// map induced by `source_to_target`).
+    pub fm_both_directions: bool,
+    /// Extra user descriptor fields `(F, G)`: F is n_source×q, G is n_target×q, appended to
+    /// the built-in descriptors (checked: one row per vertex, equal q, all finite).
+    pub user_descriptors: Option<(Mat<f64>, Mat<f64>)>,
+    /// Final coupled conversion (single-direction FM path): after the point maps from C1 and
+    /// the C2 they induce, recompute both point maps by nearest neighbours in the stacked
+    /// embeddings `[Ψ, ΨC2ᵀ]` vs `[ΦC1ᵀ, Φ]`, which uses both maps at once.
+    pub coupled_final: bool,
 }
 
 impl Default for MatchOptions {
@@ -81,12 +128,30 @@ impl Default for MatchOptions {
         cfm.optim.max_iter = 80;
         Self {
             k: 100,
-            k_init: 30,
-            method: Method::Cfm,
+            k_init: 20,
+            method: Method::Fm,
             refine: Refinement::Zoomout,
             landmarks: Vec::new(),
             fm_mu: 1e-1,
             cfm,
+            cfm_init_oriented: true,
+            descriptors: Descriptors::Wks,
+            descr_step: 5,
+            pyfm: PyFmOptions {
+                w_descr: 1e-1,
+                w_lap: 1e-3,
+                w_dcomm: 1.0,
+                w_orient: 1.0,
+                canonical_weights: true,
+                lap_mask: LapMask::Resolvent { gamma: 0.5 },
+                ..PyFmOptions::default()
+            },
+            zoomout_samples: 1000,
+            zoomout_step: 1,
+            zoomout_full_iters: 1,
+            fm_both_directions: false,
+            user_descriptors: None,
+            coupled_final: false,
         }
     }
 }
@@ -160,6 +225,18 @@ pub enum MatchError {
         /// Vertices of the mesh.
         n_vertices: usize,
     },
+    /// A user descriptor field is invalid (wrong row count, non-finite entry, or the two
+    /// shapes' fields have different column counts).
+    #[error("user descriptors of the {which}: {source}")]
+    UserDescriptors {
+        /// "source", "target" or "source/target".
+        which: &'static str,
+        /// Cause.
+        source: DescriptorError,
+    },
+    /// Landmark descriptors were asked for without landmarks.
+    #[error("landmark descriptors need at least one landmark pair")]
+    NoLandmarks,
     /// The caller's cancel flag was raised.
     #[error("cancelled")]
     Cancelled,
@@ -260,6 +337,20 @@ fn check_options(
     if opts.k_init < 2 || opts.k_init > opts.k || opts.k > max {
         return Err(MatchError::InvalidK { k_init: opts.k_init, k: opts.k, max });
     }
+    if let Some((f, g)) = &opts.user_descriptors {
+        for (which, m, n) in
+            [("source", f, source.n_vertices()), ("target", g, target.n_vertices())]
+        {
+            descriptors::validate_field(m.as_ref(), n)
+                .map_err(|source| MatchError::UserDescriptors { which, source })?;
+        }
+        if f.ncols() != g.ncols() {
+            return Err(MatchError::UserDescriptors {
+                which: "source/target",
+                source: DescriptorError::ColumnMismatch { x: f.ncols(), y: g.ncols() },
+            });
+        }
+    }
     for (row, &(s, t)) in opts.landmarks.iter().enumerate() {
         for (which, vertex, n) in
             [("source", s, source.n_vertices()), ("target", t, target.n_vertices())]
@@ -305,27 +396,18 @@ pub fn match_bases(
     };
     let mut seconds = Vec::new();
 
-    // Descriptors on the full basis, D-normalised per shape, zero columns dropped on both.
-    let t = Instant::now();
-    let wopts = WksOptions::default();
-    let mut f = descriptors::wks(bx, &wopts)?;
-    let mut g = descriptors::wks(by, &wopts)?;
-    if !opts.landmarks.is_empty() {
-        let lx: Vec<usize> = opts.landmarks.iter().map(|p| p.0).collect();
-        let ly: Vec<usize> = opts.landmarks.iter().map(|p| p.1).collect();
-        let lf = descriptors::landmark_wks(bx, &lx, &WksOptions::landmarks())?;
-        let lg = descriptors::landmark_wks(by, &ly, &WksOptions::landmarks())?;
-        f = hstack(&f, &lf);
-        g = hstack(&g, &lg);
-    }
-    descriptors::normalize_columns(f.as_mut(), &bx.mass)?;
-    descriptors::normalize_columns(g.as_mut(), &by.mass)?;
-    let kept = descriptors::drop_zero_columns(f.as_ref(), &bx.mass, g.as_ref(), &by.mass)?;
     // Everything below works on unit-area copies (ALGORITHMS §1.1): Φ·sqrt(A_X), D_X/A_X and
     // the same on Y, so that C1 is orthogonal for an isometry whatever the two shapes' units,
     // and the spectral embeddings of both shapes have the same scale for nearest neighbours.
+    let t = Instant::now();
     let (phi_u, mass_x) = unit_area_basis(bx);
     let (psi_u, mass_y) = unit_area_basis(by);
+    let (mut f, mut g) = descriptor_fields(bx, by, opts)?;
+    // D-normalised per shape in the unit-area mass (the mass the projection uses), so that
+    // the coefficients of both shapes have the same scale whatever the meshes' units.
+    descriptors::normalize_columns(f.as_mut(), &mass_x)?;
+    descriptors::normalize_columns(g.as_mut(), &mass_y)?;
+    let kept = descriptors::drop_zero_columns(f.as_ref(), &mass_x, g.as_ref(), &mass_y)?;
     let ki = opts.k_init;
     let phi_i = phi_u.as_ref().subcols(0, ki);
     let psi_i = psi_u.as_ref().subcols(0, ki);
@@ -334,12 +416,73 @@ pub fn match_bases(
     seconds.push(("descriptors", t.elapsed().as_secs_f64()));
 
     let t = Instant::now();
+    let ux: Vec<f64> = bx.eigenvalues[..ki].iter().map(|l| l * area(bx)).collect();
+    let uy: Vec<f64> = by.eigenvalues[..ki].iter().map(|l| l * area(by)).collect();
+    let c00 = (phi_u[(0, 0)] * psi_u[(0, 0)]).signum();
+    let oriented_fm =
+        |cancel: &dyn Fn() -> bool| -> Result<(Mat<f64>, Mat<f64>, usize), MatchError> {
+            let dox = descriptors::multiplication_operators(phi_i, &mass_x, kept.f.as_ref())?;
+            let doy = descriptors::multiplication_operators(psi_i, &mass_y, kept.g.as_ref())?;
+            let (rox, roy) = if opts.pyfm.w_orient > 0.0 {
+                let sx = descriptors::winding_sign(source.vertices(), source.faces());
+                let sy = descriptors::winding_sign(target.vertices(), target.faces());
+                (
+                    descriptors::orientation_operators(
+                        source.vertices(),
+                        source.faces(),
+                        phi_i,
+                        kept.f.as_ref(),
+                        sx,
+                    )?,
+                    descriptors::orientation_operators(
+                        target.vertices(),
+                        target.faces(),
+                        psi_i,
+                        kept.g.as_ref(),
+                        sy,
+                    )?,
+                )
+            } else {
+                (Vec::new(), Vec::new())
+            };
+            let po = PyFmOptions { c00, ..opts.pyfm.clone() };
+            let p1 = PyFmProblem {
+                a: a.as_ref(),
+                b: b.as_ref(),
+                evals_x: &ux,
+                evals_y: &uy,
+                descr_ops_x: &dox,
+                descr_ops_y: &doy,
+                orient_ops_x: &rox,
+                orient_ops_y: &roy,
+            };
+            let r1 = fmap::fm::fm_pyfm(p1, &po, cancel)?;
+            if !opts.fm_both_directions && opts.method == Method::Fm {
+                let c2 = r1.c.transpose().to_owned();
+                return Ok((r1.c, c2, r1.report.iterations));
+            }
+            let p2 = PyFmProblem {
+                a: b.as_ref(),
+                b: a.as_ref(),
+                evals_x: &uy,
+                evals_y: &ux,
+                descr_ops_x: &doy,
+                descr_ops_y: &dox,
+                orient_ops_x: &roy,
+                orient_ops_y: &rox,
+            };
+            let r2 = fmap::fm::fm_pyfm(p2, &po, cancel)?;
+            if cancel() {
+                return Err(MatchError::Cancelled);
+            }
+            Ok((r1.c, r2.c, r1.report.iterations + r2.report.iterations))
+        };
     let (c1, c2, iterations, objective) = match opts.method {
         Method::Fm => {
-            let lx = &bx.eigenvalues[..ki];
-            let ly = &by.eigenvalues[..ki];
-            let ux: Vec<f64> = lx.iter().map(|l| l * area(bx)).collect();
-            let uy: Vec<f64> = ly.iter().map(|l| l * area(by)).collect();
+            let (c1, c2, it) = oriented_fm(cancel)?;
+            (c1, c2, it, f64::NAN)
+        }
+        Method::FmReg => {
             let m1 = fmap::funnel::laplacian_mask(&ux, &uy)?;
             let m2 = fmap::funnel::laplacian_mask(&uy, &ux)?;
             let c1 = fmap::fm::fm_regularized(a.as_ref(), b.as_ref(), m1.as_ref(), opts.fm_mu)?;
@@ -347,11 +490,18 @@ pub fn match_bases(
             (c1, c2, 0, f64::NAN)
         }
         Method::Cfm => {
-            let r = fmap::coupled::cfm(a.as_ref(), b.as_ref(), &opts.cfm, cancel)?;
+            let mut co = opts.cfm.clone();
+            let mut it0 = 0;
+            if opts.cfm_init_oriented {
+                let (c1, c2, it) = oriented_fm(cancel)?;
+                it0 = it;
+                co.init = fmap::coupled::CfmInit::Given { c1, c2 };
+            }
+            let r = fmap::coupled::cfm(a.as_ref(), b.as_ref(), &co, cancel)?;
             if cancel() {
                 return Err(MatchError::Cancelled);
             }
-            (r.c1, r.c2, r.iterations, r.objective)
+            (r.c1, r.c2, it0 + r.iterations, r.objective)
         }
         Method::Fmn => {
             let r = fmap::fmn::fmn(a.as_ref(), b.as_ref(), &fmap::fmn::FmnOptions::default())?;
@@ -365,14 +515,56 @@ pub fn match_bases(
     let phi = phi_u.as_ref();
     let psi = psi_u.as_ref();
     let no = cancel;
+    let single = opts.method == Method::Fm && !opts.fm_both_directions;
     let (c1, c2, t2s, s2t) = match opts.refine {
-        Refinement::None => {
-            let t2s = pointmap::pointmap_from_c1(phi_i, psi_i, c1.as_ref());
-            let s2t = pointmap::pointmap_from_c2(phi_i, psi_i, c2.as_ref());
+        Refinement::Zoomout if single => {
+            let c1 = if opts.zoomout_samples > 0 {
+                let zo = ZoomOutOptions { k_final: opts.k, step: opts.zoomout_step.max(1) };
+                let ns = opts.zoomout_samples.max(opts.k);
+                let sx = refine::farthest_point_sample(source.vertices(), ns, 0);
+                let sy = refine::farthest_point_sample(target.vertices(), ns, 0);
+                refine::zoomout_subsampled_only(phi, psi, c1.as_ref(), &sx, &sy, &zo, no)?
+            } else {
+                let zo = ZoomOutOptions { k_final: opts.k, step: opts.zoomout_step.max(1) };
+                refine::zoomout(phi, psi, &mass_y, c1.as_ref(), &zo, no)?.c1
+            };
+            let mut c1 = c1;
+            for _ in 0..opts.zoomout_full_iters {
+                let pi = pointmap::pointmap_from_c1_cancellable(phi, psi, c1.as_ref(), cancel)
+                    .ok_or(MatchError::Cancelled)?;
+                c1 = pointmap::fmap_from_pointmap(phi, psi, &mass_y, &pi);
+            }
+            let (t2s, s2t) = pointmaps_from_one(phi, psi, c1.as_ref(), cancel)?;
+            let c2 = pointmap::fmap_from_pointmap(psi, phi, &mass_x, &s2t);
+            if opts.coupled_final {
+                let (t2s, s2t) = coupled_pointmaps(phi, psi, c1.as_ref(), c2.as_ref(), cancel)?;
+                let c2 = pointmap::fmap_from_pointmap(psi, phi, &mass_x, &s2t);
+                let c1 = pointmap::fmap_from_pointmap(phi, psi, &mass_y, &t2s);
+                (c1, c2, t2s, s2t)
+            } else {
+                (c1, c2, t2s, s2t)
+            }
+        }
+        Refinement::None if single => {
+            let (t2s, s2t) = pointmaps_from_one(phi_i, psi_i, c1.as_ref(), cancel)?;
             (c1, c2, t2s, s2t)
         }
+        Refinement::None => {
+            let (t2s, s2t) = both_pointmaps(phi_i, psi_i, c1.as_ref(), c2.as_ref(), cancel)?;
+            (c1, c2, t2s, s2t)
+        }
+        Refinement::Zoomout if opts.zoomout_samples > 0 => {
+            let zo = ZoomOutOptions { k_final: opts.k, step: opts.zoomout_step.max(1) };
+            let ns = opts.zoomout_samples.max(opts.k);
+            let sx = refine::farthest_point_sample(source.vertices(), ns, 0);
+            let sy = refine::farthest_point_sample(target.vertices(), ns, 0);
+            let r1 = refine::zoomout_subsampled_only(phi, psi, c1.as_ref(), &sx, &sy, &zo, no)?;
+            let r2 = refine::zoomout_subsampled_only(psi, phi, c2.as_ref(), &sy, &sx, &zo, no)?;
+            let (t2s, s2t) = both_pointmaps(phi, psi, r1.as_ref(), r2.as_ref(), cancel)?;
+            (r1, r2, t2s, s2t)
+        }
         Refinement::Zoomout => {
-            let zo = ZoomOutOptions { k_final: opts.k, step: 1 };
+            let zo = ZoomOutOptions { k_final: opts.k, step: opts.zoomout_step.max(1) };
             let r1 = refine::zoomout(phi, psi, &mass_y, c1.as_ref(), &zo, no)?;
             let r2 = refine::zoomout(psi, phi, &mass_x, c2.as_ref(), &zo, no)?;
             (r1.c1, r2.c1, r1.pi_yx, r2.pi_yx)
@@ -393,6 +585,195 @@ pub fn match_bases(
         descriptors: kept.kept.len(),
     };
     Ok(MatchResult { target_to_source: t2s, source_to_target: s2t, c1, c2, diagnostics, seconds })
+}
+
+/// The descriptor fields F (n_X×q) and G (n_Y×q) chosen by `opts.descriptors`, every
+/// `opts.descr_step`-th column of the full-spectrum signature, plus (or only, for
+/// [`Descriptors::Landmarks`]) the landmark kernels.
+fn descriptor_fields(
+    bx: &SpectralBasis,
+    by: &SpectralBasis,
+    opts: &MatchOptions,
+) -> Result<(Mat<f64>, Mat<f64>), MatchError> {
+    let step = opts.descr_step.max(1);
+    let every = |m: Mat<f64>| {
+        let cols: Vec<usize> = (0..m.ncols()).step_by(step).collect();
+        Mat::from_fn(m.nrows(), cols.len(), |i, j| m[(i, cols[j])])
+    };
+    let lx: Vec<usize> = opts.landmarks.iter().map(|p| p.0).collect();
+    let ly: Vec<usize> = opts.landmarks.iter().map(|p| p.1).collect();
+    let (mut f, mut g) = match opts.descriptors {
+        Descriptors::Wks => {
+            let o = WksOptions::default();
+            (Some(every(descriptors::wks(bx, &o)?)), Some(every(descriptors::wks(by, &o)?)))
+        }
+        Descriptors::Hks => {
+            let o = HksOptions::default();
+            (Some(every(descriptors::hks(bx, &o)?)), Some(every(descriptors::hks(by, &o)?)))
+        }
+        Descriptors::Landmarks => {
+            if opts.landmarks.is_empty() {
+                return Err(MatchError::NoLandmarks);
+            }
+            (None, None)
+        }
+    };
+    if !opts.landmarks.is_empty() {
+        let (lf, lg) = match opts.descriptors {
+            Descriptors::Hks => (
+                descriptors::landmark_hks(bx, &lx, &HksOptions::landmarks())?,
+                descriptors::landmark_hks(by, &ly, &HksOptions::landmarks())?,
+            ),
+            _ => (
+                descriptors::landmark_wks(bx, &lx, &WksOptions::landmarks())?,
+                descriptors::landmark_wks(by, &ly, &WksOptions::landmarks())?,
+            ),
+        };
+        f = Some(match f {
+            Some(f) => hstack(&f, &lf),
+            None => lf,
+        });
+        g = Some(match g {
+            Some(g) => hstack(&g, &lg),
+            None => lg,
+        });
+    }
+    if let Some((uf, ug)) = &opts.user_descriptors {
+        f = Some(match f {
+            Some(f) => hstack(&f, uf),
+            None => uf.clone(),
+        });
+        g = Some(match g {
+            Some(g) => hstack(&g, ug),
+            None => ug.clone(),
+        });
+    }
+    match (f, g) {
+        (Some(f), Some(g)) => Ok((f, g)),
+        _ => Err(MatchError::NoLandmarks),
+    }
+}
+
+/// Both point maps from one C1 (k_Y×k_X): `target_to_source[y] = argmin_x ‖Ψ[y] −
+/// (ΦC1ᵀ)[x]‖` and `source_to_target[x] = argmin_y ‖(ΦC1ᵀ)[x] − Ψ[y]‖` (R1 both ways), the
+/// two searches on two threads.
+fn pointmaps_from_one(
+    phi: MatRef<'_, f64>,
+    psi: MatRef<'_, f64>,
+    c1: MatRef<'_, f64>,
+    cancel: &dyn Fn() -> bool,
+) -> Result<(Vec<u32>, Vec<u32>), MatchError> {
+    let (ky, kx) = (c1.nrows(), c1.ncols());
+    let psi = psi.subcols(0, ky);
+    let mut emb = Mat::<f64>::zeros(phi.nrows(), ky);
+    faer::linalg::matmul::matmul(
+        emb.as_mut(),
+        faer::Accum::Replace,
+        phi.subcols(0, kx),
+        c1.transpose(),
+        1.0,
+        faer::Par::Seq,
+    );
+    let flag = std::sync::atomic::AtomicBool::new(false);
+    let poll = || flag.load(std::sync::atomic::Ordering::Relaxed);
+    let emb = emb.as_ref();
+    let (t2s, s2t) = std::thread::scope(|s| {
+        let h = s.spawn(|| pointmap::nearest_rows_cancellable(emb, psi, &poll));
+        let t2s = pointmap::nearest_rows_cancellable(psi, emb, &|| {
+            let c = cancel();
+            if c {
+                flag.store(true, std::sync::atomic::Ordering::Relaxed);
+            }
+            c || poll()
+        });
+        if t2s.is_none() {
+            flag.store(true, std::sync::atomic::Ordering::Relaxed);
+        }
+        (t2s, h.join().ok().flatten())
+    });
+    match (t2s, s2t) {
+        (Some(a), Some(b)) => Ok((a, b)),
+        _ => Err(MatchError::Cancelled),
+    }
+}
+
+/// Both point maps by nearest neighbours in stacked embeddings: rows `[Ψ[y], (ΨC2ᵀ)[y]]` of
+/// Y against rows `[(ΦC1ᵀ)[x], Φ[x]]` of X (`c1` k_Y×k_X, `c2` k_X×k_Y), for each y and for
+/// each x, on two threads.
+fn coupled_pointmaps(
+    phi: MatRef<'_, f64>,
+    psi: MatRef<'_, f64>,
+    c1: MatRef<'_, f64>,
+    c2: MatRef<'_, f64>,
+    cancel: &dyn Fn() -> bool,
+) -> Result<(Vec<u32>, Vec<u32>), MatchError> {
+    let (ky, kx) = (c1.nrows(), c1.ncols());
+    let (phi, psi) = (phi.subcols(0, kx), psi.subcols(0, ky));
+    let ex: Mat<f64> = phi * c1.transpose();
+    let ey: Mat<f64> = psi * c2.transpose();
+    let sx = Mat::from_fn(
+        phi.nrows(),
+        ky + kx,
+        |i, j| if j < ky { ex[(i, j)] } else { phi[(i, j - ky)] },
+    );
+    let sy = Mat::from_fn(
+        psi.nrows(),
+        ky + kx,
+        |i, j| if j < ky { psi[(i, j)] } else { ey[(i, j - ky)] },
+    );
+    let flag = std::sync::atomic::AtomicBool::new(false);
+    let poll = || flag.load(std::sync::atomic::Ordering::Relaxed);
+    let (sx, sy) = (sx.as_ref(), sy.as_ref());
+    let (t2s, s2t) = std::thread::scope(|s| {
+        let h = s.spawn(|| pointmap::nearest_rows_cancellable(sx, sy, &poll));
+        let t2s = pointmap::nearest_rows_cancellable(sy, sx, &|| {
+            let c = cancel();
+            if c {
+                flag.store(true, std::sync::atomic::Ordering::Relaxed);
+            }
+            c || poll()
+        });
+        if t2s.is_none() {
+            flag.store(true, std::sync::atomic::Ordering::Relaxed);
+        }
+        (t2s, h.join().ok().flatten())
+    });
+    match (t2s, s2t) {
+        (Some(a), Some(b)) => Ok((a, b)),
+        _ => Err(MatchError::Cancelled),
+    }
+}
+
+/// Both point maps at full resolution: `target_to_source` by R1 from `c1` (for each y) and
+/// `source_to_target` by R1 from `c2` with the bases swapped (for each x), the two searches
+/// run on two threads.
+fn both_pointmaps(
+    phi: MatRef<'_, f64>,
+    psi: MatRef<'_, f64>,
+    c1: MatRef<'_, f64>,
+    c2: MatRef<'_, f64>,
+    cancel: &dyn Fn() -> bool,
+) -> Result<(Vec<u32>, Vec<u32>), MatchError> {
+    let flag = std::sync::atomic::AtomicBool::new(false);
+    let poll = || flag.load(std::sync::atomic::Ordering::Relaxed);
+    let (t2s, s2t) = std::thread::scope(|s| {
+        let h = s.spawn(|| pointmap::pointmap_from_c1_cancellable(psi, phi, c2, &poll));
+        let t2s = pointmap::pointmap_from_c1_cancellable(phi, psi, c1, &|| {
+            let c = cancel();
+            if c {
+                flag.store(true, std::sync::atomic::Ordering::Relaxed);
+            }
+            c || poll()
+        });
+        if t2s.is_none() {
+            flag.store(true, std::sync::atomic::Ordering::Relaxed);
+        }
+        (t2s, h.join().ok().flatten())
+    });
+    match (t2s, s2t) {
+        (Some(a), Some(b)) => Ok((a, b)),
+        _ => Err(MatchError::Cancelled),
+    }
 }
 
 /// Total area of the shape a basis belongs to (the sum of its mass).

@@ -177,6 +177,35 @@ pub fn zoomout_subsampled(
     opts: &ZoomOutOptions,
     cancel: &dyn Fn() -> bool,
 ) -> Result<Refined, RefineError> {
+    let (c1, iterations) = zoomout_on_samples(phi, psi, c1_init, sample_x, sample_y, opts, cancel)?;
+    let pi_yx = pointmap_from_c1_cancellable(phi, psi, c1.as_ref(), cancel)
+        .ok_or(RefineError::Cancelled)?;
+    Ok(Refined { c1, pi_yx, iterations })
+}
+
+/// The loop of [`zoomout_subsampled`] without the final full-resolution conversion: returns
+/// the refined C1 (k_final×k_final) only, for callers that convert it themselves.
+pub fn zoomout_subsampled_only(
+    phi: MatRef<'_, f64>,
+    psi: MatRef<'_, f64>,
+    c1_init: MatRef<'_, f64>,
+    sample_x: &[u32],
+    sample_y: &[u32],
+    opts: &ZoomOutOptions,
+    cancel: &dyn Fn() -> bool,
+) -> Result<Mat<f64>, RefineError> {
+    Ok(zoomout_on_samples(phi, psi, c1_init, sample_x, sample_y, opts, cancel)?.0)
+}
+
+fn zoomout_on_samples(
+    phi: MatRef<'_, f64>,
+    psi: MatRef<'_, f64>,
+    c1_init: MatRef<'_, f64>,
+    sample_x: &[u32],
+    sample_y: &[u32],
+    opts: &ZoomOutOptions,
+    cancel: &dyn Fn() -> bool,
+) -> Result<(Mat<f64>, usize), RefineError> {
     let kf = opts.k_final.max(c1_init.nrows()).max(c1_init.ncols());
     check_cols("phi", phi, kf)?;
     check_cols("psi", psi, kf)?;
@@ -210,9 +239,7 @@ pub fn zoomout_subsampled(
         c1 = qr.solve_lstsq(rhs.as_ref());
         iterations += 1;
     }
-    let pi_yx = pointmap_from_c1_cancellable(phi, psi, c1.as_ref(), cancel)
-        .ok_or(RefineError::Cancelled)?;
-    Ok(Refined { c1, pi_yx, iterations })
+    Ok((c1, iterations))
 }
 
 /// ICP on functional maps: alternately `π_YX ← R1(C1)` and the orthogonal Procrustes step

@@ -115,3 +115,75 @@ fn match_rejects_bad_landmarks_and_k() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("k = 5000"));
 }
+
+fn trimesh(m: &RawMesh) -> cfm::mesh::TriMesh {
+    cfm::mesh::TriMesh::try_new(m.0.clone(), m.1.clone(), &Default::default()).unwrap()
+}
+
+#[test]
+fn pipeline_rejects_bad_user_descriptors() {
+    use cfm::pipeline::{MatchError, MatchOptions, match_shapes};
+    use faer::Mat;
+    let m = trimesh(&bumpy_torus());
+    let n = m.n_vertices();
+    let base = MatchOptions { k: 20, k_init: 10, ..Default::default() };
+    let run = |f: Mat<f64>, g: Mat<f64>| {
+        let o = MatchOptions { user_descriptors: Some((f, g)), ..base.clone() };
+        match_shapes(&m, &m, &o).map(|_| ()).unwrap_err()
+    };
+    // Mismatched column counts.
+    let e = run(Mat::zeros(n, 3), Mat::zeros(n, 4));
+    assert!(matches!(e, MatchError::UserDescriptors { .. }), "{e}");
+    assert!(e.to_string().contains('3') && e.to_string().contains('4'), "{e}");
+    // Wrong row count on the target.
+    let e = run(Mat::zeros(n, 3), Mat::zeros(n - 1, 3));
+    assert!(e.to_string().contains("target"), "{e}");
+    // NaN in the source field, named by vertex and column.
+    let mut f = Mat::from_fn(n, 2, |i, j| (i + j) as f64);
+    f[(7, 1)] = f64::NAN;
+    let e = run(f, Mat::from_fn(n, 2, |i, j| (i * j) as f64));
+    let s = e.to_string();
+    assert!(s.contains("source") && s.contains('7'), "{s}");
+    // Landmark descriptors without landmarks.
+    let o = MatchOptions { descriptors: cfm::pipeline::Descriptors::Landmarks, ..base.clone() };
+    assert!(matches!(match_shapes(&m, &m, &o), Err(MatchError::NoLandmarks)));
+    // k_init larger than k, and k beyond the mesh.
+    let o = MatchOptions { k: 10, k_init: 20, ..base.clone() };
+    assert!(matches!(match_shapes(&m, &m, &o), Err(MatchError::InvalidK { .. })));
+    let o = MatchOptions { k: n + 5, ..base };
+    assert!(matches!(match_shapes(&m, &m, &o), Err(MatchError::InvalidK { .. })));
+}
+
+#[test]
+fn match_cli_options_and_landmark_errors() {
+    let src = bumpy_torus();
+    let sp = tmp("src3.off");
+    write_off(&sp, &src);
+    let s = sp.to_str().unwrap();
+    let out = cfm(&["match", s, s, "--descriptors", "landmarks"]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--landmarks"));
+    let lm = tmp("lm.txt");
+    std::fs::write(&lm, "0 0\n100 100\n").unwrap();
+    let badfmt = tmp("lm_bad.txt");
+    std::fs::write(&badfmt, "0 zero\n").unwrap();
+    let out = cfm(&["match", s, s, "--landmarks", badfmt.to_str().unwrap()]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("not a vertex index"));
+    for args in [
+        vec!["--method", "fm", "--refine", "icp", "--descriptors", "hks"],
+        vec!["--method", "cfm", "--refine", "none"],
+        vec!["--method", "fmn", "--refine", "zoomout", "--zoomout-samples", "0"],
+        vec!["--descriptors", "landmarks", "--landmarks", lm.to_str().unwrap()],
+    ] {
+        let mut all = vec!["match", s, s, "--k", "20", "--k-init", "10", "--threads", "1"];
+        all.extend(args.iter().copied());
+        let out = cfm(&all);
+        assert!(out.status.success(), "{args:?}: {}", String::from_utf8_lossy(&out.stderr));
+        let json: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        let n = src.0.len();
+        assert_eq!(json["target_to_source"].as_array().unwrap().len(), n, "{args:?}");
+        assert_eq!(json["source_to_target"].as_array().unwrap().len(), n, "{args:?}");
+        assert!(json["seconds"]["total"].as_f64().unwrap() > 0.0);
+    }
+}

@@ -7,7 +7,7 @@ use std::time::Instant;
 use cfm::eval::{self, CurveOptions};
 use cfm::geodesic::{HeatGeodesics, HeatOptions};
 use cfm::mesh::{self, MeshOptions};
-use cfm::pipeline::{self, MatchOptions, Method, Refinement};
+use cfm::pipeline::{self, Descriptors, MatchOptions, Method, Refinement};
 use serde_json::{Value, json};
 
 #[derive(Debug, clap::Args)]
@@ -17,13 +17,13 @@ pub struct MatchArgs {
     /// Target mesh Y.
     target: PathBuf,
     /// Initial-map method.
-    #[arg(long, value_enum, default_value = "cfm")]
+    #[arg(long, value_enum, default_value = "fm")]
     method: MethodArg,
     /// Final basis size (ZoomOut target).
     #[arg(long, default_value_t = 100)]
     k: usize,
     /// Basis size of the initial maps.
-    #[arg(long, default_value_t = 30)]
+    #[arg(long, default_value_t = 20)]
     k_init: usize,
     /// Descriptors: WKS; landmark wave kernels are added when --landmarks is given.
     #[arg(long, value_enum, default_value = "wks")]
@@ -34,6 +34,36 @@ pub struct MatchArgs {
     /// Refinement of the initial maps.
     #[arg(long, value_enum, default_value = "zoomout")]
     refine: RefineArg,
+    /// Weight of the orientation-preserving term of `--method fm` (and of the oriented FM
+    /// start of `--method cfm`), relative to the other terms at C = I; 0 switches it off.
+    #[arg(long, default_value_t = 1.0)]
+    w_orient: f64,
+    /// Relative weights `descr,lap,dcomm` of the FM energy (pyFM 1.3.1 normalisation).
+    #[arg(long, value_delimiter = ',', default_values_t = [0.1, 0.001, 1.0])]
+    fm_weights: Vec<f64>,
+    /// Keep every n-th WKS/HKS column (pyFM's `subsample_step`).
+    #[arg(long, default_value_t = 5)]
+    descr_step: usize,
+    /// ZoomOut on this many farthest-point samples per shape (one full-resolution search at
+    /// the end); 0 = full resolution at every iteration.
+    #[arg(long, default_value_t = 1000)]
+    zoomout_samples: usize,
+    /// ZoomOut size increase per iteration.
+    #[arg(long, default_value_t = 1)]
+    zoomout_step: usize,
+    /// Full-resolution ZoomOut iterations at the final size after the subsampled ones.
+    #[arg(long, default_value_t = 1)]
+    zoomout_full_iters: usize,
+    /// Final coupled conversion with both maps (stacked embeddings).
+    #[arg(long, default_value_t = false, action = clap::ArgAction::Set)]
+    coupled_final: bool,
+    /// For `--method fm`: solve and refine both directions on their own.
+    #[arg(long)]
+    both_directions: bool,
+    /// For `--method cfm`: start from the oriented FM maps (true) or from CFM's own default
+    /// start (false).
+    #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
+    cfm_init_oriented: bool,
     /// Threads (0 = all cores); see `cfm spectrum --help`.
     #[arg(long, default_value_t = 0)]
     threads: usize,
@@ -43,12 +73,14 @@ pub struct MatchArgs {
 enum MethodArg {
     Cfm,
     Fm,
+    FmReg,
     Fmn,
 }
 
 #[derive(Debug, Clone, Copy, clap::ValueEnum)]
 enum DescriptorArg {
     Wks,
+    Hks,
     Landmarks,
 }
 
@@ -106,7 +138,7 @@ pub fn run_match(a: MatchArgs) -> Result<(), String> {
         (None, DescriptorArg::Landmarks) => {
             return Err("--descriptors landmarks needs --landmarks FILE".into());
         }
-        (None, DescriptorArg::Wks) => Vec::new(),
+        (None, _) => Vec::new(),
     };
     let opts = MatchOptions {
         k: a.k,
@@ -114,8 +146,21 @@ pub fn run_match(a: MatchArgs) -> Result<(), String> {
         method: match a.method {
             MethodArg::Cfm => Method::Cfm,
             MethodArg::Fm => Method::Fm,
+            MethodArg::FmReg => Method::FmReg,
             MethodArg::Fmn => Method::Fmn,
         },
+        descriptors: match a.descriptors {
+            DescriptorArg::Wks => Descriptors::Wks,
+            DescriptorArg::Hks => Descriptors::Hks,
+            DescriptorArg::Landmarks => Descriptors::Landmarks,
+        },
+        descr_step: a.descr_step,
+        zoomout_samples: a.zoomout_samples,
+        zoomout_step: a.zoomout_step,
+        zoomout_full_iters: a.zoomout_full_iters,
+        fm_both_directions: a.both_directions,
+        coupled_final: a.coupled_final,
+        cfm_init_oriented: a.cfm_init_oriented,
         refine: match a.refine {
             RefineArg::None => Refinement::None,
             RefineArg::Zoomout => Refinement::Zoomout,
@@ -124,6 +169,17 @@ pub fn run_match(a: MatchArgs) -> Result<(), String> {
         landmarks,
         ..Default::default()
     };
+    if a.fm_weights.len() != 3 || a.fm_weights.iter().any(|w| !(*w >= 0.0)) {
+        return Err(format!(
+            "--fm-weights needs three non-negative numbers descr,lap,dcomm, got {:?}",
+            a.fm_weights
+        ));
+    }
+    let mut opts = opts;
+    opts.pyfm.w_orient = a.w_orient;
+    opts.pyfm.w_descr = a.fm_weights[0];
+    opts.pyfm.w_lap = a.fm_weights[1];
+    opts.pyfm.w_dcomm = a.fm_weights[2];
     let r = pipeline::match_shapes(&src, &tgt, &opts).map_err(|e| e.to_string())?;
     let mut seconds = serde_json::Map::new();
     seconds.insert("read".into(), json!(t_read));

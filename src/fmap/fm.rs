@@ -136,6 +136,93 @@ pub struct PyFmOptions {
     pub freeze_first_column: bool,
     /// L-BFGS settings ([`OptimOptions::lbfgs_default`]).
     pub optim: OptimOptions,
+    /// Laplacian-commutativity mask (default: squared eigenvalue differences over their sum).
+    pub lap_mask: LapMask,
+    /// pyFM 1.3.1 weighting: the four weights are divided by their sum and each by its
+    /// "canonical" scale, the expected value of its term for a random orthogonal C (see
+    /// [`canonical_taus`]); `rescale_orient` is then ignored. Default false (legacy weights).
+    pub canonical_weights: bool,
+}
+
+/// The Laplacian-commutativity mask `M` of the pyFM energy (k_Y×k_X).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum LapMask {
+    /// `M_ij = (λY_i − λX_j)² / Σ (λY − λX)²` (§4.3).
+    SquaredDifference,
+    /// The bounded resolvent mask of Ren et al. 2019 (pyFM 1.3.1's default): with both
+    /// spectra divided by the largest |λ| of the two and raised to `gamma`,
+    /// `M_ij = (re(λY_i) − re(λX_j))² + (im(λY_i) − im(λX_j))²`, `re(l) = l/(l²+1)`,
+    /// `im(l) = 1/(l²+1)`.
+    Resolvent {
+        /// Exponent γ ∈ (0, 1] (pyFM 0.5).
+        gamma: f64,
+    },
+}
+
+/// The resolvent mask of [`LapMask::Resolvent`], k_Y×k_X.
+pub fn resolvent_mask(evals_x: &[f64], evals_y: &[f64], gamma: f64) -> Mat<f64> {
+    let scale =
+        evals_x.iter().chain(evals_y).fold(0.0f64, |m, l| m.max(l.abs())).max(f64::MIN_POSITIVE);
+    let ri = |l: f64| {
+        let g = (l.abs() / scale).powf(gamma);
+        (g / (g * g + 1.0), 1.0 / (g * g + 1.0))
+    };
+    let rx: Vec<(f64, f64)> = evals_x.iter().map(|&l| ri(l)).collect();
+    let ry: Vec<(f64, f64)> = evals_y.iter().map(|&l| ri(l)).collect();
+    Mat::from_fn(ry.len(), rx.len(), |i, j| {
+        (ry[i].0 - rx[j].0).powi(2) + (ry[i].1 - rx[j].1).powi(2)
+    })
+}
+
+/// pyFM 1.3.1's canonical scales `(τ_descr, τ_lap, τ_dcomm, τ_orient)` of the four terms,
+/// with `m = min(k_X, k_Y)` and `p_eff = (tr G)²/‖G‖²_F` (`G = A[1:]ᵀA[1:]`, averaged over the
+/// two shapes; the constant mode ignored): `τ_descr = m‖A[1:]‖²/(k_X p_eff)`,
+/// `τ_lap = m ΣM/(k_X k_Y)`, `τ_dcomm = m Σ_p (k_Y‖O^X_p‖² + k_X‖O^Y_p‖² − 2 tr O^X_p tr O^Y_p)
+/// /(k_X k_Y p_eff)` and `τ_orient` the same without the trace term. A degenerate scale is 1.
+pub fn canonical_taus(p: &PyFmProblem<'_>, lap_mask: MatRef<'_, f64>) -> [f64; 4] {
+    let (kx, ky) = (p.a.nrows(), p.b.nrows());
+    let m = kx.min(ky) as f64;
+    let peff_of = |f: MatRef<'_, f64>| {
+        if f.nrows() < 2 {
+            return 1.0;
+        }
+        let r = f.subrows(1, f.nrows() - 1);
+        let gram: Mat<f64> = r.transpose() * r;
+        let tr: f64 = (0..gram.nrows()).map(|i| gram[(i, i)]).sum();
+        let den = super::fro(gram.as_ref()).powi(2);
+        if den > 0.0 { tr * tr / den } else { 1.0 }
+    };
+    let peff = (0.5 * (peff_of(p.a) + peff_of(p.b))).max(1e-12);
+    let guard = |v: f64| if v > 0.0 && v.is_finite() { v } else { 1.0 };
+    let a1 = if kx > 1 { super::fro(p.a.subrows(1, kx - 1)).powi(2) } else { 0.0 };
+    let tau_d = guard(m * a1 / kx as f64 / peff);
+    let msum: f64 = (0..lap_mask.ncols())
+        .map(|j| (0..lap_mask.nrows()).map(|i| lap_mask[(i, j)]).sum::<f64>())
+        .sum();
+    let tau_l = guard(m * msum / (kx * ky) as f64);
+    let oplist = |lx: &[Mat<f64>], ly: &[Mat<f64>], skew: bool| {
+        let (mut total, mut positive) = (0.0, 0.0);
+        for (ox, oy) in lx.iter().zip(ly) {
+            let pos = ky as f64 * super::fro(ox.as_ref()).powi(2)
+                + kx as f64 * super::fro(oy.as_ref()).powi(2);
+            positive += pos;
+            total += pos;
+            if !skew {
+                let tx: f64 = (0..kx).map(|i| ox[(i, i)]).sum();
+                let ty: f64 = (0..ky).map(|i| oy[(i, i)]).sum();
+                total -= 2.0 * tx * ty;
+            }
+        }
+        let total = f64::max(total, 0.0);
+        if total <= 1e-12 * positive || positive == 0.0 {
+            1.0
+        } else {
+            total * m / (kx * ky) as f64 / peff
+        }
+    };
+    let tau_c = oplist(p.descr_ops_x, p.descr_ops_y, false);
+    let tau_o = oplist(p.orient_ops_x, p.orient_ops_y, true);
+    [tau_d, tau_l, tau_c, tau_o]
 }
 
 impl Default for PyFmOptions {
@@ -151,6 +238,8 @@ impl Default for PyFmOptions {
             init: None,
             freeze_first_column: true,
             optim: OptimOptions::lbfgs_default(),
+            lap_mask: LapMask::SquaredDifference,
+            canonical_weights: false,
         }
     }
 }
@@ -184,7 +273,7 @@ struct Weights {
 }
 
 impl<'a> PyFmEval<'a> {
-    fn new(p: PyFmProblem<'a>) -> Result<Self, FmapError> {
+    fn new(p: PyFmProblem<'a>, mask: LapMask) -> Result<Self, FmapError> {
         let (kx, ky, q) = check_descriptors(p.a, p.b)?;
         super::check_len("evals_x (k_X)", p.evals_x.len(), kx)?;
         super::check_len("evals_y (k_Y)", p.evals_y.len(), ky)?;
@@ -213,7 +302,18 @@ impl<'a> PyFmEval<'a> {
                 check_finite(wy, oy.as_ref())?;
             }
         }
-        let lap = super::funnel::laplacian_mask(p.evals_x, p.evals_y)?;
+        let lap = match mask {
+            LapMask::SquaredDifference => super::funnel::laplacian_mask(p.evals_x, p.evals_y)?,
+            LapMask::Resolvent { gamma } => {
+                if !(gamma > 0.0 && gamma <= 1.0) {
+                    return Err(FmapError::InvalidParameter {
+                        what: "resolvent gamma",
+                        value: gamma,
+                    });
+                }
+                resolvent_mask(p.evals_x, p.evals_y, gamma)
+            }
+        };
         Ok(Self { p, lap, r: Mat::zeros(ky, q), t: Mat::zeros(ky, kx) })
     }
 
@@ -291,6 +391,18 @@ fn pyfm_weights(ev: &mut PyFmEval<'_>, opts: &PyFmOptions) -> Result<Weights, Fm
         o: opts.w_orient,
         orient_sign: sign,
     };
+    if opts.canonical_weights {
+        let total = w.d + w.l + w.c + w.o;
+        if !(total > 0.0) {
+            return Err(FmapError::InvalidParameter { what: "sum of the weights", value: total });
+        }
+        let [td, tl, tc, to] = canonical_taus(&ev.p, ev.lap.as_ref());
+        w.d /= total * td;
+        w.l /= total * tl;
+        w.c /= total * tc;
+        w.o /= total * to;
+        return Ok(w);
+    }
     if w.o > 0.0 && opts.rescale_orient && !ev.p.orient_ops_x.is_empty() {
         let (ky, kx) = (ev.p.b.nrows(), ev.p.a.nrows());
         let eye = Mat::<f64>::from_fn(ky, kx, |i, j| if i == j { 1.0 } else { 0.0 });
@@ -320,7 +432,7 @@ pub fn pyfm_energy(
     c: MatRef<'_, f64>,
     grad: Option<MatMut<'_, f64>>,
 ) -> Result<f64, FmapError> {
-    let mut ev = PyFmEval::new(problem)?;
+    let mut ev = PyFmEval::new(problem, opts.lap_mask)?;
     let (ky, kx) = (problem.b.nrows(), problem.a.nrows());
     check_shape("C (k_Y×k_X)", c, (ky, kx))?;
     check_finite("C", c)?;
@@ -347,7 +459,7 @@ pub fn fm_pyfm(
     opts: &PyFmOptions,
     cancel: &dyn Fn() -> bool,
 ) -> Result<PyFmResult, FmapError> {
-    let mut ev = PyFmEval::new(problem)?;
+    let mut ev = PyFmEval::new(problem, opts.lap_mask)?;
     let (ky, kx) = (problem.b.nrows(), problem.a.nrows());
     let w = pyfm_weights(&mut ev, opts)?;
     if !opts.c00.is_finite() {
