@@ -682,8 +682,8 @@ pub fn winding_sign(vertices: &[[f64; 3]], faces: &[[u32; 3]]) -> f64 {
     let n = vertices.len().max(1) as f64;
     let mut c = [0.0; 3];
     for p in vertices {
-        for d in 0..3 {
-            c[d] += p[d] / n;
+        for (cd, pd) in c.iter_mut().zip(p) {
+            *cd += pd / n;
         }
     }
     let sub = |p: [f64; 3]| [p[0] - c[0], p[1] - c[1], p[2] - c[2]];
@@ -742,7 +742,7 @@ pub fn orientation_operators(
         let e = [d(p[2], p[1]), d(p[0], p[2]), d(p[1], p[0])];
         let nn = cross(e[2], d(p[2], p[0]));
         let len = dot(nn, nn).sqrt();
-        if !(len > 0.0) || !len.is_finite() {
+        if !(len.is_finite() && len > 0.0) {
             hat.push([[0.0; 3]; 3]);
             area.push(0.0);
             normal.push([0.0; 3]);
@@ -777,8 +777,8 @@ pub fn orientation_operators(
             let mut grad = [0.0; 3];
             for (i, &v) in t.iter().enumerate() {
                 let fv = fp[v as usize];
-                for d in 0..3 {
-                    grad[d] += fv * hh[i][d];
+                for (gd, hd) in grad.iter_mut().zip(&hh[i]) {
+                    *gd += fv * hd;
                 }
             }
             // X_t = n_t × ∇f; ⟨X_t, ∇g⟩ = Σ_i g_i ⟨X_t, hat_i⟩.

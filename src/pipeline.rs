@@ -1,19 +1,23 @@
-//! The end-to-end matching pipeline behind `cfm match` (and, later, the service's `/match`):
+//! The end-to-end matching pipeline behind `cfm match` (and the service's `/match`):
 //! two meshes in, two point maps and the functional maps out.
 //!
-//! Stages: Laplacian and eigenbasis of each shape ([`crate::spectral`]); WKS descriptors, plus
-//! landmark wave kernels when landmarks are given ([`crate::descriptors`]), each column
-//! D-normalised per shape and projected on the first `k_init` eigenvectors; the initial maps
-//! by the chosen method (FM with the Laplacian-commutativity mask, CFM eq. 10, or FMN); then
-//! optional refinement (ZoomOut from `k_init` to `k`, or ICP at `k_init`) of each direction;
-//! finally the point maps: `target_to_source` from `C1`, `source_to_target` from `C2`.
+//! Default stages (measured against pyFM 1.3.1 in `bench/MATCH.md`): Laplacian and
+//! eigenbasis of each shape ([`crate::spectral`]), used as unit-area copies; WKS (every 5th of
+//! 100 energies; plus landmark wave kernels when landmarks are given, plus user fields), each
+//! column D-normalised per shape and projected on the first `k_init` eigenvectors; the
+//! initial map by [`Method::Fm`]: the pyFM-style energy with descriptor commutativity and the
+//! orientation-preserving term (ALGORITHMS §4.3; operators from
+//! [`crate::descriptors::multiplication_operators`] and
+//! [`crate::descriptors::orientation_operators`]), pyFM 1.3.1 weight normalisation, L-BFGS;
+//! then ZoomOut from `k_init` to `k` on farthest-point samples with one full-resolution
+//! iteration at `k`; finally both point maps from the refined C1 at full resolution.
+//! [`Method::Cfm`] (started from the oriented FM maps), [`Method::FmReg`] and [`Method::Fmn`]
+//! return two independently computed maps, `target_to_source` from `C1` and
+//! `source_to_target` from `C2`.
 //!
 //! Conventions: the source is X (basis Φ, n_X×k), the target is Y (Ψ, n_Y×k); `C1` is
 //! k_Y×k_X and maps X-coefficients to Y-coefficients, `C2` is k_X×k_Y. `target_to_source[y]`
 //! is the source vertex matched to target vertex `y`.
-//!
-//! This first version is a baseline: its defaults have not yet been tuned against the
-//! accuracy targets of the correspondence issue.
 
 use std::time::Instant;
 

@@ -169,7 +169,7 @@ pub fn run_match(a: MatchArgs) -> Result<(), String> {
         landmarks,
         ..Default::default()
     };
-    if a.fm_weights.len() != 3 || a.fm_weights.iter().any(|w| !(*w >= 0.0)) {
+    if a.fm_weights.len() != 3 || a.fm_weights.iter().any(|w| w.is_nan() || *w < 0.0) {
         return Err(format!(
             "--fm-weights needs three non-negative numbers descr,lap,dcomm, got {:?}",
             a.fm_weights

@@ -393,7 +393,7 @@ fn pyfm_weights(ev: &mut PyFmEval<'_>, opts: &PyFmOptions) -> Result<Weights, Fm
     };
     if opts.canonical_weights {
         let total = w.d + w.l + w.c + w.o;
-        if !(total > 0.0) {
+        if total.is_nan() || total <= 0.0 {
             return Err(FmapError::InvalidParameter { what: "sum of the weights", value: total });
         }
         let [td, tl, tc, to] = canonical_taus(&ev.p, ev.lap.as_ref());
