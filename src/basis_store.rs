@@ -311,14 +311,24 @@ pub fn decode(bytes: &[u8], key: &BasisKey) -> Result<SpectralBasis, String> {
     let orthonormality_error = r.f64("orthonormality")?;
     let eigenvalues = r.f64s(k, "eigenvalues")?;
     let mass_diag = r.f64s(n, "mass")?;
-    let vecs = r.f64s(n * k, "eigenvectors")?;
+    // The eigenvectors go straight into the matrix, column by column (no staging copy: this
+    // is most of the file and the whole cost of a warm start).
+    let raw = r.take(n * k * 8, "eigenvectors")?;
     if r.pos != body.len() {
         return Err(format!("{} trailing bytes", body.len() - r.pos));
     }
-    if eigenvalues.iter().chain(&mass_diag).chain(&vecs).any(|x| !x.is_finite()) {
+    let mut eigenvectors = Mat::<f64>::zeros(n, k);
+    let mut finite = eigenvalues.iter().chain(&mass_diag).all(|x| x.is_finite());
+    for (j, col_bytes) in raw.chunks_exact(n * 8).enumerate() {
+        let col = eigenvectors.col_as_slice_mut(j);
+        for (x, c) in col.iter_mut().zip(col_bytes.chunks_exact(8)) {
+            *x = f64::from_le_bytes(c.try_into().unwrap_or([0; 8]));
+        }
+        finite &= col.iter().all(|x| x.is_finite());
+    }
+    if !finite {
         return Err("non-finite value".into());
     }
-    let eigenvectors = Mat::from_fn(n, k, |i, j| vecs[j * n + i]);
     let report = SolverReport {
         solver,
         sigma,
