@@ -28,7 +28,7 @@
 //! Stage timings are not stored (they describe the original computation, not the entry).
 
 use std::fs;
-use std::io::Write;
+use std::io::{Read, Write};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
 
@@ -108,12 +108,15 @@ impl BasisStore {
     /// unreadable or fails verification (the file is left in place).
     pub fn read(&self, key: &BasisKey) -> Result<Option<SpectralBasis>, StoreError> {
         let path = self.path_of(key);
-        let bytes = match fs::read(&path) {
-            Ok(b) => b,
+        let file = match fs::File::open(&path) {
+            Ok(f) => f,
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
-            Err(source) => return Err(io("read", &path, source)),
+            Err(source) => return Err(io("open", &path, source)),
         };
-        decode(&bytes, key).map(Some).map_err(|reason| StoreError::Corrupt { path, reason })
+        let len = file.metadata().map_err(|source| io("stat", &path, source))?.len();
+        // A small buffer for the header fields; the large column reads bypass it.
+        let src = std::io::BufReader::with_capacity(8 * 1024, file);
+        decode_from(src, len, key).map(Some).map_err(|reason| StoreError::Corrupt { path, reason })
     }
 
     /// The stored basis of `key` with at least `k` pairs, truncated to `k`. A corrupt entry
@@ -223,59 +226,87 @@ pub fn encode(b: &SpectralBasis) -> Vec<u8> {
     out
 }
 
-/// A little-endian reader over a byte slice that reports where it ran short.
-struct Reader<'a> {
-    bytes: &'a [u8],
-    pos: usize,
+/// A little-endian reader that hashes every byte of the body as it goes and never reads
+/// past the body (the bytes before the checksum).
+struct Reader<R> {
+    inner: R,
+    hasher: blake3::Hasher,
+    /// Body bytes not read yet.
+    left: u64,
+    /// Body bytes read so far (the offset named in errors).
+    pos: u64,
 }
 
-impl<'a> Reader<'a> {
-    fn take(&mut self, len: usize, what: &str) -> Result<&'a [u8], String> {
-        let end =
-            self.pos.checked_add(len).filter(|&e| e <= self.bytes.len()).ok_or_else(|| {
-                format!("truncated: {what} needs {len} bytes at offset {}", self.pos)
-            })?;
-        let s = &self.bytes[self.pos..end];
-        self.pos = end;
-        Ok(s)
+impl<R: Read> Reader<R> {
+    /// Fills `buf` from the body; the error says what ran short and where.
+    fn fill(&mut self, buf: &mut [u8], what: &str) -> Result<(), String> {
+        let len = buf.len() as u64;
+        if len > self.left {
+            return Err(format!("truncated: {what} needs {len} bytes at offset {}", self.pos));
+        }
+        self.inner
+            .read_exact(buf)
+            .map_err(|e| format!("reading {what} at offset {}: {e}", self.pos))?;
+        self.hasher.update(buf);
+        self.left -= len;
+        self.pos += len;
+        Ok(())
+    }
+    fn bytes<const N: usize>(&mut self, what: &str) -> Result<[u8; N], String> {
+        let mut b = [0u8; N];
+        self.fill(&mut b, what)?;
+        Ok(b)
     }
     fn u64(&mut self, what: &str) -> Result<u64, String> {
-        Ok(u64::from_le_bytes(self.take(8, what)?.try_into().unwrap_or([0; 8])))
+        Ok(u64::from_le_bytes(self.bytes::<8>(what)?))
     }
     fn f64(&mut self, what: &str) -> Result<f64, String> {
         Ok(f64::from_bits(self.u64(what)?))
     }
-    fn f64s(&mut self, count: usize, what: &str) -> Result<Vec<f64>, String> {
-        let len = count.checked_mul(8).ok_or_else(|| format!("{what}: length overflows"))?;
-        Ok(self
-            .take(len, what)?
-            .chunks_exact(8)
-            .map(|c| f64::from_le_bytes(c.try_into().unwrap_or([0; 8])))
-            .collect())
+    /// Reads `out.len()` little-endian doubles straight into `out`.
+    fn f64s_into(&mut self, out: &mut [f64], what: &str) -> Result<(), String> {
+        self.fill(bytemuck::cast_slice_mut(out), what)?;
+        if cfg!(target_endian = "big") {
+            for x in out.iter_mut() {
+                *x = f64::from_bits(u64::from_le(x.to_bits()));
+            }
+        }
+        Ok(())
     }
 }
 
-/// Parses and verifies an entry; `key` must match the one stored. The error says which
-/// check failed.
+/// Parses and verifies an entry held in memory; `key` must match the one stored. The error
+/// says which check failed. Same checks as [`BasisStore::read`], which streams the file.
 pub fn decode(bytes: &[u8], key: &BasisKey) -> Result<SpectralBasis, String> {
-    if bytes.len() < MAGIC.len() + CHECKSUM_LEN {
-        return Err(format!("file of {} bytes is too short", bytes.len()));
+    decode_from(bytes, bytes.len() as u64, key)
+}
+
+/// Parses and verifies an entry of `total_len` bytes from `src`.
+///
+/// One pass: every body byte is hashed as it is read, and the eigenvectors are read straight
+/// into the matrix's columns, so a warm start costs one copy out of the page cache plus the
+/// hash (no staging buffer of the whole file). Every size in the header is checked against
+/// `total_len` before anything is allocated; the checksum is compared at the end, and no
+/// value is handed out unless it matches.
+fn decode_from(
+    mut src: impl Read,
+    total_len: u64,
+    key: &BasisKey,
+) -> Result<SpectralBasis, String> {
+    if total_len < (MAGIC.len() + CHECKSUM_LEN) as u64 {
+        return Err(format!("file of {total_len} bytes is too short"));
     }
-    let (body, sum) = bytes.split_at(bytes.len() - CHECKSUM_LEN);
-    if blake3::hash(body).as_bytes() != sum {
-        return Err("checksum mismatch".into());
-    }
-    let mut r = Reader { bytes: body, pos: 0 };
-    if r.take(8, "magic")? != MAGIC {
+    let body_len = total_len - CHECKSUM_LEN as u64;
+    let mut r = Reader { inner: &mut src, hasher: blake3::Hasher::new(), left: body_len, pos: 0 };
+    if &r.bytes::<8>("magic")? != MAGIC {
         return Err("bad magic".into());
     }
-    let version = u32::from_le_bytes(r.take(4, "version")?.try_into().unwrap_or([0; 4]));
+    let version = u32::from_le_bytes(r.bytes::<4>("version")?);
     if version != VERSION {
         return Err(format!("version {version}, expected {VERSION}"));
     }
-    let mut id = [0u8; 32];
-    id.copy_from_slice(r.take(32, "mesh id")?);
-    let flags = r.take(4, "flags")?;
+    let id = r.bytes::<32>("mesh id")?;
+    let flags = r.bytes::<4>("flags")?;
     let mass = match flags[0] {
         0 => MassKind::Lumped,
         1 => MassKind::Voronoi,
@@ -295,37 +326,50 @@ pub fn decode(bytes: &[u8], key: &BasisKey) -> Result<SpectralBasis, String> {
         .and_then(|x| x.checked_add(k))
         .and_then(|x| x.checked_mul(8))
         .ok_or("sizes overflow")?;
-    if need > body.len() || k == 0 || n == 0 || k > n {
-        return Err(format!("sizes n = {n}, k = {k} do not fit a file of {} bytes", bytes.len()));
+    if need as u64 > r.left || k == 0 || n == 0 || k > n {
+        return Err(format!("sizes n = {n}, k = {k} do not fit a file of {total_len} bytes"));
     }
-    let name_len =
-        u32::from_le_bytes(r.take(4, "solver name length")?.try_into().unwrap_or([0; 4]));
-    let solver = std::str::from_utf8(r.take(name_len as usize, "solver name")?)
-        .map_err(|_| "solver name is not UTF-8".to_string())?
-        .to_string();
+    let name_len = u32::from_le_bytes(r.bytes::<4>("solver name length")?) as u64;
+    if name_len > r.left {
+        return Err(format!("truncated: solver name needs {name_len} bytes at offset {}", r.pos));
+    }
+    let mut name = vec![0u8; name_len as usize];
+    r.fill(&mut name, "solver name")?;
+    let solver = String::from_utf8(name).map_err(|_| "solver name is not UTF-8".to_string())?;
     let sigma = r.f64("sigma")?;
     let restarts = r.u64("restarts")? as usize;
     let operator_applications = r.u64("operator applications")? as usize;
     let factor_nnz = r.u64("factor nnz")? as usize;
     let max_relative_residual = r.f64("residual")?;
     let orthonormality_error = r.f64("orthonormality")?;
-    let eigenvalues = r.f64s(k, "eigenvalues")?;
-    let mass_diag = r.f64s(n, "mass")?;
-    // The eigenvectors go straight into the matrix, column by column (no staging copy: this
-    // is most of the file and the whole cost of a warm start).
-    let raw = r.take(n * k * 8, "eigenvectors")?;
-    if r.pos != body.len() {
-        return Err(format!("{} trailing bytes", body.len() - r.pos));
+    if r.left != need as u64 {
+        return Err(format!("{} bytes left for {need} bytes of values (n = {n}, k = {k})", r.left));
     }
+    let mut eigenvalues = vec![0.0; k];
+    r.f64s_into(&mut eigenvalues, "eigenvalues")?;
+    let mut mass_diag = vec![0.0; n];
+    r.f64s_into(&mut mass_diag, "mass")?;
+    // The eigenvectors go straight into the matrix, column by column: this is most of the
+    // file and the whole cost of a warm start.
     let mut eigenvectors = Mat::<f64>::zeros(n, k);
-    let mut finite = eigenvalues.iter().chain(&mass_diag).all(|x| x.is_finite());
-    for (j, col_bytes) in raw.chunks_exact(n * 8).enumerate() {
-        let col = eigenvectors.col_as_slice_mut(j);
-        for (x, c) in col.iter_mut().zip(col_bytes.chunks_exact(8)) {
-            *x = f64::from_le_bytes(c.try_into().unwrap_or([0; 8]));
-        }
-        finite &= col.iter().all(|x| x.is_finite());
+    for j in 0..k {
+        r.f64s_into(eigenvectors.col_as_slice_mut(j), "eigenvectors")?;
     }
+    let sum = r.hasher.finalize();
+    let mut stored_sum = [0u8; CHECKSUM_LEN];
+    src.read_exact(&mut stored_sum).map_err(|e| format!("reading the checksum: {e}"))?;
+    if sum.as_bytes() != &stored_sum {
+        return Err("checksum mismatch".into());
+    }
+    let mut extra = [0u8; 1];
+    if src.read(&mut extra).map_err(|e| format!("reading past the checksum: {e}"))? != 0 {
+        return Err("trailing bytes after the checksum".into());
+    }
+    let finite = eigenvalues
+        .iter()
+        .chain(&mass_diag)
+        .chain((0..k).flat_map(|j| eigenvectors.col_as_slice(j)))
+        .all(|x| x.is_finite());
     if !finite {
         return Err("non-finite value".into());
     }

@@ -235,11 +235,21 @@ impl BasisCache {
     ) {
         let cache = self.clone();
         tokio::spawn(async move {
+            let tq = Instant::now();
             let tier = cache.tier.clone();
             let job = pool
                 .run(cancel.clone(), move |c| {
                     if let Some(t) = &tier {
-                        if let Some(b) = t.load(&key, k) {
+                        let t0 = Instant::now();
+                        let found = t.load(&key, k);
+                        tracing::debug!(
+                            which,
+                            k,
+                            found = found.is_some(),
+                            seconds = t0.elapsed().as_secs_f64(),
+                            "second-tier lookup"
+                        );
+                        if let Some(b) = found {
                             if b.key == key
                                 && b.k() >= k
                                 && b.eigenvectors.nrows() == mesh.n_vertices()
@@ -262,6 +272,7 @@ impl BasisCache {
                     r.map(|b| (b, false))
                 })
                 .await;
+            tracing::debug!(seconds = tq.elapsed().as_secs_f64(), "basis job returned");
             let out = match job {
                 Ok(Ok((b, from_tier))) => {
                     let b = Arc::new(b);
@@ -275,6 +286,7 @@ impl BasisCache {
                         cache.store.insert(key, b.clone());
                         cache.store.run_pending_tasks();
                     }
+                    tracing::debug!(seconds = tq.elapsed().as_secs_f64(), "basis cached");
                     Ok((b, from_tier))
                 }
                 Ok(Err(e)) => Err(basis_problem(which, &e)),
