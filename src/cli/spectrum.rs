@@ -36,6 +36,9 @@ pub struct Args {
     /// Eigensolver.
     #[arg(long, value_enum, default_value = "auto")]
     solver: SolverArg,
+    /// Lanczos block size (0 = chosen by the solver from k; for experiments).
+    #[arg(long, default_value_t = 0)]
+    block: usize,
     /// Largest accepted vertex count.
     #[arg(long, default_value_t = MeshOptions::default().max_vertices)]
     max_vertices: usize,
@@ -99,6 +102,7 @@ pub fn run(a: Args) -> Result<(), String> {
             SolverArg::Dense => SolverKind::Dense,
         },
         par,
+        block: a.block,
         ..Default::default()
     };
     let t = Instant::now();
