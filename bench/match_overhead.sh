@@ -44,5 +44,7 @@ n = int(sys.argv[3]); cli = [float(x) for x in sys.argv[4:4 + n]]; http = [float
 same = a["target_to_source"] == b["target_to_source"] and a["source_to_target"] == b["source_to_target"]
 print(f"cfm match (process): best {min(cli):.3f} s, median {statistics.median(cli):.3f} s  [{' '.join(f'{x:.3f}' for x in cli)}]")
 print(f"POST /match (multipart, cold server): best {min(http):.3f} s, median {statistics.median(http):.3f} s  [{' '.join(f'{x:.3f}' for x in http)}]")
+print("stages (last run): cli", {k: round(v, 3) for k, v in a["seconds"].items()})
+print("                   http", {k: round(v, 3) for k, v in b["seconds"].items()})
 print(f"HTTP / CLI: {min(http)/min(cli):.3f} (best), {statistics.median(http)/statistics.median(cli):.3f} (median); identical point maps: {same}")
 PY

@@ -331,6 +331,31 @@ async fn pair_bases(
     tokio::try_join!(basis_of(state, sx, kx, "source"), basis_of(state, sy, ky, "target"))
 }
 
+/// What `/fmap` and `/cfm` share: both stored meshes, `k` checked against both, the
+/// landmarks checked, and both bases (fetched concurrently).
+struct PairSetup {
+    sx: Arc<StoredMesh>,
+    sy: Arc<StoredMesh>,
+    bx: Arc<SpectralBasis>,
+    by: Arc<SpectralBasis>,
+    cache: PairCache,
+}
+
+async fn pair_setup(
+    state: &AppState,
+    source: &str,
+    target: &str,
+    k: usize,
+    descriptors: &DescriptorSpec,
+) -> Result<PairSetup, Problem> {
+    let sx = stored(state, "source", source)?;
+    let sy = stored(state, "target", target)?;
+    check_k(state, "k", k, sx.mesh.n_vertices().min(sy.mesh.n_vertices()))?;
+    check_landmarks(descriptors, sx.mesh.n_vertices(), sy.mesh.n_vertices())?;
+    let ((bx, cx), (by, cy)) = pair_bases(state, &sx, &sy, k, k).await?;
+    Ok(PairSetup { sx, sy, bx, by, cache: PairCache { source: cx, target: cy } })
+}
+
 // ---------------------------------------------------------------- meshes
 
 /// Query of `POST /meshes`.
@@ -497,14 +522,11 @@ pub async fn fmap(
 ) -> Result<Json<FmapResponse>, Problem> {
     let t = Instant::now();
     let r: FmapRequest = parse_json(&headers, body)?;
-    let sx = stored(&state, "source", &r.source)?;
-    let sy = stored(&state, "target", &r.target)?;
-    check_k(&state, "k", r.k, sx.mesh.n_vertices().min(sy.mesh.n_vertices()))?;
-    check_landmarks(&r.descriptors, sx.mesh.n_vertices(), sy.mesh.n_vertices())?;
     if !(r.mu.is_finite() && r.mu >= 0.0) {
         return Err(Problem::invalid("mu", format!("mu = {} must be finite and ≥ 0", r.mu)));
     }
-    let ((bx, cx), (by, cy)) = pair_bases(&state, &sx, &sy, r.k, r.k).await?;
+    let PairSetup { sx, sy, bx, by, cache } =
+        pair_setup(&state, &r.source, &r.target, r.k, &r.descriptors).await?;
     let (k, spec, method, mu) = (r.k, r.descriptors.clone(), r.method, r.mu);
     let (c1, q) = compute(&state, move |_| {
         let (a, b) = coefficients(&bx, &by, k, &spec)?;
@@ -531,7 +553,7 @@ pub async fn fmap(
         c1: matrix(c1.as_ref(), Some(crate::report::C1_DIRECTION)),
         direction: "source_to_target".into(),
         descriptors: q,
-        cache: PairCache { source: cx, target: cy },
+        cache,
         seconds: t.elapsed().as_secs_f64(),
     }))
 }
@@ -560,10 +582,6 @@ pub async fn cfm(
 ) -> Result<Json<CfmResponse>, Problem> {
     let t = Instant::now();
     let r: CfmRequest = parse_json(&headers, body)?;
-    let sx = stored(&state, "source", &r.source)?;
-    let sy = stored(&state, "target", &r.target)?;
-    check_k(&state, "k", r.k, sx.mesh.n_vertices().min(sy.mesh.n_vertices()))?;
-    check_landmarks(&r.descriptors, sx.mesh.n_vertices(), sy.mesh.n_vertices())?;
     for (name, v) in [("mu1", r.mu1), ("mu2", r.mu2)] {
         if !(v.is_finite() && v >= 0.0) {
             return Err(Problem::invalid(name, format!("{name} = {v} must be finite and ≥ 0")));
@@ -575,7 +593,8 @@ pub async fn cfm(
             format!("iterations = {} must be between 1 and 100000", r.iterations),
         ));
     }
-    let ((bx, cx), (by, cy)) = pair_bases(&state, &sx, &sy, r.k, r.k).await?;
+    let PairSetup { sx, sy, bx, by, cache } =
+        pair_setup(&state, &r.source, &r.target, r.k, &r.descriptors).await?;
     let k = r.k;
     let spec = r.descriptors.clone();
     let mut opts = fmap::CfmOptions { mu1: r.mu1, mu2: r.mu2, ..Default::default() };
@@ -601,7 +620,7 @@ pub async fn cfm(
             coupling_residual: finite(res.coupling_residual),
             converged: res.converged,
         },
-        cache: PairCache { source: cx, target: cy },
+        cache,
         seconds: t.elapsed().as_secs_f64(),
     }))
 }
