@@ -9,8 +9,8 @@
 //! orientation-preserving term (ALGORITHMS §4.3; operators from
 //! [`crate::descriptors::multiplication_operators`] and
 //! [`crate::descriptors::orientation_operators`]), pyFM 1.3.1 weight normalisation, L-BFGS;
-//! then ZoomOut from `k_init` to `k` on farthest-point samples with one full-resolution
-//! iteration at `k`; finally both point maps from the refined C1 at full resolution.
+//! then ZoomOut from `k_init` to `k` on farthest-point samples with two full-resolution
+//! iterations at `k`; finally both point maps from the refined C1 at full resolution.
 //! [`Method::Cfm`] (started from the oriented FM maps), [`Method::FmReg`] and [`Method::Fmn`]
 //! return two independently computed maps, `target_to_source` from `C1` and
 //! `source_to_target` from `C2`.
@@ -122,6 +122,24 @@ pub struct MatchOptions {
     /// the C2 they induce, recompute both point maps by nearest neighbours in the stacked
     /// embeddings `[Ψ, ΨC2ᵀ]` vs `[ΦC1ᵀ, Φ]`, which uses both maps at once.
     pub coupled_final: bool,
+    /// Single-direction FM path: ZoomOut at full resolution with point maps updated by descent
+    /// on the meshes ([`refine::zoomout_descent`]) instead of the subsampled ZoomOut (then
+    /// `zoomout_samples` and `zoomout_full_iters` are not used).
+    pub zoomout_descent: bool,
+    /// With `zoomout_descent`: the bijective update (both point maps each iteration).
+    pub zoomout_bijective: bool,
+    /// With `zoomout_descent`: exact point-map searches every this many iterations (0 = only
+    /// the first).
+    pub zoomout_exact_every: usize,
+    /// With `zoomout_descent`: the final point maps by exact searches instead of descent.
+    pub zoomout_exact_final: bool,
+    /// Subsampled path: run the `zoomout_full_iters` full-resolution iterations with point
+    /// maps updated by propagation ([`refine::fixed_size_iterations`]: two exact searches in
+    /// all) instead of one exact search per iteration plus two for the final maps.
+    pub zoomout_full_propagate: bool,
+    /// With `zoomout_full_propagate`: start the full-resolution maps from the nearest
+    /// ZoomOut sample instead of exact searches (no full n_X×n_Y search at all).
+    pub zoomout_seeded_final: bool,
 }
 
 impl Default for MatchOptions {
@@ -152,10 +170,16 @@ impl Default for MatchOptions {
             },
             zoomout_samples: 1000,
             zoomout_step: 1,
-            zoomout_full_iters: 1,
+            zoomout_full_iters: 2,
             fm_both_directions: false,
             user_descriptors: None,
             coupled_final: false,
+            zoomout_descent: false,
+            zoomout_bijective: false,
+            zoomout_exact_every: 0,
+            zoomout_exact_final: false,
+            zoomout_full_propagate: false,
+            zoomout_seeded_final: false,
         }
     }
 }
@@ -521,32 +545,81 @@ pub fn match_bases(
     let no = cancel;
     let single = opts.method == Method::Fm && !opts.fm_both_directions;
     let (c1, c2, t2s, s2t) = match opts.refine {
+        Refinement::Zoomout if single && opts.zoomout_descent => {
+            let adj_x = refine::Adjacency::from_faces(source.n_vertices(), source.faces());
+            let adj_y = refine::Adjacency::from_faces(target.n_vertices(), target.faces());
+            let zo = refine::DescentZoomOutOptions {
+                zoomout: ZoomOutOptions { k_final: opts.k, step: opts.zoomout_step.max(1) },
+                bijective: opts.zoomout_bijective,
+                exact_every: opts.zoomout_exact_every,
+            };
+            let r = refine::zoomout_descent(
+                phi,
+                psi,
+                &mass_x,
+                &mass_y,
+                &adj_x,
+                &adj_y,
+                c1.as_ref(),
+                &zo,
+                no,
+            )?;
+            let (t2s, s2t) = if opts.zoomout_exact_final {
+                pointmaps_from_one(phi, psi, r.c1.as_ref(), cancel)?
+            } else {
+                (r.pi_yx, r.pi_xy)
+            };
+            let c2 = pointmap::fmap_from_pointmap(psi, phi, &mass_x, &s2t);
+            (r.c1, c2, t2s, s2t)
+        }
         Refinement::Zoomout if single => {
+            let ns = if opts.zoomout_samples > 0 { opts.zoomout_samples.max(opts.k) } else { 0 };
+            let sx = refine::farthest_point_sample(source.vertices(), ns, 0);
+            let sy = refine::farthest_point_sample(target.vertices(), ns, 0);
             let c1 = if opts.zoomout_samples > 0 {
                 let zo = ZoomOutOptions { k_final: opts.k, step: opts.zoomout_step.max(1) };
-                let ns = opts.zoomout_samples.max(opts.k);
-                let sx = refine::farthest_point_sample(source.vertices(), ns, 0);
-                let sy = refine::farthest_point_sample(target.vertices(), ns, 0);
                 refine::zoomout_subsampled_only(phi, psi, c1.as_ref(), &sx, &sy, &zo, no)?
             } else {
                 let zo = ZoomOutOptions { k_final: opts.k, step: opts.zoomout_step.max(1) };
                 refine::zoomout(phi, psi, &mass_y, c1.as_ref(), &zo, no)?.c1
             };
-            let mut c1 = c1;
-            for _ in 0..opts.zoomout_full_iters {
-                let pi = pointmap::pointmap_from_c1_cancellable(phi, psi, c1.as_ref(), cancel)
-                    .ok_or(MatchError::Cancelled)?;
-                c1 = pointmap::fmap_from_pointmap(phi, psi, &mass_y, &pi);
-            }
-            let (t2s, s2t) = pointmaps_from_one(phi, psi, c1.as_ref(), cancel)?;
-            let c2 = pointmap::fmap_from_pointmap(psi, phi, &mass_x, &s2t);
-            if opts.coupled_final {
-                let (t2s, s2t) = coupled_pointmaps(phi, psi, c1.as_ref(), c2.as_ref(), cancel)?;
-                let c2 = pointmap::fmap_from_pointmap(psi, phi, &mass_x, &s2t);
-                let c1 = pointmap::fmap_from_pointmap(phi, psi, &mass_y, &t2s);
-                (c1, c2, t2s, s2t)
+            if opts.zoomout_full_propagate {
+                let adj_x = refine::Adjacency::from_faces(source.n_vertices(), source.faces());
+                let adj_y = refine::Adjacency::from_faces(target.n_vertices(), target.faces());
+                let r = refine::fixed_size_iterations(
+                    phi,
+                    psi,
+                    &mass_y,
+                    &adj_x,
+                    &adj_y,
+                    c1.as_ref(),
+                    opts.zoomout_full_iters,
+                    if opts.zoomout_seeded_final && ns > 0 {
+                        Some((&sx[..], &sy[..]))
+                    } else {
+                        None
+                    },
+                    no,
+                )?;
+                let c2 = pointmap::fmap_from_pointmap(psi, phi, &mass_x, &r.pi_xy);
+                (r.c1, c2, r.pi_yx, r.pi_xy)
             } else {
-                (c1, c2, t2s, s2t)
+                let mut c1 = c1;
+                for _ in 0..opts.zoomout_full_iters {
+                    let pi = pointmap::pointmap_from_c1_cancellable(phi, psi, c1.as_ref(), cancel)
+                        .ok_or(MatchError::Cancelled)?;
+                    c1 = pointmap::fmap_from_pointmap(phi, psi, &mass_y, &pi);
+                }
+                let (t2s, s2t) = pointmaps_from_one(phi, psi, c1.as_ref(), cancel)?;
+                let c2 = pointmap::fmap_from_pointmap(psi, phi, &mass_x, &s2t);
+                if opts.coupled_final {
+                    let (t2s, s2t) = coupled_pointmaps(phi, psi, c1.as_ref(), c2.as_ref(), cancel)?;
+                    let c2 = pointmap::fmap_from_pointmap(psi, phi, &mass_x, &s2t);
+                    let c1 = pointmap::fmap_from_pointmap(phi, psi, &mass_y, &t2s);
+                    (c1, c2, t2s, s2t)
+                } else {
+                    (c1, c2, t2s, s2t)
+                }
             }
         }
         Refinement::None if single => {

@@ -334,3 +334,418 @@ pub fn random_sample(n: usize, count: usize, seed: u64) -> Vec<u32> {
     idx.truncate(count);
     idx
 }
+
+/// Vertex adjacency of a mesh in compressed form: the neighbours of vertex `v` are
+/// `nbrs[offsets[v]..offsets[v + 1]]`.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Adjacency {
+    offsets: Vec<usize>,
+    nbrs: Vec<u32>,
+}
+
+impl Adjacency {
+    /// The one-ring adjacency of `n` vertices from triangle faces (indices ≥ n are ignored).
+    pub fn from_faces(n: usize, faces: &[[u32; 3]]) -> Self {
+        let mut e: Vec<(u32, u32)> = Vec::with_capacity(6 * faces.len());
+        for f in faces {
+            for (a, b) in [(f[0], f[1]), (f[1], f[2]), (f[2], f[0])] {
+                if a != b && (a as usize) < n && (b as usize) < n {
+                    e.push((a, b));
+                    e.push((b, a));
+                }
+            }
+        }
+        e.sort_unstable();
+        e.dedup();
+        let mut offsets = vec![0usize; n + 1];
+        for &(a, _) in &e {
+            offsets[a as usize + 1] += 1;
+        }
+        for v in 0..n {
+            offsets[v + 1] += offsets[v];
+        }
+        Self { offsets, nbrs: e.into_iter().map(|(_, b)| b).collect() }
+    }
+
+    /// Number of vertices.
+    pub fn n_vertices(&self) -> usize {
+        self.offsets.len() - 1
+    }
+
+    /// Neighbours of `v`.
+    pub fn neighbours(&self, v: usize) -> &[u32] {
+        &self.nbrs[self.offsets[v]..self.offsets[v + 1]]
+    }
+}
+
+/// Squared distance between `q` and column `j` of a column-major `d`×n block with column
+/// stride `stride` (only the first `d` entries of each column are used).
+#[inline]
+fn dist2_strided(q: &[f64], refs: &[f64], stride: usize, j: usize) -> f64 {
+    let r = &refs[j * stride..j * stride + q.len()];
+    q.iter().zip(r).map(|(a, b)| (a - b) * (a - b)).sum()
+}
+
+/// Steepest descent of `‖q − r_v‖²` over the vertices `v` of a mesh, from `start`: moves to
+/// the best one-ring neighbour while it is strictly closer (ties to the lowest index); stops at
+/// a local minimum. Returns the vertex and its squared distance.
+fn descend_strided(
+    q: &[f64],
+    refs: &[f64],
+    stride: usize,
+    adj: &Adjacency,
+    start: u32,
+) -> (u32, f64) {
+    let mut cur = start as usize;
+    let mut best = dist2_strided(q, refs, stride, cur);
+    loop {
+        let mut next = cur;
+        for &v in adj.neighbours(cur) {
+            let d = dist2_strided(q, refs, stride, v as usize);
+            if d < best || (d == best && next != cur && (v as usize) < next) {
+                best = d;
+                next = v as usize;
+            }
+        }
+        if next == cur {
+            return (cur as u32, best);
+        }
+        cur = next;
+    }
+}
+
+/// Nearest neighbours by propagation and descent (in the spirit of PatchMatch): for each
+/// query vertex `i` (rows of `queries`, stride `q_stride`, on the mesh `adj_q`), the start
+/// candidates are its previous match `warm[i]` and the current matches of its mesh
+/// neighbours; the best one is refined by [`descend_strided`] on the reference mesh `adj_r` (rows of
+/// `refs`, stride `r_stride`). One forward and one backward sweep over the queries. `d` is the
+/// number of leading columns compared.
+#[allow(clippy::too_many_arguments)]
+fn propagate(
+    queries: &[f64],
+    q_stride: usize,
+    adj_q: &Adjacency,
+    refs: &[f64],
+    r_stride: usize,
+    adj_r: &Adjacency,
+    d: usize,
+    warm: &[u32],
+) -> Vec<u32> {
+    let n = warm.len();
+    let mut cur: Vec<(u32, f64)> = (0..n)
+        .map(|i| {
+            let q = &queries[i * q_stride..i * q_stride + d];
+            (warm[i], dist2_strided(q, refs, r_stride, warm[i] as usize))
+        })
+        .collect();
+    for pass in 0..2 {
+        for t in 0..n {
+            let i = if pass == 0 { t } else { n - 1 - t };
+            let q = &queries[i * q_stride..i * q_stride + d];
+            let (mut bv, mut bd) = cur[i];
+            for &nb in adj_q.neighbours(i) {
+                let c = cur[nb as usize].0;
+                if c != bv {
+                    let dc = dist2_strided(q, refs, r_stride, c as usize);
+                    if dc < bd {
+                        (bv, bd) = (c, dc);
+                    }
+                }
+            }
+            cur[i] = descend_strided(q, refs, r_stride, adj_r, bv);
+        }
+    }
+    cur.into_iter().map(|(v, _)| v).collect()
+}
+
+/// Options of [`zoomout_descent`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct DescentZoomOutOptions {
+    /// Final size and size increase per iteration.
+    pub zoomout: ZoomOutOptions,
+    /// Bijective update: each iteration also maps X to Y (π_XY, nearest Y vertex of every
+    /// row of `Φ C1ᵀ`) and averages the two induced maps,
+    /// `C1 ← ½ (Ψᵀ D_Y Φ[π_YX] + (Φᵀ D_X Ψ[π_XY])ᵀ)`.
+    pub bijective: bool,
+    /// Recompute the point maps by an exact search (instead of descending from the previous
+    /// ones) every this many iterations; 0 = only at the start.
+    pub exact_every: usize,
+}
+
+impl Default for DescentZoomOutOptions {
+    fn default() -> Self {
+        Self { zoomout: ZoomOutOptions { k_final: 100, step: 1 }, bijective: false, exact_every: 0 }
+    }
+}
+
+/// What [`zoomout_descent`] returns.
+#[derive(Debug, Clone)]
+pub struct DescentRefined {
+    /// Refined C1, k_final×k_final.
+    pub c1: Mat<f64>,
+    /// π_YX (n_Y indices into X) from the final C1, by descent from the last iteration's map.
+    pub pi_yx: Vec<u32>,
+    /// π_XY (n_X indices into Y) from the final C1 (`argmin_y ‖(ΦC1ᵀ)[x] − Ψ[y]‖`), by descent.
+    pub pi_xy: Vec<u32>,
+    /// Iterations run.
+    pub iterations: usize,
+}
+
+/// Point maps of one C1 (k_Y×k_X): returns (π_YX, π_XY) (π_XY empty unless `want_xy`).
+/// `psi_rows` holds the rows of Ψ (n_Y rows of `stride` ≥ k_Y values, row-major). A direction
+/// with a warm start (a previous map of the right length) is found by [`descend_strided`] from it,
+/// otherwise by an exact search.
+#[allow(clippy::too_many_arguments)]
+fn descent_maps(
+    phi: MatRef<'_, f64>,
+    psi: MatRef<'_, f64>,
+    psi_rows: &[f64],
+    stride: usize,
+    c1: MatRef<'_, f64>,
+    adj_x: &Adjacency,
+    adj_y: &Adjacency,
+    warm_yx: &[u32],
+    warm_xy: &[u32],
+    seeds: Option<(&[u32], &[u32])>,
+    want_xy: bool,
+    cancel: &dyn Fn() -> bool,
+) -> Result<(Vec<u32>, Vec<u32>), RefineError> {
+    let (ky, kx) = (c1.nrows(), c1.ncols());
+    let (nx, ny) = (phi.nrows(), psi.nrows());
+    if cancel() {
+        return Err(RefineError::Cancelled);
+    }
+    // emb_t = C1 Φ[:, :kx]ᵀ: ky×n_X, column x = row x of the embedding Φ C1ᵀ.
+    let mut emb_t = Mat::<f64>::zeros(ky, nx);
+    matmul(emb_t.as_mut(), Accum::Replace, c1, phi.subcols(0, kx).transpose(), 1.0, Par::Seq);
+    let psi_k = psi.subcols(0, ky);
+    let mut emb_rows: Vec<f64> = Vec::with_capacity(ky * nx);
+    for x in 0..nx {
+        emb_rows.extend_from_slice(emb_t.col_as_slice(x));
+    }
+    let seeded;
+    let (warm_yx, warm_xy) = match seeds {
+        Some((sx, sy)) if warm_yx.len() != ny => {
+            // Start from the exact nearest sampled vertex (cheaper than a full search by
+            // n / |samples|), refined by propagation below.
+            let ex = Mat::<f64>::from_fn(sx.len(), ky, |i, j| emb_t[(j, sx[i] as usize)]);
+            let sy_rows = Mat::<f64>::from_fn(sy.len(), ky, |i, j| psi_k[(sy[i] as usize, j)]);
+            let a = nearest_rows_cancellable(psi_k, ex.as_ref(), cancel)
+                .ok_or(RefineError::Cancelled)?;
+            let b = if want_xy {
+                nearest_rows_cancellable(emb_t.transpose(), sy_rows.as_ref(), cancel)
+                    .ok_or(RefineError::Cancelled)?
+            } else {
+                Vec::new()
+            };
+            seeded = (
+                a.into_iter().map(|i| sx[i as usize]).collect::<Vec<u32>>(),
+                b.into_iter().map(|i| sy[i as usize]).collect::<Vec<u32>>(),
+            );
+            (&seeded.0[..], &seeded.1[..])
+        }
+        _ => (warm_yx, warm_xy),
+    };
+    let pi_yx = if warm_yx.len() == ny {
+        propagate(psi_rows, stride, adj_y, &emb_rows, ky, adj_x, ky, warm_yx)
+    } else {
+        nearest_rows_cancellable(psi_k, emb_t.transpose(), cancel).ok_or(RefineError::Cancelled)?
+    };
+    if cancel() {
+        return Err(RefineError::Cancelled);
+    }
+    let pi_xy = if !want_xy {
+        Vec::new()
+    } else if warm_xy.len() == nx {
+        propagate(&emb_rows, ky, adj_x, psi_rows, stride, adj_y, ky, warm_xy)
+    } else {
+        nearest_rows_cancellable(emb_t.transpose(), psi_k, cancel).ok_or(RefineError::Cancelled)?
+    };
+    Ok((pi_yx, pi_xy))
+}
+
+/// ZoomOut at full resolution with cheap point-map updates ("descent ZoomOut"): the first
+/// point map(s) are exact nearest neighbours (R1 from `c1_init`); every later one starts from
+/// the previous iteration's map and is updated by propagation (candidates from the
+/// vertex's own previous match and its mesh neighbours' matches, then steepest descent on the
+/// searched mesh: the spectral embedding varies slowly along the surface, and one size step
+/// moves a match by a few edges). Each iteration then projects with the mass as in
+/// [`zoomout`] (`C1 ← Ψᵀ D_Y Φ[π_YX]` with one more basis function), or with
+/// [`DescentZoomOutOptions::bijective`] the average of that and the transpose of the map
+/// induced by π_XY. The returned maps are those of the final C1, again by propagation (π_XY by
+/// an exact search when it was not tracked).
+///
+/// Propagation finds a local minimum of the embedding distance over the mesh, not always the
+/// global one; `exact_every` bounds how long an error can persist. Cost per iteration: two
+/// n×k×k products (embedding, projection) per direction plus O(n · degree · steps · k) for
+/// the updates, against O(n_X n_Y k) for an exact search.
+///
+/// * `phi`: n_X×(≥k_final), `psi`: n_Y×(≥k_final), `mass_x` / `mass_y`: lumped masses,
+///   `adj_x` / `adj_y`: vertex adjacencies of X / Y, `c1_init`: k_Y0×k_X0.
+#[allow(clippy::too_many_arguments)]
+pub fn zoomout_descent(
+    phi: MatRef<'_, f64>,
+    psi: MatRef<'_, f64>,
+    mass_x: &[f64],
+    mass_y: &[f64],
+    adj_x: &Adjacency,
+    adj_y: &Adjacency,
+    c1_init: MatRef<'_, f64>,
+    opts: &DescentZoomOutOptions,
+    cancel: &dyn Fn() -> bool,
+) -> Result<DescentRefined, RefineError> {
+    let kf = opts.zoomout.k_final.max(c1_init.nrows()).max(c1_init.ncols());
+    check_cols("phi", phi, kf)?;
+    check_cols("psi", psi, kf)?;
+    let (nx, ny) = (phi.nrows(), psi.nrows());
+    check_adjacency(adj_x, adj_y, nx, ny)?;
+    let mut psi_rows = vec![0.0f64; ny * kf];
+    for c in 0..kf {
+        for (y, &v) in psi.col(c).iter().enumerate() {
+            psi_rows[y * kf + c] = v;
+        }
+    }
+    let mut c1 = c1_init.to_owned();
+    let (mut pi_yx, mut pi_xy) = (Vec::new(), Vec::new());
+    let mut iterations = 0;
+    while c1.nrows() < kf || c1.ncols() < kf {
+        if opts.exact_every > 0 && iterations % opts.exact_every == 0 {
+            pi_yx.clear();
+            pi_xy.clear();
+        }
+        let (a, b) = descent_maps(
+            phi,
+            psi,
+            &psi_rows,
+            kf,
+            c1.as_ref(),
+            adj_x,
+            adj_y,
+            &pi_yx,
+            &pi_xy,
+            None,
+            opts.bijective,
+            cancel,
+        )?;
+        pi_yx = a;
+        pi_xy = b;
+        let ky = next_size(c1.nrows(), opts.zoomout.step, kf);
+        let kx = next_size(c1.ncols(), opts.zoomout.step, kf);
+        let (phi_k, psi_k) = (phi.subcols(0, kx), psi.subcols(0, ky));
+        c1 = fmap_from_pointmap(phi_k, psi_k, mass_y, &pi_yx);
+        if opts.bijective {
+            let c2 = fmap_from_pointmap(psi_k, phi_k, mass_x, &pi_xy); // kx×ky
+            for j in 0..kx {
+                for i in 0..ky {
+                    c1[(i, j)] = 0.5 * (c1[(i, j)] + c2[(j, i)]);
+                }
+            }
+        }
+        iterations += 1;
+    }
+    let (pi_yx, pi_xy) = descent_maps(
+        phi,
+        psi,
+        &psi_rows,
+        kf,
+        c1.as_ref(),
+        adj_x,
+        adj_y,
+        &pi_yx,
+        &pi_xy,
+        None,
+        true,
+        cancel,
+    )?;
+    Ok(DescentRefined { c1, pi_yx, pi_xy, iterations })
+}
+
+/// Full-resolution ZoomOut iterations at a fixed size with cheap point-map updates: exact
+/// R1 point maps of `c1` in both directions (π_YX, and π_XY = nearest Y vertex of every row of
+/// `Φ C1ᵀ`), then `iters` times `C1 ← Ψᵀ D_Y Φ[π_YX]` followed by the propagation update of
+/// both maps (see [`zoomout_descent`]). The fixed point of these iterations is that of
+/// full-resolution ZoomOut at this size, reached here for two exact searches in all.
+///
+/// * `phi`: n_X×(≥k_X), `psi`: n_Y×(≥k_Y), `mass_y`: lumped masses of Y, `adj_x` / `adj_y`:
+///   vertex adjacencies, `c1`: k_Y×k_X.
+/// * `seeds`: vertex samples `(S_X, S_Y)`; when given, the first maps are not exact searches
+///   but start from the nearest sampled vertex (searches of n_Y×|S_X| and n_X×|S_Y|) and
+///   are refined by propagation.
+/// * Returns the last C1 and both point maps of it (`iterations = iters`).
+#[allow(clippy::too_many_arguments)]
+pub fn fixed_size_iterations(
+    phi: MatRef<'_, f64>,
+    psi: MatRef<'_, f64>,
+    mass_y: &[f64],
+    adj_x: &Adjacency,
+    adj_y: &Adjacency,
+    c1: MatRef<'_, f64>,
+    iters: usize,
+    seeds: Option<(&[u32], &[u32])>,
+    cancel: &dyn Fn() -> bool,
+) -> Result<DescentRefined, RefineError> {
+    let (ky, kx) = (c1.nrows(), c1.ncols());
+    check_cols("phi", phi, kx)?;
+    check_cols("psi", psi, ky)?;
+    check_adjacency(adj_x, adj_y, phi.nrows(), psi.nrows())?;
+    let ny = psi.nrows();
+    let mut psi_rows = vec![0.0f64; ny * ky];
+    for c in 0..ky {
+        for (y, &v) in psi.col(c).iter().enumerate() {
+            psi_rows[y * ky + c] = v;
+        }
+    }
+    let mut c1 = c1.to_owned();
+    let (mut pi_yx, mut pi_xy) = descent_maps(
+        phi,
+        psi,
+        &psi_rows,
+        ky,
+        c1.as_ref(),
+        adj_x,
+        adj_y,
+        &[],
+        &[],
+        seeds,
+        true,
+        cancel,
+    )?;
+    for _ in 0..iters {
+        c1 = fmap_from_pointmap(phi.subcols(0, kx), psi.subcols(0, ky), mass_y, &pi_yx);
+        (pi_yx, pi_xy) = descent_maps(
+            phi,
+            psi,
+            &psi_rows,
+            ky,
+            c1.as_ref(),
+            adj_x,
+            adj_y,
+            &pi_yx,
+            &pi_xy,
+            None,
+            true,
+            cancel,
+        )?;
+    }
+    Ok(DescentRefined { c1, pi_yx, pi_xy, iterations: iters })
+}
+
+fn check_adjacency(
+    adj_x: &Adjacency,
+    adj_y: &Adjacency,
+    nx: usize,
+    ny: usize,
+) -> Result<(), RefineError> {
+    for (which, adj, n) in [("x", adj_x, nx), ("y", adj_y, ny)] {
+        if adj.n_vertices() != n || adj.nbrs.iter().any(|&v| v as usize >= n) {
+            return Err(RefineError::BadSubsample {
+                which,
+                reason: format!(
+                    "adjacency of {} vertices for a basis of {n} rows",
+                    adj.n_vertices()
+                ),
+            });
+        }
+    }
+    Ok(())
+}

@@ -412,3 +412,88 @@ fn refinements_honour_cancel_and_check_sizes() {
     r.dedup();
     assert_eq!(r.len(), 40);
 }
+
+#[test]
+fn adjacency_from_faces_is_symmetric_one_ring() {
+    use cfm::refine::Adjacency;
+    // Two triangles sharing edge 1–2, plus an isolated vertex 4 and an out-of-range index.
+    let adj = Adjacency::from_faces(5, &[[0, 1, 2], [2, 1, 3], [0, 1, 9]]);
+    assert_eq!(adj.n_vertices(), 5);
+    assert_eq!(adj.neighbours(0), &[1, 2]);
+    assert_eq!(adj.neighbours(1), &[0, 2, 3]);
+    assert_eq!(adj.neighbours(2), &[0, 1, 3]);
+    assert_eq!(adj.neighbours(3), &[1, 2]);
+    assert!(adj.neighbours(4).is_empty());
+}
+
+/// Descent ZoomOut and the fixed-size propagation iterations recover a permuted blob from a
+/// noisy small map, in both directions; a wrong adjacency is rejected.
+#[test]
+fn descent_zoomout_and_propagation_recover_permuted_blob() {
+    use cfm::refine::{Adjacency, DescentZoomOutOptions, fixed_size_iterations, zoomout_descent};
+    let (k0, kf) = (8, 40);
+    let raw = asymmetric_blob(3);
+    let (raw_y, _) = synthetic::permute(&raw, 7);
+    let (bx, by, pi_yx, pi_xy) = permuted_pair(3, kf);
+    let adj_x = Adjacency::from_faces(raw.0.len(), &raw.1);
+    let adj_y = Adjacency::from_faces(raw_y.0.len(), &raw_y.1);
+    let (phi, psi) = (bx.eigenvectors.as_ref(), by.eigenvectors.as_ref());
+    let c0 = perturbed_c1(&bx, &by, &pi_yx, k0, 0.1);
+    let pi0 = pointmap_from_c1(phi, psi, c0.as_ref());
+    let exact = |a: &[u32], b: &[u32]| {
+        a.iter().zip(b).filter(|(u, v)| u == v).count() as f64 / a.len() as f64
+    };
+    let e0 = exact(&pi0, &pi_yx);
+    let never = || false;
+    for bijective in [false, true] {
+        let opts = DescentZoomOutOptions {
+            zoomout: ZoomOutOptions { k_final: kf, step: 2 },
+            bijective,
+            exact_every: 0,
+        };
+        let r = zoomout_descent(
+            phi,
+            psi,
+            &bx.mass,
+            &by.mass,
+            &adj_x,
+            &adj_y,
+            c0.as_ref(),
+            &opts,
+            &never,
+        )
+        .unwrap();
+        assert_eq!((r.c1.nrows(), r.c1.ncols(), r.iterations), (kf, kf, (kf - k0) / 2));
+        let (eyx, exy) = (exact(&r.pi_yx, &pi_yx), exact(&r.pi_xy, &pi_xy));
+        println!(
+            "descent zoomout (bijective {bijective}): init {e0:.3} → yx {eyx:.3}, xy {exy:.3}"
+        );
+        assert!(eyx > 0.9 && exy > 0.9 && eyx > e0, "bijective {bijective}: {e0} → {eyx}, {exy}");
+    }
+    // Fixed-size iterations at k0 from the noisy map, seeded from 200 samples.
+    let sx = farthest_point_sample(&raw.0, 200, 0);
+    let sy = farthest_point_sample(&raw_y.0, 200, 0);
+    let z =
+        zoomout(phi, psi, &by.mass, c0.as_ref(), &ZoomOutOptions { k_final: kf, step: 1 }, &never)
+            .unwrap();
+    let f = fixed_size_iterations(
+        phi,
+        psi,
+        &by.mass,
+        &adj_x,
+        &adj_y,
+        z.c1.as_ref(),
+        3,
+        Some((&sx, &sy)),
+        &never,
+    )
+    .unwrap();
+    let (eyx, exy) = (exact(&f.pi_yx, &pi_yx), exact(&f.pi_xy, &pi_xy));
+    println!("fixed-size propagation: yx {eyx:.3}, xy {exy:.3}");
+    assert!(eyx > 0.9 && exy > 0.9, "fixed-size propagation: {eyx}, {exy}");
+    // An adjacency of the wrong mesh size is an error, not a panic.
+    let small = Adjacency::from_faces(3, &[[0, 1, 2]]);
+    let err =
+        fixed_size_iterations(phi, psi, &by.mass, &small, &adj_y, z.c1.as_ref(), 1, None, &never);
+    assert!(matches!(err, Err(RefineError::BadSubsample { which: "x", .. })), "{err:?}");
+}

@@ -52,11 +52,32 @@ pub struct MatchArgs {
     #[arg(long, default_value_t = 1)]
     zoomout_step: usize,
     /// Full-resolution ZoomOut iterations at the final size after the subsampled ones.
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, default_value_t = 2)]
     zoomout_full_iters: usize,
     /// Final coupled conversion with both maps (stacked embeddings).
     #[arg(long, default_value_t = false, action = clap::ArgAction::Set)]
     coupled_final: bool,
+    /// ZoomOut at full resolution with point maps updated by descent on the meshes (false:
+    /// the subsampled ZoomOut of `--zoomout-samples` / `--zoomout-full-iters`).
+    #[arg(long, default_value_t = false, action = clap::ArgAction::Set)]
+    zoomout_descent: bool,
+    /// Descent ZoomOut: bijective update (both point maps every iteration).
+    #[arg(long, default_value_t = false, action = clap::ArgAction::Set)]
+    zoomout_bijective: bool,
+    /// Descent ZoomOut: exact point-map searches every N iterations (0 = only the first).
+    #[arg(long, default_value_t = 0)]
+    zoomout_exact_every: usize,
+    /// Descent ZoomOut: final point maps by exact searches.
+    #[arg(long, default_value_t = false, action = clap::ArgAction::Set)]
+    zoomout_exact_final: bool,
+    /// Subsampled ZoomOut: run the `--zoomout-full-iters` iterations with point maps updated
+    /// by propagation on the meshes (two exact searches in all).
+    #[arg(long, default_value_t = false, action = clap::ArgAction::Set)]
+    zoomout_full_propagate: bool,
+    /// With `--zoomout-full-propagate`: start the full-resolution maps from the nearest
+    /// ZoomOut sample instead of exact searches.
+    #[arg(long, default_value_t = false, action = clap::ArgAction::Set)]
+    zoomout_seeded_final: bool,
     /// For `--method fm`: solve and refine both directions on their own.
     #[arg(long)]
     both_directions: bool,
@@ -160,6 +181,12 @@ pub fn run_match(a: MatchArgs) -> Result<(), String> {
         zoomout_full_iters: a.zoomout_full_iters,
         fm_both_directions: a.both_directions,
         coupled_final: a.coupled_final,
+        zoomout_descent: a.zoomout_descent,
+        zoomout_bijective: a.zoomout_bijective,
+        zoomout_exact_every: a.zoomout_exact_every,
+        zoomout_exact_final: a.zoomout_exact_final,
+        zoomout_full_propagate: a.zoomout_full_propagate,
+        zoomout_seeded_final: a.zoomout_seeded_final,
         cfm_init_oriented: a.cfm_init_oriented,
         refine: match a.refine {
             RefineArg::None => Refinement::None,
