@@ -586,12 +586,37 @@ pub struct Fig3PairReport {
 }
 
 /// Maps of one method before evaluation.
-struct Maps {
-    c1: Mat<f64>,
-    c2: Mat<f64>,
-    iterations: usize,
-    stop: String,
-    seconds: f64,
+#[derive(Debug, Clone)]
+pub struct Maps {
+    /// `C1` (k×k, X coefficients → Y coefficients).
+    pub c1: Mat<f64>,
+    /// `C2` (k×k, Y → X).
+    pub c2: Mat<f64>,
+    /// Solver iterations (0 for closed forms).
+    pub iterations: usize,
+    /// Stop reason.
+    pub stop: String,
+    /// Seconds of the solve.
+    pub seconds: f64,
+}
+
+/// The maps of `method` from the data `A` (k×q on X) and `B` (k×q on Y), in the unit-area
+/// bases `phi` (n_X×k) and `psi` (n_Y×k) with unit-area masses `mass_x`, `mass_y`, with the
+/// solver settings of `opts` (as one cell of [`run_fig3`]).
+#[allow(clippy::too_many_arguments)]
+pub fn method_maps(
+    method: Method,
+    a: MatRef<'_, f64>,
+    b: MatRef<'_, f64>,
+    phi: MatRef<'_, f64>,
+    psi: MatRef<'_, f64>,
+    mass_x: &[f64],
+    mass_y: &[f64],
+    opts: &Fig3Options,
+) -> Result<Maps, ExperimentError> {
+    let k = a.nrows();
+    let mut cache = Vec::new();
+    compute(method, a, b, phi, psi, (mass_x, mass_y), opts, &mut cache, k)
 }
 
 fn cfm_maps(r: CfmResult, seconds: f64) -> Maps {
@@ -635,7 +660,8 @@ pub fn run_fig3(
             let (phi_k, psi_k) = (phi.subcols(0, k), psi.subcols(0, k));
             let mut cache: Vec<(Method, Maps)> = Vec::new();
             for &m in &opts.methods {
-                let maps = compute(m, a, b, phi_k, psi_k, pair, opts, &mut cache, k)?;
+                let masses = (pair.basis_x.mass.as_slice(), pair.basis_y.mass.as_slice());
+                let maps = compute(m, a, b, phi_k, psi_k, masses, opts, &mut cache, k)?;
                 let t2s = pointmap::pointmap_from_c1(phi_k, psi_k, maps.c1.as_ref());
                 let s2t = pointmap::pointmap_from_c2(phi_k, psi_k, maps.c2.as_ref());
                 let cr = fmap::coupling_residual(maps.c1.as_ref(), maps.c2.as_ref());
@@ -724,11 +750,12 @@ fn compute(
     b: MatRef<'_, f64>,
     phi: MatRef<'_, f64>,
     psi: MatRef<'_, f64>,
-    pair: &PreparedPair,
+    masses: (&[f64], &[f64]),
     opts: &Fig3Options,
     cache: &mut Vec<(Method, Maps)>,
     k: usize,
 ) -> Result<Maps, ExperimentError> {
+    let (mass_x, mass_y) = masses;
     let name = m.name();
     let fe = |source| ExperimentError::Fmap { method: name, k, source };
     let re = |source| ExperimentError::Refine { method: name, k, source };
@@ -740,7 +767,7 @@ fn compute(
         if let Some((_, mp)) = cache.iter().find(|(d, _)| *d == dep) {
             return Ok((mp.c1.clone(), mp.c2.clone(), mp.iterations));
         }
-        let mp = compute(dep, a, b, phi, psi, pair, opts, cache, k)?;
+        let mp = compute(dep, a, b, phi, psi, masses, opts, cache, k)?;
         let out = (mp.c1.clone(), mp.c2.clone(), mp.iterations);
         cache.push((dep, mp));
         Ok(out)
@@ -802,8 +829,8 @@ fn compute(
             let (c1, c2, _) = base(cache, dep)?;
             let t = Instant::now();
             let io = IcpOptions::default();
-            let r1 = refine::icp(phi, psi, &pair.basis_y.mass, c1.as_ref(), &io, no).map_err(re)?;
-            let r2 = refine::icp(psi, phi, &pair.basis_x.mass, c2.as_ref(), &io, no).map_err(re)?;
+            let r1 = refine::icp(phi, psi, mass_y, c1.as_ref(), &io, no).map_err(re)?;
+            let r2 = refine::icp(psi, phi, mass_x, c2.as_ref(), &io, no).map_err(re)?;
             Maps {
                 c1: r1.c1,
                 c2: r2.c1,
@@ -816,7 +843,7 @@ fn compute(
             let dep = if m == Method::FmBiIcp { Method::Fm } else { Method::Cfm };
             let (c1, c2, _) = base(cache, dep)?;
             let t = Instant::now();
-            let (c1, c2, it) = coupled_icp(phi, psi, pair, c1, c2, 10).map_err(fe)?;
+            let (c1, c2, it) = coupled_icp(phi, psi, masses, c1, c2, 10).map_err(fe)?;
             Maps { c1, c2, iterations: it, stop: "bicp".into(), seconds: t.elapsed().as_secs_f64() }
         }
     })
@@ -827,7 +854,7 @@ fn compute(
 fn coupled_icp(
     phi: MatRef<'_, f64>,
     psi: MatRef<'_, f64>,
-    pair: &PreparedPair,
+    (mass_x, mass_y): (&[f64], &[f64]),
     mut c1: Mat<f64>,
     mut c2: Mat<f64>,
     steps: usize,
@@ -837,8 +864,8 @@ fn coupled_icp(
     for _ in 0..steps {
         let t2s = pointmap::pointmap_from_c1(phi, psi, c1.as_ref());
         let s2t = pointmap::pointmap_from_c2(phi, psi, c2.as_ref());
-        let m1 = pointmap::fmap_from_pointmap(phi, psi, &pair.basis_y.mass, &t2s);
-        let m2 = pointmap::fmap_c2_from_pointmap(phi, psi, &pair.basis_x.mass, &s2t);
+        let m1 = pointmap::fmap_from_pointmap(phi, psi, mass_y, &t2s);
+        let m2 = pointmap::fmap_c2_from_pointmap(phi, psi, mass_x, &s2t);
         let m = Mat::from_fn(k, k, |i, j| 0.5 * (m1[(i, j)] + m2[(j, i)]));
         let svd = m.thin_svd().map_err(|e| FmapError::Decomposition(format!("SVD: {e:?}")))?;
         let new: Mat<f64> = svd.U() * svd.V().transpose();

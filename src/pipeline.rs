@@ -22,7 +22,7 @@
 use std::time::Instant;
 
 use faer::{Mat, MatRef};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
 use crate::descriptors::{self, DescriptorError, HksOptions, WksOptions};
@@ -32,6 +32,7 @@ use crate::mesh::TriMesh;
 use crate::operators::{Laplacian, LaplacianOptions, OperatorError};
 use crate::pointmap;
 use crate::refine::{self, IcpOptions, RefineError, ZoomOutOptions};
+use crate::shot::{self, ShotError, ShotOptions};
 use crate::spectral::{self, EigenOptions, SpectralBasis, SpectralError};
 
 /// How the initial functional maps are computed.
@@ -64,8 +65,9 @@ pub enum Refinement {
     Icp,
 }
 
-/// Descriptor families of the pipeline.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+/// Descriptor families of the pipeline. Serialised (and parsed, see
+/// [`Descriptors::parse`]) as the lowercase names `wks`, `hks`, `landmarks`, `shot`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Descriptors {
     /// Wave kernel signature (plus landmark wave kernels when landmarks are given).
@@ -74,6 +76,31 @@ pub enum Descriptors {
     Hks,
     /// Landmark wave kernels only (needs landmarks).
     Landmarks,
+    /// SHOT ([`crate::shot`], options [`MatchOptions::shot`]) on both meshes, every column
+    /// (plus landmark wave kernels when landmarks are given). Extrinsic: it tells left from
+    /// right, which the intrinsic signatures cannot.
+    Shot,
+}
+
+impl Descriptors {
+    /// Every family, in documentation order.
+    pub const ALL: [Descriptors; 4] =
+        [Descriptors::Wks, Descriptors::Hks, Descriptors::Landmarks, Descriptors::Shot];
+
+    /// The lowercase name (the serde and command-line spelling).
+    pub fn name(self) -> &'static str {
+        match self {
+            Descriptors::Wks => "wks",
+            Descriptors::Hks => "hks",
+            Descriptors::Landmarks => "landmarks",
+            Descriptors::Shot => "shot",
+        }
+    }
+
+    /// Parses a name of [`Descriptors::name`].
+    pub fn parse(s: &str) -> Option<Descriptors> {
+        Descriptors::ALL.into_iter().find(|d| d.name() == s)
+    }
 }
 
 /// Options of [`match_shapes`].
@@ -98,8 +125,12 @@ pub struct MatchOptions {
     pub cfm_init_oriented: bool,
     /// Descriptor family.
     pub descriptors: Descriptors,
-    /// Keep every `descr_step`-th column of the WKS/HKS signature (pyFM `subsample_step`).
+    /// Keep every `descr_step`-th column of the WKS/HKS signature (pyFM `subsample_step`;
+    /// SHOT keeps every column).
     pub descr_step: usize,
+    /// SHOT settings of [`Descriptors::Shot`] (radius relative to √area, so the descriptor is
+    /// scale-invariant).
+    pub shot: ShotOptions,
     /// Weights and L-BFGS settings of [`Method::Fm`] (`c00` is set by the pipeline).
     pub pyfm: PyFmOptions,
     /// ZoomOut on this many Euclidean farthest-point samples per shape, with one
@@ -141,6 +172,7 @@ impl Default for MatchOptions {
             cfm_init_oriented: true,
             descriptors: Descriptors::Wks,
             descr_step: 5,
+            shot: ShotOptions::default(),
             pyfm: PyFmOptions {
                 w_descr: 1e-1,
                 w_lap: 1e-3,
@@ -207,6 +239,14 @@ pub enum MatchError {
     /// Descriptor computation failed.
     #[error("descriptors: {0}")]
     Descriptor(#[from] DescriptorError),
+    /// SHOT failed on one shape.
+    #[error("SHOT on the {which}: {source}")]
+    Shot {
+        /// "source" or "target".
+        which: &'static str,
+        /// Cause.
+        source: ShotError,
+    },
     /// A functional-map solver failed.
     #[error("functional map: {0}")]
     Fmap(#[from] FmapError),
@@ -406,7 +446,7 @@ pub fn match_bases(
     let t = Instant::now();
     let (phi_u, mass_x) = unit_area_basis(bx);
     let (psi_u, mass_y) = unit_area_basis(by);
-    let (mut f, mut g) = descriptor_fields(bx, by, opts)?;
+    let (mut f, mut g) = descriptor_fields(source, target, bx, by, opts)?;
     // D-normalised per shape in the unit-area mass (the mass the projection uses), so that
     // the coefficients of both shapes have the same scale whatever the meshes' units.
     descriptors::normalize_columns(f.as_mut(), &mass_x)?;
@@ -593,8 +633,11 @@ pub fn match_bases(
 
 /// The descriptor fields F (n_X×q) and G (n_Y×q) chosen by `opts.descriptors`, every
 /// `opts.descr_step`-th column of the full-spectrum signature, plus (or only, for
-/// [`Descriptors::Landmarks`]) the landmark kernels.
+/// [`Descriptors::Landmarks`]) the landmark kernels; for [`Descriptors::Shot`] every SHOT
+/// column of each mesh.
 fn descriptor_fields(
+    source: &TriMesh,
+    target: &TriMesh,
     bx: &SpectralBasis,
     by: &SpectralBasis,
     opts: &MatchOptions,
@@ -620,6 +663,14 @@ fn descriptor_fields(
                 return Err(MatchError::NoLandmarks);
             }
             (None, None)
+        }
+        Descriptors::Shot => {
+            // shot() splits its rows over every core itself.
+            let fx = shot::shot(source, &opts.shot)
+                .map_err(|source| MatchError::Shot { which: "source", source })?;
+            let fy = shot::shot(target, &opts.shot)
+                .map_err(|source| MatchError::Shot { which: "target", source })?;
+            (Some(fx), Some(fy))
         }
     };
     if !opts.landmarks.is_empty() {

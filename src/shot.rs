@@ -24,6 +24,8 @@
 //!    other shell happens only between `R/4` and `3R/4` and the elevation vote only between
 //!    45° and 135° (outside, the own-cell weight still drops by `|δ|`); the azimuth wraps
 //!    around, and so does the cosine bin (modulo `nb`, as the reference code does).
+//!    Angles come from an atan2 accurate to 1e−5 rad (the libm calls were a quarter of the
+//!    cost), so interpolation weights differ from exact ones by about 1e−5.
 //! 5. The vector is scaled to unit L2 norm. A vertex with fewer than `min_neighbors`
 //!    neighbours gets the zero vector.
 //!
@@ -164,17 +166,19 @@ pub fn shot(mesh: &TriMesh, opts: &ShotOptions) -> Result<Mat<f64>, ShotError> {
             let normals = &normals;
             scope.spawn(move || {
                 let first = c * chunk;
+                let mut nbrs = Vec::new();
                 for (r, desc) in block.chunks_mut(len).enumerate() {
-                    describe(first + r, pts, normals, tree, radius, opts, desc);
+                    describe(first + r, pts, normals, tree, radius, opts, desc, &mut nbrs);
                 }
             });
         }
     });
-    Ok(Mat::from_fn(n, len, |i, j| rows[i * len + j]))
+    Ok(faer::MatRef::from_row_major_slice(&rows, n, len).to_owned())
 }
 
 /// Fills `desc` (zeroed, length 32(nb + 1)) with the unit-norm SHOT descriptor of vertex `p`,
-/// or leaves it zero when `p` has too few neighbours.
+/// or leaves it zero when `p` has too few neighbours. `nbrs` is scratch space.
+#[allow(clippy::too_many_arguments)]
 fn describe(
     p: usize,
     pts: &[[f64; 3]],
@@ -183,12 +187,13 @@ fn describe(
     radius: f64,
     opts: &ShotOptions,
     desc: &mut [f64],
+    nbrs: &mut Vec<(usize, [f64; 3], f64)>,
 ) {
     use kiddo::SquaredEuclidean;
     let c = pts[p];
     let found =
         tree.query(&c).within::<SquaredEuclidean<f64>>(radius * radius).unsorted().execute();
-    let mut nbrs: Vec<(usize, [f64; 3], f64)> = Vec::with_capacity(found.len());
+    nbrs.clear();
     for nb in found {
         let q = nb.item as usize;
         let d = sub(pts[q], c);
@@ -201,10 +206,10 @@ fn describe(
     if nbrs.len() < opts.min_neighbors.max(1) {
         return;
     }
-    let Some(frame) = local_frame(&nbrs, radius) else {
+    let Some(frame) = local_frame(nbrs, radius) else {
         return;
     };
-    for &(q, d, dist) in &nbrs {
+    for &(q, d, dist) in nbrs.iter() {
         vote(desc, &frame, d, dist, radius, normals[q], opts.bins);
     }
     let l = desc.iter().map(|x| x * x).sum::<f64>().sqrt();
@@ -289,7 +294,9 @@ fn vote(
     };
     // Elevation: upper half (z > 0) is 0.
     let elev = usize::from(lz <= 0.0);
-    let incl = (lz / dist).clamp(-1.0, 1.0).acos();
+    // Inclination from +z: acos(lz/dist) = π/2 − atan2(lz, ρ).
+    let rho = (lx * lx + ly * ly).sqrt();
+    let incl = FRAC_PI_2 - fast_atan2(lz, rho);
     let de = if elev == 0 {
         (incl - FRAC_PI_4) / FRAC_PI_2
     } else {
@@ -297,7 +304,7 @@ fn vote(
     };
     // Azimuth sector (undefined on the z axis: then no azimuth vote).
     let has_azimuth = lx != 0.0 || ly != 0.0;
-    let az = if has_azimuth { ly.atan2(lx) } else { 0.0 };
+    let az = if has_azimuth { fast_atan2(ly, lx) } else { 0.0 };
     let sector = (((az + PI) / FRAC_PI_4).floor() as isize).clamp(0, 7) as usize;
     let da = if has_azimuth {
         ((az - (-PI + (sector as f64 + 0.5) * FRAC_PI_4)) / FRAC_PI_4).clamp(-0.5, 0.5)
@@ -330,6 +337,29 @@ fn vote(
         desc[cell(other, elev, shell, bin)] += da.abs();
     }
     desc[cell(sector, elev, shell, bin)] += own;
+}
+
+/// `atan2(y, x)` in (−π, π] to within 1e−5 rad (Abramowitz & Stegun 4.4.49 on the octant,
+/// then the exact octant symmetries); about 3× faster than the libm call, which dominated
+/// the descriptor's cost. `fast_atan2(0, 0) = 0`.
+fn fast_atan2(y: f64, x: f64) -> f64 {
+    let (ax, ay) = (x.abs(), y.abs());
+    let (num, den) = if ay <= ax { (ay, ax) } else { (ax, ay) };
+    if den == 0.0 {
+        return 0.0;
+    }
+    let t = num / den;
+    let t2 = t * t;
+    let mut a = t
+        * (0.999_866_0
+            + t2 * (-0.330_299_5 + t2 * (0.180_141_0 + t2 * (-0.085_133_0 + t2 * 0.020_835_1))));
+    if ay > ax {
+        a = FRAC_PI_2 - a;
+    }
+    if x < 0.0 {
+        a = PI - a;
+    }
+    if y < 0.0 { -a } else { a }
 }
 
 /// Eigen-decomposition of a symmetric 3×3 matrix by cyclic Jacobi rotations:
@@ -394,6 +424,21 @@ fn norm(a: [f64; 3]) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn fast_atan2_is_accurate() {
+        let mut worst = 0.0f64;
+        for i in 0..2000 {
+            let t = i as f64 * 0.0031416 - PI;
+            for r in [1e-3, 1.0, 7.0] {
+                let (y, x) = (r * t.sin(), r * t.cos());
+                worst = worst.max((fast_atan2(y, x) - y.atan2(x)).abs());
+            }
+        }
+        assert!(worst < 2e-5, "worst error {worst}");
+        assert_eq!(fast_atan2(0.0, 0.0), 0.0);
+        assert!((fast_atan2(0.0, -1.0) - PI).abs() < 1e-12);
+    }
 
     #[test]
     fn jacobi_diagonalises() {

@@ -19,6 +19,9 @@ pub struct ExperimentArgs {
 enum Which {
     /// Fig. 3: AUC of FM / FMN / CFM against k with q Gaussian blobs (JSON + Markdown).
     Fig3(Fig3Args),
+    /// Figs. 3, 5–7 and the default pipeline as reference: a report folder with report.json,
+    /// SVG plots and index.md.
+    Report(super::report::ReportArgs),
 }
 
 #[derive(Debug, clap::Args)]
@@ -84,6 +87,7 @@ enum OptimizerArg {
 pub fn run(a: ExperimentArgs) -> Result<(), String> {
     match a.which {
         Which::Fig3(f) => run_fig3(f),
+        Which::Report(r) => super::report::run(r),
     }
 }
 

@@ -25,9 +25,16 @@ pub struct MatchArgs {
     /// Basis size of the initial maps.
     #[arg(long, default_value_t = 20)]
     k_init: usize,
-    /// Descriptors: WKS; landmark wave kernels are added when --landmarks is given.
+    /// Descriptors: WKS, HKS, landmark kernels only, or SHOT; landmark wave kernels are
+    /// added when --landmarks is given.
     #[arg(long, value_enum, default_value = "wks")]
     descriptors: DescriptorArg,
+    /// SHOT cosine bins nb (`--descriptors shot`): 32·(nb + 1) columns (9 → 320, 10 → 352).
+    #[arg(long, default_value_t = 10)]
+    shot_bins: usize,
+    /// SHOT support radius relative to √(total area).
+    #[arg(long, default_value_t = 0.05)]
+    shot_radius: f64,
     /// Landmark file: one `source_vertex target_vertex` pair per line (0-based).
     #[arg(long)]
     landmarks: Option<PathBuf>,
@@ -82,6 +89,8 @@ enum DescriptorArg {
     Wks,
     Hks,
     Landmarks,
+    /// SHOT (extrinsic, 352 columns with the default 10 cosine bins; radius 0.05·√area).
+    Shot,
 }
 
 #[derive(Debug, Clone, Copy, clap::ValueEnum)]
@@ -153,8 +162,14 @@ pub fn run_match(a: MatchArgs) -> Result<(), String> {
             DescriptorArg::Wks => Descriptors::Wks,
             DescriptorArg::Hks => Descriptors::Hks,
             DescriptorArg::Landmarks => Descriptors::Landmarks,
+            DescriptorArg::Shot => Descriptors::Shot,
         },
         descr_step: a.descr_step,
+        shot: cfm::shot::ShotOptions {
+            bins: a.shot_bins,
+            radius_rel: a.shot_radius,
+            ..Default::default()
+        },
         zoomout_samples: a.zoomout_samples,
         zoomout_step: a.zoomout_step,
         zoomout_full_iters: a.zoomout_full_iters,

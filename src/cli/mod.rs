@@ -1,8 +1,10 @@
 //! Command-line interface: argument parsing and one module per subcommand.
 
+mod bench;
 mod experiment;
 mod healthcheck;
 mod matching;
+mod report;
 mod serve;
 mod spectrum;
 
@@ -24,8 +26,10 @@ enum Command {
     Match(matching::MatchArgs),
     /// Geodesic error of a `cfm match` result against a ground truth.
     Eval(matching::EvalArgs),
-    /// Reproducible experiments of the paper (`fig3`).
+    /// Reproducible experiments of the paper (`fig3`; `report`: Figs. 3, 5–7 with plots).
     Experiment(experiment::ExperimentArgs),
+    /// Benchmarks (`shot`: SHOT descriptor timing on a mesh).
+    Bench(bench::BenchArgs),
     /// Probes a running service: exit 0 when `GET URL` answers 200 (the container HEALTHCHECK).
     Healthcheck(healthcheck::Args),
     /// The REST service (see the README's "Service" section).
@@ -39,6 +43,7 @@ pub fn run(cli: Cli) -> Result<(), String> {
         Command::Match(a) => matching::run_match(a),
         Command::Eval(a) => matching::run_eval(a),
         Command::Experiment(a) => experiment::run(a),
+        Command::Bench(a) => bench::run(a),
         Command::Healthcheck(a) => healthcheck::run(a),
         Command::Serve(a) => serve::run(a),
     }
