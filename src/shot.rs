@@ -283,7 +283,8 @@ fn vote(
     // Cosine bin.
     let cos = dot(normal, frame[2]).clamp(-1.0, 1.0);
     let t = (1.0 + cos) * nb as f64 / 2.0;
-    let bin = (t.round() as usize).min(nb);
+    // t ≥ 0: adding ½ and truncating is `round` (half away from zero) without the libm call.
+    let bin = ((t + 0.5) as usize).min(nb);
     let db = t - bin as f64;
     // Radial shell.
     let shell = usize::from(dist > radius / 2.0);
@@ -305,7 +306,8 @@ fn vote(
     // Azimuth sector (undefined on the z axis: then no azimuth vote).
     let has_azimuth = lx != 0.0 || ly != 0.0;
     let az = if has_azimuth { fast_atan2(ly, lx) } else { 0.0 };
-    let sector = (((az + PI) / FRAC_PI_4).floor() as isize).clamp(0, 7) as usize;
+    // az + π ≥ 0 up to rounding: truncation is `floor` there (and the clamp covers −0).
+    let sector = (((az + PI) / FRAC_PI_4) as isize).clamp(0, 7) as usize;
     let da = if has_azimuth {
         ((az - (-PI + (sector as f64 + 0.5) * FRAC_PI_4)) / FRAC_PI_4).clamp(-0.5, 0.5)
     } else {

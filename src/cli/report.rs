@@ -273,7 +273,7 @@ pub fn run(a: ReportArgs) -> Result<(), String> {
         put(
             "fig7_coverage.svg".into(),
             "Fig. 7: coverage (area fraction of X hit by π_YX) of each method's map".into(),
-            plots::grouped_bars("Fig. 7: coverage of X", "coverage", &groups, &series, 1.0),
+            plots::grouped_bars("Fig. 7: coverage of X", "coverage", &groups, &series, 1.3),
         )?;
     }
 
