@@ -10,7 +10,9 @@
 # Each server runs on a free port with a fresh temporary cache directory:
 #   1. start, upload MESH, POST /spectrum {k}: cold (computed, written to disk);
 #   2. RESTARTS times: SIGTERM, start again on the same directory, upload MESH again (the mesh
-#      store lives in memory), POST /spectrum {k}: must say "cache": "tier" (loaded from disk).
+#      store lives in memory), POST /spectrum {k}: must say "cache": "hit" (the start-up
+#      warm-up loaded it from disk already) or "tier" (loaded from disk by this request, e.g.
+#      with CFM_SERVE_ARGS="--warm-up false"); anything else fails.
 # Times are curl's time_total of the /spectrum request alone (client side, HTTP included).
 set -euo pipefail
 HERE="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
@@ -48,20 +50,21 @@ start
 ID="$(upload)"
 read -r COLD CSTAT <<< "$(spectrum "$ID")"
 stop
-WARM=()
+WARM=(); STAT=()
 for _ in $(seq "$RESTARTS"); do
     start
     upload > /dev/null
     read -r T S <<< "$(spectrum "$ID")"
-    [ "$S" = "tier" ] || { echo "restart answer came from '$S', not the disk tier" >&2; exit 1; }
-    WARM+=("$T")
+    [ "$S" = "tier" ] || [ "$S" = "hit" ] || { echo "restart answer came from '$S', not from disk" >&2; exit 1; }
+    WARM+=("$T"); STAT+=("$S")
     stop
 done
+echo "restart answers: ${STAT[*]}"
 python3 - "$COLD" "$CSTAT" "${WARM[@]}" <<'PY'
 import statistics, sys
 cold, cstat, warm = float(sys.argv[1]), sys.argv[2], [float(x) for x in sys.argv[3:]]
 best, med = min(warm), statistics.median(warm)
 print(f"cold /spectrum ({cstat}): {cold:.4f} s")
-print(f"after restart (tier), {len(warm)} restarts: best {best*1e3:.2f} ms, median {med*1e3:.2f} ms, all " + " ".join(f"{w*1e3:.1f}" for w in warm))
+print(f"after restart, {len(warm)} restarts: best {best*1e3:.2f} ms, median {med*1e3:.2f} ms, all " + " ".join(f"{w*1e3:.1f}" for w in warm))
 print(f"speed-up: {cold/best:.0f}x (best), {cold/med:.0f}x (median)")
 PY

@@ -127,13 +127,14 @@ components:
       enum:
       - wks
       - hks
+      - shot
       type: string
     DescriptorSpec:
       additionalProperties: false
       description: Which descriptors drive the functional map.
       properties:
         count:
-          description: Number of energies (WKS) or times (HKS), default 100.
+          description: Number of energies (WKS) or times (HKS), default 100 (ignored by SHOT).
           minimum: 0
           type: integer
         kind:
@@ -258,6 +259,14 @@ components:
       - source_to_target
       - target_to_source
       type: string
+    MatchDescriptors:
+      description: Descriptor family of `/match` (the pipeline's `--descriptors`).
+      enum:
+      - wks
+      - hks
+      - landmarks
+      - shot
+      type: string
     MatchDiagnostics:
       description: Pipeline diagnostics in `/match` answers (as `cfm match`).
       properties:
@@ -349,6 +358,11 @@ components:
       additionalProperties: false
       description: Options of `/match`, with the defaults of `cfm match`.
       properties:
+        descriptors:
+          oneOf:
+          - type: 'null'
+          - $ref: '#/components/schemas/MatchDescriptors'
+            description: Descriptor family (default `wks`, as `cfm match`).
         k:
           description: Final basis size (default 100).
           minimum: 0
@@ -356,7 +370,7 @@ components:
           - integer
           - 'null'
         k_init:
-          description: Basis size of the initial maps (default 30).
+          description: Basis size of the initial maps (default 20).
           minimum: 0
           type:
           - integer
@@ -373,7 +387,7 @@ components:
           oneOf:
           - type: 'null'
           - $ref: '#/components/schemas/MatchMethod'
-            description: Initial-map method (default `cfm`).
+            description: Initial-map method (default `fm`, as `cfm match`).
         refine:
           oneOf:
           - type: 'null'

@@ -90,6 +90,23 @@ impl BasisStore {
         Ok(Self { dir, counter: AtomicU64::new(0) })
     }
 
+    /// The keys of the entries present, most recently written first, with their file sizes.
+    /// Files whose names are not entry names are skipped (nothing is read or verified here).
+    pub fn keys(&self) -> Vec<(BasisKey, u64)> {
+        let Ok(entries) = fs::read_dir(&self.dir) else { return Vec::new() };
+        let mut found: Vec<(BasisKey, u64, std::time::SystemTime)> = entries
+            .flatten()
+            .filter_map(|e| {
+                let name = e.file_name().into_string().ok()?;
+                let key = key_of_name(&name)?;
+                let meta = e.metadata().ok()?;
+                Some((key, meta.len(), meta.modified().unwrap_or(std::time::UNIX_EPOCH)))
+            })
+            .collect();
+        found.sort_by_key(|e| std::cmp::Reverse(e.2));
+        found.into_iter().map(|(k, len, _)| (k, len)).collect()
+    }
+
     /// The directory.
     pub fn dir(&self) -> &Path {
         &self.dir
@@ -121,10 +138,12 @@ impl BasisStore {
 
     /// The stored basis of `key` with at least `k` pairs, truncated to `k`. A corrupt entry
     /// is deleted and reported as absent (the caller recomputes and [`put`](Self::put)s).
-    /// Also absent: an entry with fewer than `k` pairs.
+    /// Also absent: an entry with fewer than `k` pairs. `k = 0` asks for every stored pair.
     pub fn get(&self, key: &BasisKey, k: usize) -> Option<SpectralBasis> {
         match self.read(key) {
-            Ok(Some(b)) if b.k() >= k => Some(if b.k() == k { b } else { b.truncated(k) }),
+            Ok(Some(b)) if b.k() >= k => {
+                Some(if k == 0 || b.k() == k { b } else { b.truncated(k) })
+            }
             Ok(_) => None,
             Err(StoreError::Corrupt { path, .. }) => {
                 let _ = fs::remove_file(path);
@@ -178,6 +197,24 @@ impl BasisStore {
             Err(source) => Err(io("remove", &path, source)),
         }
     }
+}
+
+/// The key of an entry file name `<mesh hash>-<mass>-<mollify>.basis` ([`BasisStore::path_of`]).
+fn key_of_name(name: &str) -> Option<BasisKey> {
+    let stem = name.strip_suffix(".basis")?;
+    let mut parts = stem.split('-');
+    let mesh: MeshId = parts.next()?.parse().ok()?;
+    let mass = match parts.next()? {
+        "lumped" => MassKind::Lumped,
+        "voronoi" => MassKind::Voronoi,
+        _ => return None,
+    };
+    let mollify = match parts.next()? {
+        "0" => false,
+        "1" => true,
+        _ => return None,
+    };
+    parts.next().is_none().then_some(BasisKey { mesh, mass, mollify })
 }
 
 fn io(op: &'static str, path: &Path, source: std::io::Error) -> StoreError {

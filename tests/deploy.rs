@@ -96,6 +96,10 @@ impl Proc {
         }
     }
     async fn running_jobs(&self) -> f64 {
+        self.metric("cfm_jobs_running").await
+    }
+    /// The value of an unlabelled metric (0 when absent).
+    async fn metric(&self, name: &str) -> f64 {
         let text = self
             .client
             .get(format!("{}/metrics", self.base))
@@ -106,7 +110,7 @@ impl Proc {
             .await
             .unwrap();
         text.lines()
-            .find_map(|l| l.strip_prefix("cfm_jobs_running "))
+            .find_map(|l| l.strip_prefix(name).and_then(|r| r.strip_prefix(' ')))
             .and_then(|v| v.trim().parse().ok())
             .unwrap_or(0.0)
     }
@@ -167,8 +171,27 @@ async fn restart_serves_the_basis_from_disk_and_never_a_damaged_file() {
     assert_eq!(files.len(), 1, "{files:?}");
     assert!(files[0].extension().unwrap() == "basis");
 
-    // Restart: the same mesh's basis comes from disk, bit for bit, for k and a prefix.
-    let p = start(&["--cache-dir", &dir_s]);
+    // Restart with the start-up warm-up: the basis is loaded into memory by itself (the
+    // tier-load counter moves with no request) and the first request is a memory hit.
+    {
+        let mut p = start(&["--cache-dir", &dir_s]);
+        let t = Instant::now();
+        while p.metric("cfm_basis_tier_loads_total").await < 1.0 {
+            assert!(t.elapsed() < Duration::from_secs(30), "warm-up did not load the basis");
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+        assert_eq!(p.upload(&mesh).await, id);
+        let warm = p.spectrum(&id, 30).await;
+        assert_eq!(warm["cache"], "hit");
+        assert_eq!(warm["eigenvalues"], cold["eigenvalues"]);
+        assert_eq!(p.metric("cfm_basis_computed_total").await, 0.0);
+        p.terminate();
+        assert_eq!(p.wait_exit(Duration::from_secs(30)), Some(0));
+    }
+
+    // Restart without it: the same mesh's basis comes from disk on the first request, bit
+    // for bit, for k and a prefix.
+    let p = start(&["--cache-dir", &dir_s, "--warm-up", "false"]);
     assert_eq!(p.upload(&mesh).await, id);
     let warm = p.spectrum(&id, 30).await;
     assert_eq!(warm["cache"], "tier");
@@ -250,7 +273,7 @@ async fn kill_9_during_writes_leaves_no_entry_that_is_used() {
         let a = a.as_f64().unwrap();
         assert!((a - b).abs() <= 1e-9 * b.abs().max(1.0), "{a} vs {b}");
     }
-    assert!(r["cache"] == "tier" || r["cache"] == "miss");
+    assert!(r["cache"] == "tier" || r["cache"] == "miss" || r["cache"] == "hit");
     assert!(
         std::fs::read_dir(&dir).unwrap().flatten().all(|e| !e
             .path()

@@ -82,6 +82,40 @@ async fn full_flow_upload_match_and_cache() {
     assert_eq!(f["shape"], json!([12, 12]));
     assert_eq!(f["direction"], "source_to_target");
     assert_eq!(f["cache"], json!({"source": "hit", "target": "hit"}));
+    // SHOT descriptors: 32 volumes × 11 bins with the defaults, projected like the others.
+    let r = srv
+        .post_json(
+            "/fmap",
+            &json!({"source": ida, "target": idb, "k": 12, "descriptors": {"kind": "shot"}}),
+        )
+        .await;
+    assert_eq!(r.status(), StatusCode::OK);
+    let fs: Value = r.json().await.unwrap();
+    assert_eq!(fs["shape"], json!([12, 12]));
+    // Columns that are zero on either shape are dropped (empty bins on a small mesh).
+    let q = fs["descriptors"].as_u64().unwrap();
+    assert!((1..=352).contains(&q) && q != f["descriptors"].as_u64().unwrap(), "{q}");
+    assert!(fs["c1"]["data"].as_array().unwrap().iter().all(|x| x.as_f64().unwrap().is_finite()));
+    let r = srv
+        .post_json(
+            "/match",
+            &json!({"source": ida, "target": idb,
+                    "options": {"k": 20, "k_init": 10, "descriptors": "shot"}}),
+        )
+        .await;
+    assert_eq!(r.status(), StatusCode::OK);
+    let ms: Value = r.json().await.unwrap();
+    assert_eq!(
+        ms["target_to_source"].as_array().unwrap().len(),
+        m["target_to_source"].as_array().unwrap().len()
+    );
+    let r = srv
+        .post_json(
+            "/match",
+            &json!({"source": ida, "target": idb, "options": {"descriptors": "sift"}}),
+        )
+        .await;
+    assert!(r.status().is_client_error(), "{}", r.status());
     let r = srv
         .post_json("/cfm", &json!({"source": ida, "target": idb, "k": 12, "iterations": 50}))
         .await;

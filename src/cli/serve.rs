@@ -44,6 +44,11 @@ pub struct ServeArgs {
     /// survive restarts). None: memory only.
     #[arg(long, env = "CFM_CACHE_DIR", value_name = "DIR")]
     cache_dir: Option<std::path::PathBuf>,
+    /// With --cache-dir: at start-up, load the most recently written bases from the directory
+    /// into the in-memory cache (in the background, up to half the cache cap), so that a
+    /// restarted server answers for the meshes it knew from memory again.
+    #[arg(long, env = "CFM_WARM_UP", default_value_t = true, action = clap::ArgAction::Set)]
+    warm_up: bool,
     /// Seconds that running requests get to finish after SIGTERM (or Ctrl-C) before the
     /// process exits anyway. New connections are refused as soon as the signal arrives.
     #[arg(long, env = "CFM_GRACE", default_value_t = 30.0)]
@@ -132,6 +137,19 @@ pub fn run(a: ServeArgs) -> Result<(), String> {
             eprintln!("cfm serve: listening on http://{local}");
         }
         let state = AppState::with_tier(config, tier);
+        if a.warm_up && a.cache_dir.is_some() {
+            let st = state.clone();
+            std::thread::spawn(move || {
+                let t = std::time::Instant::now();
+                let n = st.bases.warm_up(st.config.cache_bytes / 2);
+                tracing::info!(
+                    target: "cfm::cache",
+                    loaded = n,
+                    seconds = t.elapsed().as_secs_f64(),
+                    "basis cache warmed up from disk"
+                );
+            });
+        }
         // On the signal: stop accepting, let running requests finish, and give up after the
         // grace period (exit 0 either way: the stop was asked for).
         let (tx, rx) = tokio::sync::watch::channel(false);

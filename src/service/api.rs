@@ -43,6 +43,9 @@ pub enum DescriptorKind {
     Wks,
     /// Heat kernel signature.
     Hks,
+    /// SHOT (extrinsic, 352 columns with the default 10 cosine bins; `count` is ignored;
+    /// landmarks add wave-kernel columns). Tells left from right, which WKS/HKS cannot.
+    Shot,
 }
 
 /// Which descriptors drive the functional map.
@@ -52,7 +55,7 @@ pub struct DescriptorSpec {
     /// Family (default `wks`).
     #[serde(default)]
     pub kind: DescriptorKind,
-    /// Number of energies (WKS) or times (HKS), default 100.
+    /// Number of energies (WKS) or times (HKS), default 100 (ignored by SHOT).
     #[serde(default = "default_count")]
     pub count: usize,
     /// Optional landmark pairs `[source_vertex, target_vertex]` (0-based); each adds 10
@@ -308,12 +311,26 @@ pub struct PointmapResponse {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
 #[serde(rename_all = "lowercase")]
 pub enum MatchMethod {
-    /// Coupled functional maps (default).
+    /// Coupled functional maps (paper eq. 10).
     Cfm,
-    /// Functional maps with the Laplacian-commutativity mask.
+    /// Functional maps with the pyFM-style energy and the orientation term (default).
     Fm,
     /// Functional map network of the two shapes.
     Fmn,
+}
+
+/// Descriptor family of `/match` (the pipeline's `--descriptors`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
+#[serde(rename_all = "lowercase")]
+pub enum MatchDescriptors {
+    /// Wave kernel signature (default).
+    Wks,
+    /// Heat kernel signature.
+    Hks,
+    /// Landmark wave kernels only (needs landmarks).
+    Landmarks,
+    /// SHOT (extrinsic; breaks left/right symmetry).
+    Shot,
 }
 
 /// Refinement of `/match`.
@@ -332,12 +349,14 @@ pub enum MatchRefine {
 #[derive(Debug, Clone, Default, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct MatchOptionsSpec {
-    /// Initial-map method (default `cfm`).
+    /// Initial-map method (default `fm`, as `cfm match`).
     pub method: Option<MatchMethod>,
     /// Final basis size (default 100).
     pub k: Option<usize>,
-    /// Basis size of the initial maps (default 30).
+    /// Basis size of the initial maps (default 20).
     pub k_init: Option<usize>,
+    /// Descriptor family (default `wks`, as `cfm match`).
+    pub descriptors: Option<MatchDescriptors>,
     /// Refinement (default `zoomout`).
     pub refine: Option<MatchRefine>,
     /// Landmark pairs `[source_vertex, target_vertex]` (0-based).

@@ -45,11 +45,16 @@ pub enum CacheStatus {
 /// A slower, larger store behind the in-memory cache (for instance files on disk). Both
 /// methods are called on a compute worker and may block.
 pub trait BasisTier: Send + Sync + std::fmt::Debug {
-    /// A stored basis for `key` with at least `k` pairs, if any.
+    /// A stored basis for `key` with at least `k` pairs, if any (`k = 0`: all stored pairs).
     fn load(&self, key: &BasisKey, k: usize) -> Option<SpectralBasis>;
     /// Stores a freshly computed basis (errors are the tier's to log; they do not fail the
     /// request).
     fn save(&self, basis: &SpectralBasis);
+    /// Keys held, most useful first, with an estimate of their size in bytes (for the
+    /// start-up warm-up, [`BasisCache::warm_up`]); none by default.
+    fn keys(&self) -> Vec<(BasisKey, u64)> {
+        Vec::new()
+    }
 }
 
 type FlightResult = Option<Result<(Arc<SpectralBasis>, bool), Problem>>;
@@ -143,6 +148,39 @@ impl BasisCache {
 
     fn lock(&self) -> MutexGuard<'_, HashMap<BasisKey, Flight>> {
         self.flights.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    /// Loads bases from the second tier into memory, most useful first, while their sizes fit
+    /// in `budget` bytes (and the cache's own cap); returns how many were loaded. Blocking:
+    /// run it off the async runtime. A restarted server calls it once at start-up so that the
+    /// bases it held before are memory hits again; requests that arrive before their basis is
+    /// loaded fall back to the tier as usual, and nothing is loaded twice into the cache.
+    pub fn warm_up(&self, budget: u64) -> usize {
+        let Some(tier) = &self.tier else { return 0 };
+        let mut used = 0u64;
+        let mut loaded = 0;
+        for (key, size) in tier.keys() {
+            if used.saturating_add(size) > budget {
+                continue;
+            }
+            if self.store.contains_key(&key) {
+                continue;
+            }
+            if let Some(b) = tier.load(&key, 0) {
+                if b.key == key {
+                    used += size;
+                    loaded += 1;
+                    self.stats.tier_loads.fetch_add(1, Ordering::Relaxed);
+                    let b = Arc::new(b);
+                    // A basis computed meanwhile with more pairs wins.
+                    if self.store.get(&key).is_none_or(|old| old.k() < b.k()) {
+                        self.store.insert(key, b);
+                    }
+                }
+            }
+        }
+        self.store.run_pending_tasks();
+        loaded
     }
 
     /// The counters.

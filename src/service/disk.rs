@@ -22,6 +22,10 @@ impl BasisTier for BasisStore {
         found
     }
 
+    fn keys(&self) -> Vec<(BasisKey, u64)> {
+        BasisStore::keys(self)
+    }
+
     fn save(&self, basis: &SpectralBasis) {
         match self.put(basis) {
             Ok(true) => {

@@ -21,10 +21,12 @@ use super::problem::Problem;
 use super::store::{MeshInfo, StoredMesh};
 use crate::descriptors::{self, HksOptions, WksOptions};
 use crate::fmap;
+use crate::mesh::TriMesh;
 use crate::mesh::{self, Format, MeshId, MeshOptions};
 use crate::operators::{BasisKey, MassKind};
-use crate::pipeline::{self, MatchOptions, Method, Refinement};
+use crate::pipeline::{self, Descriptors, MatchOptions, Method, Refinement};
 use crate::pointmap;
+use crate::shot::{self, ShotOptions};
 use crate::spectral::{self, SpectralBasis};
 
 type Shared = State<Arc<AppState>>;
@@ -254,27 +256,30 @@ fn check_landmarks(spec: &DescriptorSpec, nx: usize, ny: usize) -> Result<(), Pr
 /// builds them: fields on the first `k` pairs, D-normalised per shape, zero columns dropped on
 /// both, projected.
 fn coefficients(
-    bx: &SpectralBasis,
-    by: &SpectralBasis,
+    (mx, bx): (&TriMesh, &SpectralBasis),
+    (my, by): (&TriMesh, &SpectralBasis),
     k: usize,
     spec: &DescriptorSpec,
 ) -> Result<(Mat<f64>, Mat<f64>), Problem> {
     let err = |e: descriptors::DescriptorError| Problem::invalid("descriptors", e.to_string());
-    let field = |b: &SpectralBasis, lm: &[usize]| -> Result<Mat<f64>, Problem> {
+    let field = |mesh: &TriMesh, b: &SpectralBasis, lm: &[usize]| -> Result<Mat<f64>, Problem> {
         let mut f = match spec.kind {
             DescriptorKind::Wks => descriptors::wks(
                 b,
                 &WksOptions { num_e: spec.count, k: Some(k), ..WksOptions::default() },
-            ),
+            )
+            .map_err(err)?,
             DescriptorKind::Hks => descriptors::hks(
                 b,
                 &HksOptions { num_t: spec.count, k: Some(k), ..HksOptions::default() },
-            ),
-        }
-        .map_err(err)?;
+            )
+            .map_err(err)?,
+            DescriptorKind::Shot => shot::shot(mesh, &ShotOptions::default())
+                .map_err(|e| Problem::invalid("descriptors", e.to_string()))?,
+        };
         if !lm.is_empty() {
             let l = match spec.kind {
-                DescriptorKind::Wks => descriptors::landmark_wks(
+                DescriptorKind::Wks | DescriptorKind::Shot => descriptors::landmark_wks(
                     b,
                     lm,
                     &WksOptions { k: Some(k), ..WksOptions::landmarks() },
@@ -295,8 +300,8 @@ fn coefficients(
     };
     let lx: Vec<usize> = spec.landmarks.iter().map(|p| p[0]).collect();
     let ly: Vec<usize> = spec.landmarks.iter().map(|p| p[1]).collect();
-    let mut f = field(bx, &lx)?;
-    let mut g = field(by, &ly)?;
+    let mut f = field(mx, bx, &lx)?;
+    let mut g = field(my, by, &ly)?;
     descriptors::normalize_columns(f.as_mut(), &bx.mass).map_err(err)?;
     descriptors::normalize_columns(g.as_mut(), &by.mass).map_err(err)?;
     let kept =
@@ -528,8 +533,9 @@ pub async fn fmap(
     let PairSetup { sx, sy, bx, by, cache } =
         pair_setup(&state, &r.source, &r.target, r.k, &r.descriptors).await?;
     let (k, spec, method, mu) = (r.k, r.descriptors.clone(), r.method, r.mu);
+    let (mx, my) = (sx.mesh.clone(), sy.mesh.clone());
     let (c1, q) = compute(&state, move |_| {
-        let (a, b) = coefficients(&bx, &by, k, &spec)?;
+        let (a, b) = coefficients((&mx, &bx), (&my, &by), k, &spec)?;
         let c1 = match method {
             FmapMethod::LeastSquares => fmap::fm_least_squares(a.as_ref(), b.as_ref()),
             FmapMethod::Fm => {
@@ -599,8 +605,9 @@ pub async fn cfm(
     let spec = r.descriptors.clone();
     let mut opts = fmap::CfmOptions { mu1: r.mu1, mu2: r.mu2, ..Default::default() };
     opts.optim.max_iter = r.iterations;
+    let (mx, my) = (sx.mesh.clone(), sy.mesh.clone());
     let (res, q) = compute(&state, move |c| {
-        let (a, b) = coefficients(&bx, &by, k, &spec)?;
+        let (a, b) = coefficients((&mx, &bx), (&my, &by), k, &spec)?;
         let res = fmap::cfm(a.as_ref(), b.as_ref(), &opts, &|| c.is_set()).map_err(fmap_problem)?;
         Ok::<_, Problem>((res, a.ncols()))
     })
@@ -741,6 +748,14 @@ fn match_options(spec: &MatchOptionsSpec) -> MatchOptions {
             MatchMethod::Cfm => Method::Cfm,
             MatchMethod::Fm => Method::Fm,
             MatchMethod::Fmn => Method::Fmn,
+        };
+    }
+    if let Some(d) = spec.descriptors {
+        o.descriptors = match d {
+            MatchDescriptors::Wks => Descriptors::Wks,
+            MatchDescriptors::Hks => Descriptors::Hks,
+            MatchDescriptors::Landmarks => Descriptors::Landmarks,
+            MatchDescriptors::Shot => Descriptors::Shot,
         };
     }
     if let Some(r) = spec.refine {

@@ -167,6 +167,13 @@ pub fn render(state: &AppState) -> String {
     );
     scalar(
         &mut out,
+        "cfm_basis_tier_loads_total",
+        "counter",
+        "Eigenbases loaded from the persistent cache directory (requests and start-up warm-up).",
+        ld(&c.tier_loads),
+    );
+    scalar(
+        &mut out,
         "cfm_basis_cache_bytes",
         "gauge",
         "Bytes held by the eigenbasis cache.",
