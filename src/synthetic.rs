@@ -142,6 +142,38 @@ pub fn torus(big: f64, small: f64, nu: usize, nv: usize) -> RawMesh {
     (v, f)
 }
 
+/// A [`torus`] (radii 2 and 0.8, `nu × nv`) with an asymmetric bump and a radial ripple, so it
+/// has no intrinsic or extrinsic symmetry, and each coordinate jittered by up to `±jitter`
+/// (seeded by `seed`). The jitter matters for SHOT: on a perfectly regular grid many
+/// neighbourhoods are exactly symmetric and the local frame's sign test ties.
+pub fn bumpy_torus(nu: usize, nv: usize, jitter: f64, seed: u64) -> RawMesh {
+    let (v, f) = torus(2.0, 0.8, nu, nv);
+    let mut rng = SplitMix64::new(seed);
+    let v = v
+        .iter()
+        .map(|p| {
+            let s = 1.0
+                + 0.25 * (-((p[0] - 2.0).powi(2) + p[1].powi(2))).exp()
+                + 0.1 * (0.9 * p[1]).sin();
+            let j = [0, 1, 2].map(|_| jitter * rng.next_signed());
+            [p[0] * s + j[0], p[1] * s + j[1], p[2] * s + j[2]]
+        })
+        .collect();
+    (v, f)
+}
+
+/// The mesh as OFF text (`{:e}` coordinates, which read back bit for bit).
+pub fn off_text(m: &RawMesh) -> String {
+    let mut s = format!("OFF\n{} {} 0\n", m.0.len(), m.1.len());
+    for p in &m.0 {
+        s += &format!("{:e} {:e} {:e}\n", p[0], p[1], p[2]);
+    }
+    for t in &m.1 {
+        s += &format!("3 {} {} {}\n", t[0], t[1], t[2]);
+    }
+    s
+}
+
 /// Disjoint union of two meshes (the second's indices are offset).
 pub fn union(a: &RawMesh, b: &RawMesh) -> RawMesh {
     let mut v = a.0.clone();

@@ -13,29 +13,12 @@ fn tmp(name: &str) -> PathBuf {
 }
 
 fn write_off(path: &PathBuf, m: &RawMesh) {
-    let mut s = format!("OFF\n{} {} 0\n", m.0.len(), m.1.len());
-    for p in &m.0 {
-        s += &format!("{:e} {:e} {:e}\n", p[0], p[1], p[2]);
-    }
-    for t in &m.1 {
-        s += &format!("3 {} {} {}\n", t[0], t[1], t[2]);
-    }
-    std::fs::write(path, s).unwrap();
+    std::fs::write(path, synthetic::off_text(m)).unwrap();
 }
 
 /// A torus with an asymmetric bump (no intrinsic symmetry to confuse the matcher).
 fn bumpy_torus() -> RawMesh {
-    let (v, f) = synthetic::torus(2.0, 0.8, 40, 16);
-    let v = v
-        .iter()
-        .map(|p| {
-            let s = 1.0
-                + 0.25 * (-((p[0] - 2.0).powi(2) + p[1].powi(2))).exp()
-                + 0.1 * (0.9 * p[1]).sin();
-            [p[0] * s, p[1] * s, p[2] * s]
-        })
-        .collect();
-    (v, f)
+    synthetic::bumpy_torus(40, 16, 0.0, 0)
 }
 
 fn cfm(args: &[&str]) -> std::process::Output {

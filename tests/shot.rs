@@ -14,19 +14,7 @@ fn mesh(m: &RawMesh) -> TriMesh {
 /// exactly symmetric, the frame's sign test ties (exactly half the neighbours on each side) and
 /// rounding decides the sign, as it would for any SHOT implementation.
 fn bumpy() -> RawMesh {
-    let (v, f) = synthetic::torus(2.0, 0.8, 60, 24);
-    let mut rng = synthetic::SplitMix64::new(5);
-    let v = v
-        .iter()
-        .map(|p| {
-            let s = 1.0
-                + 0.25 * (-((p[0] - 2.0).powi(2) + p[1].powi(2))).exp()
-                + 0.1 * (0.9 * p[1]).sin();
-            let j = [0, 1, 2].map(|_| 0.01 * rng.next_signed());
-            [p[0] * s + j[0], p[1] * s + j[1], p[2] * s + j[2]]
-        })
-        .collect();
-    (v, f)
+    synthetic::bumpy_torus(60, 24, 0.01, 5)
 }
 
 fn max_row_diff(a: &faer::Mat<f64>, ra: usize, b: &faer::Mat<f64>, rb: usize) -> f64 {

@@ -153,28 +153,11 @@ pub fn check_match_object(m: &Value, n_source: usize, n_target: usize, k: usize)
 
 /// A torus with an asymmetric bump (as in tests/cli_match.rs).
 pub fn bumpy_torus() -> RawMesh {
-    let (v, f) = synthetic::torus(2.0, 0.8, 40, 16);
-    let v = v
-        .iter()
-        .map(|p| {
-            let s = 1.0
-                + 0.25 * (-((p[0] - 2.0).powi(2) + p[1].powi(2))).exp()
-                + 0.1 * (0.9 * p[1]).sin();
-            [p[0] * s, p[1] * s, p[2] * s]
-        })
-        .collect();
-    (v, f)
+    synthetic::bumpy_torus(40, 16, 0.0, 0)
 }
 
 pub fn off_text(m: &RawMesh) -> String {
-    let mut s = format!("OFF\n{} {} 0\n", m.0.len(), m.1.len());
-    for p in &m.0 {
-        s += &format!("{:e} {:e} {:e}\n", p[0], p[1], p[2]);
-    }
-    for t in &m.1 {
-        s += &format!("3 {} {} {}\n", t[0], t[1], t[2]);
-    }
-    s
+    synthetic::off_text(m)
 }
 
 pub fn obj_text(m: &RawMesh) -> String {
