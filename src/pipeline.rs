@@ -802,27 +802,12 @@ fn pointmaps_from_one(
         1.0,
         faer::Par::Seq,
     );
-    let flag = std::sync::atomic::AtomicBool::new(false);
-    let poll = || flag.load(std::sync::atomic::Ordering::Relaxed);
     let emb = emb.as_ref();
-    let (t2s, s2t) = std::thread::scope(|s| {
-        let h = s.spawn(|| pointmap::nearest_rows_cancellable(emb, psi, &poll));
-        let t2s = pointmap::nearest_rows_cancellable(psi, emb, &|| {
-            let c = cancel();
-            if c {
-                flag.store(true, std::sync::atomic::Ordering::Relaxed);
-            }
-            c || poll()
-        });
-        if t2s.is_none() {
-            flag.store(true, std::sync::atomic::Ordering::Relaxed);
-        }
-        (t2s, h.join().ok().flatten())
-    });
-    match (t2s, s2t) {
-        (Some(a), Some(b)) => Ok((a, b)),
-        _ => Err(MatchError::Cancelled),
-    }
+    two_searches(
+        cancel,
+        |c| pointmap::nearest_rows_cancellable(psi, emb, c),
+        |c| pointmap::nearest_rows_cancellable(emb, psi, c),
+    )
 }
 
 /// Both point maps by nearest neighbours in stacked embeddings: rows `[Ψ[y], (ΨC2ᵀ)[y]]` of
@@ -849,27 +834,12 @@ fn coupled_pointmaps(
         ky + kx,
         |i, j| if j < ky { psi[(i, j)] } else { ey[(i, j - ky)] },
     );
-    let flag = std::sync::atomic::AtomicBool::new(false);
-    let poll = || flag.load(std::sync::atomic::Ordering::Relaxed);
     let (sx, sy) = (sx.as_ref(), sy.as_ref());
-    let (t2s, s2t) = std::thread::scope(|s| {
-        let h = s.spawn(|| pointmap::nearest_rows_cancellable(sx, sy, &poll));
-        let t2s = pointmap::nearest_rows_cancellable(sy, sx, &|| {
-            let c = cancel();
-            if c {
-                flag.store(true, std::sync::atomic::Ordering::Relaxed);
-            }
-            c || poll()
-        });
-        if t2s.is_none() {
-            flag.store(true, std::sync::atomic::Ordering::Relaxed);
-        }
-        (t2s, h.join().ok().flatten())
-    });
-    match (t2s, s2t) {
-        (Some(a), Some(b)) => Ok((a, b)),
-        _ => Err(MatchError::Cancelled),
-    }
+    two_searches(
+        cancel,
+        |c| pointmap::nearest_rows_cancellable(sy, sx, c),
+        |c| pointmap::nearest_rows_cancellable(sx, sy, c),
+    )
 }
 
 /// Both point maps at full resolution: `target_to_source` by R1 from `c1` (for each y) and
@@ -882,23 +852,39 @@ fn both_pointmaps(
     c2: MatRef<'_, f64>,
     cancel: &dyn Fn() -> bool,
 ) -> Result<(Vec<u32>, Vec<u32>), MatchError> {
-    let flag = std::sync::atomic::AtomicBool::new(false);
-    let poll = || flag.load(std::sync::atomic::Ordering::Relaxed);
-    let (t2s, s2t) = std::thread::scope(|s| {
-        let h = s.spawn(|| pointmap::pointmap_from_c1_cancellable(psi, phi, c2, &poll));
-        let t2s = pointmap::pointmap_from_c1_cancellable(phi, psi, c1, &|| {
+    two_searches(
+        cancel,
+        |c| pointmap::pointmap_from_c1_cancellable(phi, psi, c1, c),
+        |c| pointmap::pointmap_from_c1_cancellable(psi, phi, c2, c),
+    )
+}
+
+/// Runs two cancellable nearest-neighbour searches, `first` here and `second` on a scoped
+/// thread, and returns `(first, second)`. `cancel` is polled by `first`; when it fires (or
+/// `first` gives up) a shared flag stops `second` too, so neither outlives the request.
+fn two_searches(
+    cancel: &dyn Fn() -> bool,
+    first: impl FnOnce(&dyn Fn() -> bool) -> Option<Vec<u32>>,
+    second: impl FnOnce(&dyn Fn() -> bool) -> Option<Vec<u32>> + Send,
+) -> Result<(Vec<u32>, Vec<u32>), MatchError> {
+    use std::sync::atomic::{AtomicBool, Ordering};
+    let flag = AtomicBool::new(false);
+    let poll = || flag.load(Ordering::Relaxed);
+    let (a, b) = std::thread::scope(|s| {
+        let h = s.spawn(|| second(&poll));
+        let a = first(&|| {
             let c = cancel();
             if c {
-                flag.store(true, std::sync::atomic::Ordering::Relaxed);
+                flag.store(true, Ordering::Relaxed);
             }
             c || poll()
         });
-        if t2s.is_none() {
-            flag.store(true, std::sync::atomic::Ordering::Relaxed);
+        if a.is_none() {
+            flag.store(true, Ordering::Relaxed);
         }
-        (t2s, h.join().ok().flatten())
+        (a, h.join().ok().flatten())
     });
-    match (t2s, s2t) {
+    match (a, b) {
         (Some(a), Some(b)) => Ok((a, b)),
         _ => Err(MatchError::Cancelled),
     }
