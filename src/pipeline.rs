@@ -171,6 +171,9 @@ pub struct MatchOptions {
     /// With `zoomout_full_propagate`: start the full-resolution maps from the nearest
     /// ZoomOut sample instead of exact searches (no full n_X×n_Y search at all).
     pub zoomout_seeded_final: bool,
+    /// Subsampled ZoomOut: weight each Y sample's row of the least-squares fit by the mass of
+    /// its Voronoi cell ([`refine::zoomout_subsampled_weighted_only`]).
+    pub zoomout_weighted: bool,
 }
 
 impl Default for MatchOptions {
@@ -212,6 +215,7 @@ impl Default for MatchOptions {
             zoomout_exact_final: false,
             zoomout_full_propagate: false,
             zoomout_seeded_final: false,
+            zoomout_weighted: false,
         }
     }
 }
@@ -618,7 +622,21 @@ pub fn match_bases(
             let sy = refine::farthest_point_sample(target.vertices(), ns, 0);
             let c1 = if opts.zoomout_samples > 0 {
                 let zo = ZoomOutOptions { k_final: opts.k, step: opts.zoomout_step.max(1) };
-                refine::zoomout_subsampled_only(phi, psi, c1.as_ref(), &sx, &sy, &zo, no)?
+                if opts.zoomout_weighted {
+                    let wy = refine::sample_cell_masses(target.vertices(), &mass_y, &sy);
+                    refine::zoomout_subsampled_weighted_only(
+                        phi,
+                        psi,
+                        c1.as_ref(),
+                        &sx,
+                        &sy,
+                        &wy,
+                        &zo,
+                        no,
+                    )?
+                } else {
+                    refine::zoomout_subsampled_only(phi, psi, c1.as_ref(), &sx, &sy, &zo, no)?
+                }
             } else {
                 let zo = ZoomOutOptions { k_final: opts.k, step: opts.zoomout_step.max(1) };
                 refine::zoomout(phi, psi, &mass_y, c1.as_ref(), &zo, no)?.c1

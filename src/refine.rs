@@ -11,7 +11,6 @@
 //! block and returns [`RefineError::Cancelled`] when it says so.
 
 use faer::linalg::matmul::matmul;
-use faer::linalg::solvers::SolveLstsq;
 use faer::{Accum, Mat, MatRef, Par};
 
 use crate::pointmap::{fmap_from_pointmap, nearest_rows_cancellable, pointmap_from_c1_cancellable};
@@ -177,7 +176,8 @@ pub fn zoomout_subsampled(
     opts: &ZoomOutOptions,
     cancel: &dyn Fn() -> bool,
 ) -> Result<Refined, RefineError> {
-    let (c1, iterations) = zoomout_on_samples(phi, psi, c1_init, sample_x, sample_y, opts, cancel)?;
+    let (c1, iterations) =
+        zoomout_on_samples(phi, psi, c1_init, sample_x, sample_y, None, opts, cancel)?;
     let pi_yx = pointmap_from_c1_cancellable(phi, psi, c1.as_ref(), cancel)
         .ok_or(RefineError::Cancelled)?;
     Ok(Refined { c1, pi_yx, iterations })
@@ -194,15 +194,65 @@ pub fn zoomout_subsampled_only(
     opts: &ZoomOutOptions,
     cancel: &dyn Fn() -> bool,
 ) -> Result<Mat<f64>, RefineError> {
-    Ok(zoomout_on_samples(phi, psi, c1_init, sample_x, sample_y, opts, cancel)?.0)
+    Ok(zoomout_on_samples(phi, psi, c1_init, sample_x, sample_y, None, opts, cancel)?.0)
 }
 
+/// As [`zoomout_subsampled_only`], but the least-squares fit weights the Y samples by
+/// `weights_y` (one non-negative weight per entry of `sample_y`, e.g. the mass of each sample's
+/// Voronoi cell from [`sample_cell_masses`]): `C1 = argmin Σ_s w_s ‖C1 Φ[π(s), :k]ᵀ −
+/// Ψ[s, :k]ᵀ‖²`, a quadrature of the D_Y-weighted projection that full-resolution ZoomOut
+/// makes (ALGORITHMS §7.3), where the unweighted fit counts densely and sparsely sampled
+/// regions alike.
+///
+/// # Errors
+/// As [`zoomout_subsampled_only`], and [`RefineError::BadSubsample`] when `weights_y` does not
+/// have one finite, non-negative entry per Y sample.
+#[allow(clippy::too_many_arguments)]
+pub fn zoomout_subsampled_weighted_only(
+    phi: MatRef<'_, f64>,
+    psi: MatRef<'_, f64>,
+    c1_init: MatRef<'_, f64>,
+    sample_x: &[u32],
+    sample_y: &[u32],
+    weights_y: &[f64],
+    opts: &ZoomOutOptions,
+    cancel: &dyn Fn() -> bool,
+) -> Result<Mat<f64>, RefineError> {
+    if weights_y.len() != sample_y.len() || weights_y.iter().any(|w| !(w.is_finite() && *w >= 0.0))
+    {
+        return Err(RefineError::BadSubsample {
+            which: "y",
+            reason: format!(
+                "{} weights for {} samples (each must be finite and ≥ 0)",
+                weights_y.len(),
+                sample_y.len()
+            ),
+        });
+    }
+    Ok(zoomout_on_samples(phi, psi, c1_init, sample_x, sample_y, Some(weights_y), opts, cancel)?.0)
+}
+
+/// For each sample of `sample` (vertex indices into `points`), the total `mass` of the
+/// vertices whose nearest sample (Euclidean, in 3D) it is: the masses of the samples'
+/// Voronoi cells, summing to Σ mass. Ties go to the first sample.
+pub fn sample_cell_masses(points: &[[f64; 3]], mass: &[f64], sample: &[u32]) -> Vec<f64> {
+    let centres: Vec<[f64; 3]> = sample.iter().map(|&v| points[v as usize]).collect();
+    let owner = crate::pointmap::nearest_3d(&centres, points);
+    let mut w = vec![0.0; sample.len()];
+    for (v, &o) in owner.iter().enumerate() {
+        w[o as usize] += mass[v];
+    }
+    w
+}
+
+#[allow(clippy::too_many_arguments)]
 fn zoomout_on_samples(
     phi: MatRef<'_, f64>,
     psi: MatRef<'_, f64>,
     c1_init: MatRef<'_, f64>,
     sample_x: &[u32],
     sample_y: &[u32],
+    weights_y: Option<&[f64]>,
     opts: &ZoomOutOptions,
     cancel: &dyn Fn() -> bool,
 ) -> Result<(Mat<f64>, usize), RefineError> {
@@ -213,6 +263,17 @@ fn zoomout_on_samples(
     check_sample("y", sample_y, psi.nrows(), kf)?;
     let phi_s = gather_rows(phi, sample_x, kf); // |S_X|×kf
     let psi_s = gather_rows(psi, sample_y, kf); // |S_Y|×kf
+    // One thin QR of all kf columns serves every iteration: Householder QR works column by
+    // column, so Ψ_S[:, :ky] = Q[:, :ky] R[:ky, :ky] for every ky, and the least-squares fit is
+    // R[:ky, :ky]⁻¹ Q[:, :ky]ᵀ rhs.
+    let sqrt_w: Option<Vec<f64>> = weights_y.map(|w| w.iter().map(|v| v.sqrt()).collect());
+    let psi_fit = match &sqrt_w {
+        Some(sw) => Mat::from_fn(psi_s.nrows(), kf, |i, j| sw[i] * psi_s[(i, j)]),
+        None => psi_s.clone(),
+    };
+    let qr = psi_fit.as_ref().qr();
+    let q_thin = qr.compute_thin_Q(); // |S_Y|×kf
+    let r_thin = qr.thin_R(); // kf×kf, upper triangular
     let mut c1 = c1_init.to_owned();
     let mut iterations = 0;
     while c1.nrows() < kf || c1.ncols() < kf {
@@ -234,9 +295,25 @@ fn zoomout_on_samples(
         let ky = next_size(ky, opts.step, kf);
         let kx = next_size(kx, opts.step, kf);
         // Φ[π, :kx] on the Y samples, in sample order.
-        let rhs = Mat::<f64>::from_fn(sample_y.len(), kx, |i, j| phi_s[(local[i] as usize, j)]);
-        let qr = psi_s.as_ref().subcols(0, ky).qr();
-        c1 = qr.solve_lstsq(rhs.as_ref());
+        let rhs = Mat::<f64>::from_fn(sample_y.len(), kx, |i, j| {
+            let v = phi_s[(local[i] as usize, j)];
+            sqrt_w.as_ref().map_or(v, |sw| sw[i] * v)
+        });
+        let mut fit = Mat::<f64>::zeros(ky, kx);
+        matmul(
+            fit.as_mut(),
+            Accum::Replace,
+            q_thin.as_ref().subcols(0, ky).transpose(),
+            rhs.as_ref(),
+            1.0,
+            Par::Seq,
+        );
+        faer::linalg::triangular_solve::solve_upper_triangular_in_place(
+            r_thin.submatrix(0, 0, ky, ky),
+            fit.as_mut(),
+            Par::Seq,
+        );
+        c1 = fit;
         iterations += 1;
     }
     Ok((c1, iterations))

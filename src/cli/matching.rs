@@ -85,6 +85,10 @@ pub struct MatchArgs {
     /// ZoomOut sample instead of exact searches.
     #[arg(long, default_value_t = false, action = clap::ArgAction::Set)]
     zoomout_seeded_final: bool,
+    /// Subsampled ZoomOut: weight the Y samples of the fit by the masses of their Voronoi
+    /// cells.
+    #[arg(long, default_value_t = false, action = clap::ArgAction::Set)]
+    zoomout_weighted: bool,
     /// For `--method fm`: solve and refine both directions on their own.
     #[arg(long)]
     both_directions: bool,
@@ -92,8 +96,11 @@ pub struct MatchArgs {
     /// start (false).
     #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
     cfm_init_oriented: bool,
-    /// Threads (0 = all cores); see `cfm spectrum --help`.
-    #[arg(long, default_value_t = 0)]
+    /// Threads of faer's parallel kernels (0 = all cores). The default is 1: on the 2-core
+    /// development VM the whole FAUST match took 1.5–1.8 s with one thread and 2.6–3.5 s with
+    /// two (faer's rayon split of the many small products and factorisations costs more than
+    /// it gains there). The two final point-map searches run on two threads either way.
+    #[arg(long, default_value_t = 1)]
     threads: usize,
 }
 
@@ -202,6 +209,7 @@ pub fn run_match(a: MatchArgs) -> Result<(), String> {
         zoomout_exact_final: a.zoomout_exact_final,
         zoomout_full_propagate: a.zoomout_full_propagate,
         zoomout_seeded_final: a.zoomout_seeded_final,
+        zoomout_weighted: a.zoomout_weighted,
         cfm_init_oriented: a.cfm_init_oriented,
         refine: match a.refine {
             RefineArg::None => Refinement::None,

@@ -63,8 +63,8 @@ pub struct ReportArgs {
     /// CFM iteration budget (L-BFGS), as `experiment fig3`.
     #[arg(long, default_value_t = 300)]
     cfm_max_iter: usize,
-    /// Threads (0 = all cores).
-    #[arg(long, default_value_t = 0)]
+    /// Threads of faer's parallel kernels (0 = all cores; default 1, see `cfm match --help`).
+    #[arg(long, default_value_t = 1)]
     threads: usize,
 }
 

@@ -33,9 +33,11 @@ pub struct ServeArgs {
     /// Request deadline in seconds (then 504 and the job is cancelled).
     #[arg(long, env = "CFM_DEADLINE", default_value_t = 120.0)]
     deadline: f64,
-    /// Threads of the dense kernels (faer's shared pool, 0 = all cores): a lone job uses them
-    /// all, concurrent jobs share them.
-    #[arg(long, env = "CFM_THREADS", default_value_t = 0)]
+    /// Threads of the dense kernels (faer's shared pool, 0 = all cores). The default, 1, keeps
+    /// every job's kernels sequential, so the parallelism comes from concurrent jobs; splitting
+    /// a job's kernels was measured 1.7–2× slower on the 2-core development VM (see
+    /// `cfm match --help`).
+    #[arg(long, env = "CFM_THREADS", default_value_t = 1)]
     threads: usize,
     /// Requests handled at once (probes excluded); beyond that 503 at once.
     #[arg(long, env = "CFM_MAX_INFLIGHT", default_value_t = 64)]
