@@ -296,6 +296,14 @@ components:
           type:
           - number
           - 'null'
+        spectral_energy:
+          description: |-
+            ZoomOut energy of the final maps, `Σ_y m_y ‖Ψ[y] − (Φ C1ᵀ)[π_YX(y)]‖²` on unit-area
+            shapes (no ground truth needed; lower is more consistent).
+          format: double
+          type:
+          - number
+          - 'null'
       required:
       - iterations
       - descriptors

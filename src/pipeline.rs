@@ -336,6 +336,11 @@ pub struct Diagnostics {
     pub coupling_residual: f64,
     /// Number of descriptor columns used.
     pub descriptors: usize,
+    /// The ZoomOut energy of the final maps on the unit-area shapes,
+    /// `Σ_y m_y ‖Ψ[y, :k_Y] − (Φ[:, :k_X] C1ᵀ)[π_YX(y)]‖²` (m_y the unit-area lumped mass of
+    /// Y): how far `target_to_source` is from being the point map of a k-band functional map.
+    /// Needs no ground truth; lower is more consistent.
+    pub spectral_energy: f64,
 }
 
 /// What [`match_shapes`] returns.
@@ -712,7 +717,10 @@ pub fn match_bases(
         }
     };
     seconds.push(("refine_and_pointmaps", t.elapsed().as_secs_f64()));
+    let spectral_energy =
+        spectral_energy(phi_u.as_ref(), psi_u.as_ref(), &mass_y, c1.as_ref(), &t2s);
     let diagnostics = Diagnostics {
+        spectral_energy,
         iterations,
         objective,
         coupling_residual_initial: coupling_initial,
@@ -906,6 +914,36 @@ fn two_searches(
         (Some(a), Some(b)) => Ok((a, b)),
         _ => Err(MatchError::Cancelled),
     }
+}
+
+/// `Σ_y m_y ‖Ψ[y, :k_Y] − (Φ[:, :k_X] C1ᵀ)[π(y)]‖²` for `c1` k_Y×k_X (see
+/// [`Diagnostics::spectral_energy`]).
+fn spectral_energy(
+    phi: MatRef<'_, f64>,
+    psi: MatRef<'_, f64>,
+    mass_y: &[f64],
+    c1: MatRef<'_, f64>,
+    pi_yx: &[u32],
+) -> f64 {
+    let (ky, kx) = (c1.nrows(), c1.ncols());
+    let rows = Mat::<f64>::from_fn(pi_yx.len(), kx, |y, j| phi[(pi_yx[y] as usize, j)]);
+    let mut emb = Mat::<f64>::zeros(pi_yx.len(), ky);
+    faer::linalg::matmul::matmul(
+        emb.as_mut(),
+        faer::Accum::Replace,
+        rows.as_ref(),
+        c1.transpose(),
+        1.0,
+        faer::Par::Seq,
+    );
+    let mut e = 0.0;
+    for j in 0..ky {
+        for (y, &m) in mass_y.iter().enumerate() {
+            let t = psi[(y, j)] - emb[(y, j)];
+            e += m * t * t;
+        }
+    }
+    e
 }
 
 /// Total area of the shape a basis belongs to (the sum of its mass).

@@ -406,6 +406,9 @@ pub struct MatchDiagnostics {
     pub coupling_residual: Option<f64>,
     /// Descriptor columns used.
     pub descriptors: usize,
+    /// ZoomOut energy of the final maps, `Σ_y m_y ‖Ψ[y] − (Φ C1ᵀ)[π_YX(y)]‖²` on unit-area
+    /// shapes (no ground truth needed; lower is more consistent).
+    pub spectral_energy: Option<f64>,
 }
 
 /// Answer of `POST /match`: the object `cfm match` prints.
