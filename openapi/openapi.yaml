@@ -270,6 +270,12 @@ components:
     MatchDiagnostics:
       description: Pipeline diagnostics in `/match` answers (as `cfm match`).
       properties:
+        candidate_energies:
+          description: Spectral energies of the candidate ZoomOut runs (empty unless two were run).
+          items:
+            format: double
+            type: number
+          type: array
         coupling_residual:
           description: '`‖C2 C1 − I‖_F` of the final maps.'
           format: double
@@ -304,9 +310,16 @@ components:
           type:
           - number
           - 'null'
+        zoomout_step_selected:
+          description: ZoomOut step of the kept candidate (null unless two were run).
+          minimum: 0
+          type:
+          - integer
+          - 'null'
       required:
       - iterations
       - descriptors
+      - candidate_energies
       type: object
     MatchJsonRequest:
       additionalProperties: false

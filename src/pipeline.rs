@@ -174,6 +174,10 @@ pub struct MatchOptions {
     /// Subsampled ZoomOut: weight each Y sample's row of the least-squares fit by the mass of
     /// its Voronoi cell ([`refine::zoomout_subsampled_weighted_only`]).
     pub zoomout_weighted: bool,
+    /// Subsampled path: when > 0, also run the subsampled ZoomOut with this step and keep,
+    /// after one full-resolution iteration of each, the run of lower spectral energy
+    /// ([`Diagnostics::spectral_energy`]). 0 = off.
+    pub zoomout_alt_step: usize,
 }
 
 impl Default for MatchOptions {
@@ -216,6 +220,7 @@ impl Default for MatchOptions {
             zoomout_full_propagate: false,
             zoomout_seeded_final: false,
             zoomout_weighted: false,
+            zoomout_alt_step: 0,
         }
     }
 }
@@ -341,6 +346,11 @@ pub struct Diagnostics {
     /// Y): how far `target_to_source` is from being the point map of a k-band functional map.
     /// Needs no ground truth; lower is more consistent.
     pub spectral_energy: f64,
+    /// With `zoomout_alt_step`: the spectral energies of the candidate ZoomOut runs after one
+    /// full-resolution iteration (configured step first); empty otherwise.
+    pub candidate_energies: Vec<f64>,
+    /// With `zoomout_alt_step`: the ZoomOut step of the candidate that was kept.
+    pub zoomout_step_selected: Option<usize>,
 }
 
 /// What [`match_shapes`] returns.
@@ -593,6 +603,8 @@ pub fn match_bases(
     let psi = psi_u.as_ref();
     let no = cancel;
     let single = opts.method == Method::Fm && !opts.fm_both_directions;
+    let mut energies: Vec<f64> = Vec::new();
+    let mut selected_step: Option<usize> = None;
     let (c1, c2, t2s, s2t) = match opts.refine {
         Refinement::Zoomout if single && opts.zoomout_descent => {
             let adj_x = refine::Adjacency::from_faces(source.n_vertices(), source.faces());
@@ -625,6 +637,7 @@ pub fn match_bases(
             let ns = if opts.zoomout_samples > 0 { opts.zoomout_samples.max(opts.k) } else { 0 };
             let sx = refine::farthest_point_sample(source.vertices(), ns, 0);
             let sy = refine::farthest_point_sample(target.vertices(), ns, 0);
+            let c1_init = c1;
             let c1 = if opts.zoomout_samples > 0 {
                 let zo = ZoomOutOptions { k_final: opts.k, step: opts.zoomout_step.max(1) };
                 if opts.zoomout_weighted {
@@ -632,7 +645,7 @@ pub fn match_bases(
                     refine::zoomout_subsampled_weighted_only(
                         phi,
                         psi,
-                        c1.as_ref(),
+                        c1_init.as_ref(),
                         &sx,
                         &sy,
                         &wy,
@@ -640,11 +653,11 @@ pub fn match_bases(
                         no,
                     )?
                 } else {
-                    refine::zoomout_subsampled_only(phi, psi, c1.as_ref(), &sx, &sy, &zo, no)?
+                    refine::zoomout_subsampled_only(phi, psi, c1_init.as_ref(), &sx, &sy, &zo, no)?
                 }
             } else {
                 let zo = ZoomOutOptions { k_final: opts.k, step: opts.zoomout_step.max(1) };
-                refine::zoomout(phi, psi, &mass_y, c1.as_ref(), &zo, no)?.c1
+                refine::zoomout(phi, psi, &mass_y, c1_init.as_ref(), &zo, no)?.c1
             };
             if opts.zoomout_full_propagate {
                 let adj_x = refine::Adjacency::from_faces(source.n_vertices(), source.faces());
@@ -668,7 +681,41 @@ pub fn match_bases(
                 (r.c1, c2, r.pi_yx, r.pi_xy)
             } else {
                 let mut c1 = c1;
-                for _ in 0..opts.zoomout_full_iters {
+                let mut full_iters = opts.zoomout_full_iters;
+                if opts.zoomout_alt_step > 0 && ns > 0 && full_iters > 0 {
+                    // Two subsampled ZoomOut runs (the configured step and the alternative);
+                    // after one full-resolution iteration each, keep the one of lower spectral
+                    // energy (no ground truth involved).
+                    let zo = ZoomOutOptions { k_final: opts.k, step: opts.zoomout_alt_step };
+                    let c1_alt = refine::zoomout_subsampled_only(
+                        phi,
+                        psi,
+                        c1_init.as_ref(),
+                        &sx,
+                        &sy,
+                        &zo,
+                        no,
+                    )?;
+                    let mut best: Option<(f64, Mat<f64>, usize)> = None;
+                    for (c, step) in
+                        [(c1, opts.zoomout_step.max(1)), (c1_alt, opts.zoomout_alt_step)]
+                    {
+                        let pi =
+                            pointmap::pointmap_from_c1_cancellable(phi, psi, c.as_ref(), cancel)
+                                .ok_or(MatchError::Cancelled)?;
+                        let c_next = pointmap::fmap_from_pointmap(phi, psi, &mass_y, &pi);
+                        let e = spectral_energy(phi, psi, &mass_y, c_next.as_ref(), &pi);
+                        energies.push(e);
+                        if best.as_ref().is_none_or(|b| e < b.0) {
+                            best = Some((e, c_next, step));
+                        }
+                    }
+                    let (_, c_best, step) = best.expect("two candidates");
+                    c1 = c_best;
+                    selected_step = Some(step);
+                    full_iters -= 1;
+                }
+                for _ in 0..full_iters {
                     let pi = pointmap::pointmap_from_c1_cancellable(phi, psi, c1.as_ref(), cancel)
                         .ok_or(MatchError::Cancelled)?;
                     c1 = pointmap::fmap_from_pointmap(phi, psi, &mass_y, &pi);
@@ -721,6 +768,8 @@ pub fn match_bases(
         spectral_energy(phi_u.as_ref(), psi_u.as_ref(), &mass_y, c1.as_ref(), &t2s);
     let diagnostics = Diagnostics {
         spectral_energy,
+        candidate_energies: energies,
+        zoomout_step_selected: selected_step,
         iterations,
         objective,
         coupling_residual_initial: coupling_initial,
@@ -914,6 +963,24 @@ fn two_searches(
         (Some(a), Some(b)) => Ok((a, b)),
         _ => Err(MatchError::Cancelled),
     }
+}
+
+/// The spectral energy ([`Diagnostics::spectral_energy`]) of a point map `pi_yx` (one X
+/// vertex per Y vertex) under `c1` (k_Y×k_X, at most the bases' sizes), from the eigenbases of
+/// X and Y as [`basis`] computes them; the unit-area scaling is applied here.
+///
+/// # Panics
+/// If `pi_yx` does not have one in-range entry per row of `by`, or `c1` is larger than the
+/// bases.
+pub fn spectral_energy_of(
+    bx: &SpectralBasis,
+    by: &SpectralBasis,
+    c1: MatRef<'_, f64>,
+    pi_yx: &[u32],
+) -> f64 {
+    let (phi, _) = unit_area_basis(bx);
+    let (psi, mass_y) = unit_area_basis(by);
+    spectral_energy(phi.as_ref(), psi.as_ref(), &mass_y, c1, pi_yx)
 }
 
 /// `Σ_y m_y ‖Ψ[y, :k_Y] − (Φ[:, :k_X] C1ᵀ)[π(y)]‖²` for `c1` k_Y×k_X (see

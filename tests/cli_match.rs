@@ -170,3 +170,44 @@ fn match_cli_options_and_landmark_errors() {
         assert!(json["seconds"]["total"].as_f64().unwrap() > 0.0);
     }
 }
+
+/// The spectral energy is ~0 for the exact map of a permuted copy and grows for a wrong one;
+/// the two-candidate ZoomOut reports both energies and keeps the lower one.
+#[test]
+fn spectral_energy_and_candidate_selection() {
+    use cfm::pipeline::{MatchOptions, match_shapes};
+    let src = bumpy_torus();
+    let moved = synthetic::transform(&src, [0.3, -1.0, 2.0], 1.1, 0.4, [1.0, 0.0, -2.0]);
+    let (tgt, perm) = synthetic::permute(&moved, 11);
+    let (x, y) = (trimesh(&src), trimesh(&tgt));
+    let o = MatchOptions { k: 30, k_init: 12, zoomout_alt_step: 5, ..Default::default() };
+    let r = match_shapes(&x, &y, &o).unwrap();
+    let d = &r.diagnostics;
+    assert_eq!(d.candidate_energies.len(), 2);
+    let kept = d.zoomout_step_selected.expect("a step is kept");
+    let lower = if d.candidate_energies[0] <= d.candidate_energies[1] { 1 } else { 5 };
+    assert_eq!(kept, lower, "energies {:?}", d.candidate_energies);
+    // The map is (almost) the ground truth here, so its energy is far below that of the same
+    // C1 paired with a shifted (wrong) point map.
+    let n = src.0.len();
+    let correct = (0..n).filter(|&v| r.target_to_source[perm[v] as usize] as usize == v).count();
+    assert!(correct as f64 > 0.9 * n as f64, "{correct} of {n} exact");
+    assert!(d.spectral_energy.is_finite() && d.spectral_energy >= 0.0);
+    let o1 = MatchOptions { k: 30, k_init: 12, ..Default::default() };
+    let r1 = match_shapes(&x, &y, &o1).unwrap();
+    assert!(r1.diagnostics.candidate_energies.is_empty());
+    assert!(r1.diagnostics.zoomout_step_selected.is_none());
+    // Energy of the identity-numbered (wrong) map under the same C1 is much larger: the
+    // energy measures the map, not only C1.
+    let wrong: Vec<u32> = (0..n as u32).collect();
+    let bx = cfm::pipeline::basis(&x, 30, "source", &|| false).unwrap();
+    let by = cfm::pipeline::basis(&y, 30, "target", &|| false).unwrap();
+    let e_right = cfm::pipeline::spectral_energy_of(&bx, &by, r1.c1.as_ref(), &r1.target_to_source);
+    assert!((e_right - r1.diagnostics.spectral_energy).abs() <= 1e-9 * (1.0 + e_right));
+    let e_wrong = cfm::pipeline::spectral_energy_of(&bx, &by, r1.c1.as_ref(), &wrong);
+    assert!(
+        e_wrong > 10.0 * r1.diagnostics.spectral_energy.max(1e-12),
+        "wrong {e_wrong} vs {}",
+        r1.diagnostics.spectral_energy
+    );
+}

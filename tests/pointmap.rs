@@ -497,3 +497,40 @@ fn descent_zoomout_and_propagation_recover_permuted_blob() {
         fixed_size_iterations(phi, psi, &by.mass, &small, &adj_y, z.c1.as_ref(), 1, None, &never);
     assert!(matches!(err, Err(RefineError::BadSubsample { which: "x", .. })), "{err:?}");
 }
+
+#[test]
+fn weighted_subsampled_zoomout_checks_weights_and_equal_weights_change_nothing() {
+    use cfm::refine::{
+        sample_cell_masses, zoomout_subsampled_only, zoomout_subsampled_weighted_only,
+    };
+    let (bx, by, _, _) = permuted_pair(2, 20);
+    let (phi, psi) = (bx.eigenvectors.as_ref(), by.eigenvectors.as_ref());
+    let n = phi.nrows();
+    let sx: Vec<u32> = (0..n as u32).step_by(2).collect();
+    let sy: Vec<u32> = (0..psi.nrows() as u32).step_by(2).collect();
+    let c0 = Mat::<f64>::identity(6, 6);
+    let opts = ZoomOutOptions { k_final: 20, step: 1 };
+    let plain = zoomout_subsampled_only(phi, psi, c0.as_ref(), &sx, &sy, &opts, &|| false).unwrap();
+    // Equal weights scale every row of the fit alike: the same C1 up to rounding.
+    let w = vec![0.25; sy.len()];
+    let eq =
+        zoomout_subsampled_weighted_only(phi, psi, c0.as_ref(), &sx, &sy, &w, &opts, &|| false)
+            .unwrap();
+    let diff = (0..20).flat_map(|i| (0..20).map(move |j| (i, j)));
+    let max = diff.map(|(i, j)| (plain[(i, j)] - eq[(i, j)]).abs()).fold(0.0, f64::max);
+    assert!(max < 1e-8, "max |ΔC1| = {max}");
+    // Wrong length, negative or NaN weights are errors naming the Y sample.
+    for bad in [vec![1.0; sy.len() - 1], vec![-1.0; sy.len()], vec![f64::NAN; sy.len()]] {
+        let e =
+            zoomout_subsampled_weighted_only(phi, psi, c0.as_ref(), &sx, &sy, &bad, &opts, &|| {
+                false
+            })
+            .unwrap_err();
+        assert!(e.to_string().contains("weights"), "{e}");
+    }
+    // Cell masses partition the total mass.
+    let pts: Vec<[f64; 3]> = (0..10).map(|i| [i as f64, 0.0, 0.0]).collect();
+    let m = vec![0.5; 10];
+    let cells = sample_cell_masses(&pts, &m, &[0, 9]);
+    assert_eq!(cells, vec![2.5, 2.5]);
+}

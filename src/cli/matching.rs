@@ -89,6 +89,10 @@ pub struct MatchArgs {
     /// cells.
     #[arg(long, default_value_t = false, action = clap::ArgAction::Set)]
     zoomout_weighted: bool,
+    /// Subsampled ZoomOut: also run it with this step and keep, after one full-resolution
+    /// iteration each, the run of lower spectral energy (0 = off).
+    #[arg(long, default_value_t = 0)]
+    zoomout_alt_step: usize,
     /// For `--method fm`: solve and refine both directions on their own.
     #[arg(long)]
     both_directions: bool,
@@ -210,6 +214,7 @@ pub fn run_match(a: MatchArgs) -> Result<(), String> {
         zoomout_full_propagate: a.zoomout_full_propagate,
         zoomout_seeded_final: a.zoomout_seeded_final,
         zoomout_weighted: a.zoomout_weighted,
+        zoomout_alt_step: a.zoomout_alt_step,
         cfm_init_oriented: a.cfm_init_oriented,
         refine: match a.refine {
             RefineArg::None => Refinement::None,

@@ -409,6 +409,10 @@ pub struct MatchDiagnostics {
     /// ZoomOut energy of the final maps, `Σ_y m_y ‖Ψ[y] − (Φ C1ᵀ)[π_YX(y)]‖²` on unit-area
     /// shapes (no ground truth needed; lower is more consistent).
     pub spectral_energy: Option<f64>,
+    /// Spectral energies of the candidate ZoomOut runs (empty unless two were run).
+    pub candidate_energies: Vec<f64>,
+    /// ZoomOut step of the kept candidate (null unless two were run).
+    pub zoomout_step_selected: Option<usize>,
 }
 
 /// Answer of `POST /match`: the object `cfm match` prints.
