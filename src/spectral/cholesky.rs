@@ -10,8 +10,12 @@
 //! of `L` touches one cache line per right-hand side, and it walks `L` once per 4 columns.
 //! [`Cholesky::solve_in_place`] instead copies a group of up to 8 right-hand sides into a
 //! row-interleaved buffer (the `b` values of one row are adjacent, the permutation applied
-//! on the way) and walks `L` once per group, in gather form for both triangles (see
-//! `SMALL_FACTOR` for when it is used).
+//! on the way) and walks `L` once per group, in gather form for both triangles. The kernel
+//! runs with AVX2 + FMA when the CPU has them (`super::simd`); with the baseline SSE2 build
+//! it lost to faer's (run-time dispatched) solve on 4-column groups of the TOSCA horse's
+//! factor (428k nonzeros), so 4-column groups of large factors used to go to faer.
+//! Kernel alone, TOSCA horse factor, best of 40 (loaded machine): 4 columns faer 1.89 ms,
+//! SSE2 2.07 ms, AVX2 1.76 ms; 8 columns faer 3.20 ms, SSE2 1.94 ms, AVX2 1.53 ms.
 
 use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::reborrow::{Reborrow, ReborrowMut};
@@ -24,6 +28,7 @@ use faer::sparse::linalg::cholesky::{
 use faer::{Conj, MatMut, MatRef, Par, Side};
 
 use super::SpectralError;
+use super::simd::{self, Kernel, madd};
 
 /// An LLᵀ factorisation (AMD ordering, supernodal) of a symmetric positive definite matrix.
 pub(crate) struct Cholesky {
@@ -33,13 +38,6 @@ pub(crate) struct Cholesky {
     /// Copy of a simplicial factor for the interleaved solve (`None` when supernodal).
     gather: Option<GatherFactor>,
 }
-
-/// Groups of fewer than 8 right-hand sides use the interleaved solve only for factors with at
-/// most this many nonzeros. Measured (best of 12 runs of 200 right-hand sides, two sessions,
-/// loaded machine): FAUST (125k nonzeros) 4 columns 0.044/0.067 s vs faer 0.047/0.073,
-/// 8 columns 0.042/0.026 vs 0.053/0.041; TOSCA horse (428k) 4 columns 0.205/0.363 vs
-/// 0.178/0.282 (slower), 8 columns 0.192/0.230 vs 0.279/0.283.
-const SMALL_FACTOR: usize = 1 << 18;
 
 /// A simplicial factor `L` (AMD-permuted) stored for gather-only triangular solves: the
 /// strictly lower part by rows (for `L y = b`) and by columns (for `Lᵀ z = y`), with `u32`
@@ -108,16 +106,31 @@ impl GatherFactor {
     /// Solves `L Lᵀ z = y` in place for `B` row-interleaved right-hand sides (`x[i·B + c]`
     /// is row i of column c, in the permuted order). Both triangular solves are gathers
     /// (each row of the result is a dot product with already solved rows).
-    fn solve<const B: usize>(&self, x: &mut [f64]) {
+    #[inline(always)]
+    fn solve<const B: usize, const F: bool>(&self, x: &mut [f64]) {
         let n = self.inv_diag.len();
         for j in 0..n {
             let (s, e) = (self.row_ptr[j], self.row_ptr[j + 1]);
-            gather_row::<B>(x, j, &self.row_col[s..e], &self.row_val[s..e], self.inv_diag[j]);
+            gather_row::<B, F>(x, j, &self.row_col[s..e], &self.row_val[s..e], self.inv_diag[j]);
         }
         for j in (0..n).rev() {
             let (s, e) = (self.col_ptr[j], self.col_ptr[j + 1]);
-            gather_row::<B>(x, j, &self.col_row[s..e], &self.col_val[s..e], self.inv_diag[j]);
+            gather_row::<B, F>(x, j, &self.col_row[s..e], &self.col_val[s..e], self.inv_diag[j]);
         }
+    }
+}
+
+/// [`GatherFactor::solve`] as a dispatchable kernel.
+struct SolveKernel<'a, const B: usize> {
+    f: &'a GatherFactor,
+    x: &'a mut [f64],
+}
+
+impl<const B: usize> Kernel for SolveKernel<'_, B> {
+    type Output = ();
+    #[inline(always)]
+    fn run<const F: bool>(self) {
+        self.f.solve::<B, F>(self.x)
     }
 }
 
@@ -125,7 +138,13 @@ impl GatherFactor {
 /// partial sums keep the additions independent (one accumulator would serialise every
 /// nonzero on the add latency).
 #[inline(always)]
-fn gather_row<const B: usize>(x: &mut [f64], j: usize, idx: &[u32], val: &[f64], inv: f64) {
+fn gather_row<const B: usize, const F: bool>(
+    x: &mut [f64],
+    j: usize,
+    idx: &[u32],
+    val: &[f64],
+    inv: f64,
+) {
     let row = |x: &[f64], i: u32| -> [f64; B] {
         let i = i as usize;
         x[i * B..(i + 1) * B].try_into().expect("B values")
@@ -137,14 +156,14 @@ fn gather_row<const B: usize>(x: &mut [f64], j: usize, idx: &[u32], val: &[f64],
         for u in 0..4 {
             let xi = row(x, i4[u]);
             for c in 0..B {
-                acc[u][c] += v4[u] * xi[c];
+                acc[u][c] = madd::<F>(v4[u], xi[c], acc[u][c]);
             }
         }
     }
     for (&i, &v) in ic.remainder().iter().zip(vc.remainder()) {
         let xi = row(x, i);
         for c in 0..B {
-            acc[0][c] += v * xi[c];
+            acc[0][c] = madd::<F>(v, xi[c], acc[0][c]);
         }
     }
     let xj: &mut [f64; B] = (&mut x[j * B..(j + 1) * B]).try_into().expect("B values");
@@ -215,19 +234,14 @@ impl Cholesky {
                 } else {
                     1
                 };
-                if g < 8 && self.values.len() > SMALL_FACTOR {
-                    self.solve_in_place_faer(rhs.rb_mut().subcols_mut(c0, g), mem);
-                    c0 += g;
-                    continue;
-                }
                 mem.inter.resize(n * g, 0.0);
                 let x = &mut mem.inter[..n * g];
                 let mut block = rhs.rb_mut().subcols_mut(c0, g);
                 gather(block.rb(), fwd, x);
                 match g {
-                    8 => f.solve::<8>(x),
-                    4 => f.solve::<4>(x),
-                    _ => f.solve::<1>(x),
+                    8 => simd::dispatch(SolveKernel::<8> { f, x }),
+                    4 => simd::dispatch(SolveKernel::<4> { f, x }),
+                    _ => simd::dispatch(SolveKernel::<1> { f, x }),
                 }
                 scatter(x, fwd, block.rb_mut());
                 c0 += g;

@@ -283,11 +283,79 @@ pub(crate) fn block_lanczos(
     }
 }
 
-/// `hᵀ = Wᵀ V` (b×c), i.e. the transpose of the Gram block `Vᵀ W`. Computed in this
-/// orientation because faer's kernel for a short-and-wide result streams the tall `V` about
-/// 2.5× faster than the `Vᵀ W` orientation (measured: n = 6890, 300 columns, b = 8).
-fn gram_t(ht: MatMut<'_, f64>, W: MatRef<'_, f64>, V: MatRef<'_, f64>, par: Par) {
+/// `hᵀ = Wᵀ V` (b×c), i.e. the transpose of the Gram block `Vᵀ W`. For b = 4 (the horse,
+/// FAUST at k = 100) by [`GramKernel`], which streams `V` once with three columns at a time;
+/// faer's kernel for this shape fills only half of its 8-row AVX-512 tile (measured on the
+/// horse, 19248 × 200 against 4 columns, best of 40: faer 1.36 ms, this kernel 1.17 ms).
+/// Otherwise by faer, in this orientation because its kernel for a short-and-wide result
+/// streams the tall `V` about 2.5× faster than the `Vᵀ W` orientation (measured: n = 6890,
+/// 300 columns, b = 8; for b = 8 the hand kernel was slower than faer, 2.9 vs 1.33 ms).
+fn gram_t(mut ht: MatMut<'_, f64>, W: MatRef<'_, f64>, V: MatRef<'_, f64>, par: Par) {
+    if W.ncols() == 4 {
+        let cur = V.ncols();
+        let mut out = vec![0.0; cur * 4];
+        pulp::Arch::new().dispatch(GramKernel::<4, 3> { out: &mut out, W, V });
+        for c in 0..cur {
+            for r in 0..4 {
+                ht[(r, c)] = out[c * 4 + r];
+            }
+        }
+        return;
+    }
     matmul(ht, Accum::Replace, W.transpose(), V, 1.0, par);
+}
+
+/// `out[c·B + r] = W[:, r] · V[:, c]` for an n×B block `W` (which stays in L2), taking `NC`
+/// columns of `V` at a time with B·NC vector accumulators (12 of the 16 AVX2 registers for
+/// B = 4, NC = 3).
+struct GramKernel<'a, const B: usize, const NC: usize> {
+    out: &'a mut [f64],
+    W: MatRef<'a, f64>,
+    V: MatRef<'a, f64>,
+}
+
+fn col_slice<'a>(M: MatRef<'a, f64>, c: usize) -> &'a [f64] {
+    M.col(c).try_as_col_major().expect("contiguous column").as_slice()
+}
+
+impl<const B: usize, const NC: usize> pulp::WithSimd for GramKernel<'_, B, NC> {
+    type Output = ();
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, simd: S) {
+        let n = self.W.nrows();
+        let cur = self.V.ncols();
+        let out = self.out;
+        let w: [&[f64]; B] = std::array::from_fn(|k| col_slice(self.W, k));
+        let wh: [&[S::f64s]; B] = std::array::from_fn(|k| S::as_simd_f64s(w[k]).0);
+        let nh = wh[0].len();
+        let th = nh * S::F64_LANES;
+        let mut c = 0;
+        while c < cur {
+            let cols = NC.min(cur - c);
+            // A partial group repeats its last column; the extra sums are discarded.
+            let v: [&[f64]; NC] = std::array::from_fn(|t| col_slice(self.V, c + t.min(cols - 1)));
+            let vh: [&[S::f64s]; NC] = std::array::from_fn(|t| S::as_simd_f64s(v[t]).0);
+            let mut acc = [[simd.splat_f64s(0.0); B]; NC];
+            for i in 0..nh {
+                for t in 0..NC {
+                    let x = vh[t][i];
+                    for k in 0..B {
+                        acc[t][k] = simd.mul_add_e_f64s(wh[k][i], x, acc[t][k]);
+                    }
+                }
+            }
+            for t in 0..cols {
+                for k in 0..B {
+                    let mut sum = simd.reduce_sum_f64s(acc[t][k]);
+                    for r in th..n {
+                        sum += w[k][r] * v[t][r];
+                    }
+                    out[(c + t) * B + k] = sum;
+                }
+            }
+            c += cols;
+        }
+    }
 }
 
 /// Copies columns `start..start+len` of `V` into the f32 shadow.
@@ -405,4 +473,25 @@ fn col_norms(W: &Mat<f64>) -> Vec<f64> {
 
 fn frob(W: &Mat<f64>) -> f64 {
     (0..W.ncols()).map(|c| dot(W.col_as_slice(c), W.col_as_slice(c))).sum::<f64>().sqrt()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The hand Gram kernel against faer, for row counts and column counts that leave
+    /// remainders (vector tail, partial column group).
+    #[test]
+    fn gram_kernel_matches_faer() {
+        for (n, cur) in [(1usize, 1usize), (7, 2), (37, 5), (1030, 13), (64, 3)] {
+            let W = Mat::<f64>::from_fn(n, 4, |r, c| ((r * 7 + c * 13) % 11) as f64 - 5.0);
+            let V = Mat::<f64>::from_fn(n, cur, |r, c| ((r * 5 + c * 3) % 17) as f64 * 0.25 - 2.0);
+            let mut h1 = Mat::<f64>::zeros(4, cur);
+            gram_t(h1.as_mut(), W.as_ref(), V.as_ref(), Par::Seq);
+            let mut h2 = Mat::<f64>::zeros(4, cur);
+            matmul(h2.as_mut(), Accum::Replace, W.transpose(), V.as_ref(), 1.0, Par::Seq);
+            let scale = 1.0 + h2.norm_max();
+            assert!((&h1 - &h2).norm_max() <= 1e-13 * scale, "n = {n}, cur = {cur}");
+        }
+    }
 }

@@ -39,6 +39,7 @@
 
 pub(crate) mod cholesky;
 mod lanczos;
+mod simd;
 
 use std::time::Instant;
 
@@ -585,6 +586,23 @@ fn shifted(
     sigma: f64,
 ) -> Result<SparseColMat<usize, f64>, String> {
     let n = mass.len();
+    // Same pattern as S when every diagonal entry is stored (always, for a mesh Laplacian):
+    // copy S and shift its diagonal instead of rebuilding (and sorting) a triplet list.
+    let mut k = s.clone();
+    let mut all = true;
+    for j in 0..n {
+        let pos = k.as_ref().row_idx_of_col_raw(j).iter().position(|&i| i == j);
+        match pos {
+            Some(p) => k.val_of_col_mut(j)[p] -= sigma * mass[j],
+            None => {
+                all = false;
+                break;
+            }
+        }
+    }
+    if all {
+        return Ok(k);
+    }
     let sr = s.as_ref();
     let mut trip = Vec::with_capacity(sr.compute_nnz() + n);
     for j in 0..n {
