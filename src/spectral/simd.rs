@@ -3,9 +3,9 @@
 //!
 //! The crate is built for the baseline x86-64 target (SSE2), so without dispatch these loops
 //! are compiled to 2-wide vectors and separate multiplies and adds. [`dispatch`] runs a
-//! closure inside pulp's `V3` (AVX2 + FMA) context: every `#[inline(always)]` function it calls
+//! [`Kernel`] inside pulp's `V3` (AVX2 + FMA) context: every `#[inline(always)]` function it calls
 //! is compiled with those features, and [`madd`] with `FMA = true` becomes one fused
-//! multiply-add. On other CPUs (and architectures) the closure runs as is with `FMA = false`
+//! multiply-add. On other CPUs (and architectures) the kernel runs as is with `FMA = false`
 //! (plain multiply and add: `f64::mul_add` without hardware FMA is a slow library call).
 
 /// Runs `f::<true>` with AVX2 + FMA enabled when the CPU supports them, `f::<false>` otherwise.
