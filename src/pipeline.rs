@@ -9,8 +9,12 @@
 //! orientation-preserving term (ALGORITHMS §4.3; operators from
 //! [`crate::descriptors::multiplication_operators`] and
 //! [`crate::descriptors::orientation_operators`]), pyFM 1.3.1 weight normalisation, L-BFGS;
-//! then ZoomOut from `k_init` to `k` on farthest-point samples with two full-resolution
-//! iterations at `k`; finally both point maps from the refined C1 at full resolution.
+//! then ZoomOut from `k_init` to `k` (step 1) on 2000 farthest-point samples per shape with
+//! one full-resolution iteration at `k`; finally both point maps from the refined C1 at full
+//! resolution. More samples move the result towards full-resolution ZoomOut (pyFM's
+//! pipeline): 1000 → 2000 samples took the FAUST pair's mean error from 0.061 to 0.039, and
+//! FAUST-5k, horse and wolf down slightly, but cat/lion up from 0.061 to 0.076; a second
+//! full-resolution iteration changed nothing measurable at 2000 samples (bench/MATCH.md).
 //! [`Method::Cfm`] (started from the oriented FM maps), [`Method::FmReg`] and [`Method::Fmn`]
 //! return two independently computed maps, `target_to_source` from `C1` and
 //! `source_to_target` from `C2`.
@@ -207,9 +211,9 @@ impl Default for MatchOptions {
                 lap_mask: LapMask::Resolvent { gamma: 0.5 },
                 ..PyFmOptions::default()
             },
-            zoomout_samples: 1000,
+            zoomout_samples: 2000,
             zoomout_step: 1,
-            zoomout_full_iters: 2,
+            zoomout_full_iters: 1,
             fm_both_directions: false,
             user_descriptors: None,
             coupled_final: false,

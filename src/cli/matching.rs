@@ -53,13 +53,13 @@ pub struct MatchArgs {
     descr_step: usize,
     /// ZoomOut on this many farthest-point samples per shape (one full-resolution search at
     /// the end); 0 = full resolution at every iteration.
-    #[arg(long, default_value_t = 1000)]
+    #[arg(long, default_value_t = 2000)]
     zoomout_samples: usize,
     /// ZoomOut size increase per iteration.
     #[arg(long, default_value_t = 1)]
     zoomout_step: usize,
     /// Full-resolution ZoomOut iterations at the final size after the subsampled ones.
-    #[arg(long, default_value_t = 2)]
+    #[arg(long, default_value_t = 1)]
     zoomout_full_iters: usize,
     /// Final coupled conversion with both maps (stacked embeddings).
     #[arg(long, default_value_t = false, action = clap::ArgAction::Set)]
