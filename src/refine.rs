@@ -165,7 +165,7 @@ fn check_sample(which: &'static str, s: &[u32], n: usize, k: usize) -> Result<()
 ///
 /// * `phi`: n_X×(≥k_final), `psi`: n_Y×(≥k_final), `c1_init`: k_Y0×k_X0.
 /// * `sample_x` / `sample_y`: vertex indices of X / Y, each at least k_final of them (e.g.
-///   [`farthest_point_sample`] with 200–1000 points).
+///   [`farthest_point_sample`] with 200–2000 points; the pipeline uses 2000).
 /// * Returns C1 (k_final×k_final) and π_YX (n_Y indices into X).
 pub fn zoomout_subsampled(
     phi: MatRef<'_, f64>,
