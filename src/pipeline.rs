@@ -684,6 +684,13 @@ pub fn match_bases(
                 let c2 = pointmap::fmap_from_pointmap(psi, phi, &mass_x, &r.pi_xy);
                 (r.c1, c2, r.pi_yx, r.pi_xy)
             } else {
+                // One full-resolution ZoomOut iteration at size k: π_YX = R1(C1), then C1 from π.
+                let full_iteration = |c: &Mat<f64>| -> Result<(Vec<u32>, Mat<f64>), MatchError> {
+                    let pi = pointmap::pointmap_from_c1_cancellable(phi, psi, c.as_ref(), cancel)
+                        .ok_or(MatchError::Cancelled)?;
+                    let c_next = pointmap::fmap_from_pointmap(phi, psi, &mass_y, &pi);
+                    Ok((pi, c_next))
+                };
                 let mut c1 = c1;
                 let mut full_iters = opts.zoomout_full_iters;
                 if opts.zoomout_alt_step > 0 && ns > 0 && full_iters > 0 {
@@ -700,29 +707,20 @@ pub fn match_bases(
                         &zo,
                         no,
                     )?;
-                    let mut best: Option<(f64, Mat<f64>, usize)> = None;
-                    for (c, step) in
-                        [(c1, opts.zoomout_step.max(1)), (c1_alt, opts.zoomout_alt_step)]
-                    {
-                        let pi =
-                            pointmap::pointmap_from_c1_cancellable(phi, psi, c.as_ref(), cancel)
-                                .ok_or(MatchError::Cancelled)?;
-                        let c_next = pointmap::fmap_from_pointmap(phi, psi, &mass_y, &pi);
-                        let e = spectral_energy(phi, psi, &mass_y, c_next.as_ref(), &pi);
-                        energies.push(e);
-                        if best.as_ref().is_none_or(|b| e < b.0) {
-                            best = Some((e, c_next, step));
-                        }
-                    }
-                    let (_, c_best, step) = best.expect("two candidates");
-                    c1 = c_best;
-                    selected_step = Some(step);
+                    let (pi_a, c_a) = full_iteration(&c1)?;
+                    let (pi_b, c_b) = full_iteration(&c1_alt)?;
+                    let e_a = spectral_energy(phi, psi, &mass_y, c_a.as_ref(), &pi_a);
+                    let e_b = spectral_energy(phi, psi, &mass_y, c_b.as_ref(), &pi_b);
+                    energies = vec![e_a, e_b];
+                    (c1, selected_step) = if e_b < e_a {
+                        (c_b, Some(opts.zoomout_alt_step))
+                    } else {
+                        (c_a, Some(opts.zoomout_step.max(1)))
+                    };
                     full_iters -= 1;
                 }
                 for _ in 0..full_iters {
-                    let pi = pointmap::pointmap_from_c1_cancellable(phi, psi, c1.as_ref(), cancel)
-                        .ok_or(MatchError::Cancelled)?;
-                    c1 = pointmap::fmap_from_pointmap(phi, psi, &mass_y, &pi);
+                    c1 = full_iteration(&c1)?.1;
                 }
                 let (t2s, s2t) = pointmaps_from_one(phi, psi, c1.as_ref(), cancel)?;
                 let c2 = pointmap::fmap_from_pointmap(psi, phi, &mass_x, &s2t);

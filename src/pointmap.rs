@@ -104,7 +104,6 @@ pub fn nearest_rows_cancellable(
     let mut thr = vec![f32::INFINITY; bq];
     let mut slack = vec![0.0f32; bq];
     let mut tile_min = vec![f32::INFINITY; bq];
-    let mut thr_tile = vec![f32::INFINITY; bq];
     let arch = pulp::Arch::new();
     let mut qn2_buf = vec![0.0f64; bq];
     let mut cands: Vec<Vec<(u32, f32)>> = vec![Vec::with_capacity(MAX_CANDIDATES); bq];
@@ -180,9 +179,11 @@ pub fn nearest_rows_cancellable(
                 continue;
             }
             // Pass 2: collect the tile's candidates, `s ≤ thr` (the best and its near-ties).
-            let thr_b = &mut thr_tile[..qb];
-            thr_b.copy_from_slice(&thr[..qb]);
-            let thr_b = &*thr_b;
+            // `thr` stays fixed during the pass: a query whose list overflows is only flagged
+            // here, and its threshold set to −∞ afterwards. (The hit count is dispatched per
+            // column: a closure around the whole pass was not inlined into pulp's AVX2 context
+            // and ran as baseline code, twice as slow.)
+            let thr_b = &thr[..qb];
             for jj in 0..rb {
                 let j = r0 + jj;
                 let nj = norms32[j];
@@ -195,20 +196,24 @@ pub fn nearest_rows_cancellable(
                 }
                 for i in 0..qb {
                     let s = nj + col[i];
-                    if !(s <= thr[i]) {
+                    if overflow[i] || !(s <= thr_b[i]) {
                         continue;
                     }
                     let list = &mut cands[i];
                     if list.len() == MAX_CANDIDATES {
-                        let t = thr[i];
+                        let t = thr_b[i];
                         list.retain(|&(_, sc)| sc <= t);
                     }
                     if list.len() == MAX_CANDIDATES {
                         overflow[i] = true;
-                        thr[i] = f32::NEG_INFINITY;
                     } else {
                         list.push((j as u32, s));
                     }
+                }
+            }
+            for (t, &o) in thr[..qb].iter_mut().zip(&overflow[..qb]) {
+                if o {
+                    *t = f32::NEG_INFINITY;
                 }
             }
         }

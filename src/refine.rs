@@ -218,17 +218,6 @@ pub fn zoomout_subsampled_weighted_only(
     opts: &ZoomOutOptions,
     cancel: &dyn Fn() -> bool,
 ) -> Result<Mat<f64>, RefineError> {
-    if weights_y.len() != sample_y.len() || weights_y.iter().any(|w| !(w.is_finite() && *w >= 0.0))
-    {
-        return Err(RefineError::BadSubsample {
-            which: "y",
-            reason: format!(
-                "{} weights for {} samples (each must be finite and ≥ 0)",
-                weights_y.len(),
-                sample_y.len()
-            ),
-        });
-    }
     Ok(zoomout_on_samples(phi, psi, c1_init, sample_x, sample_y, Some(weights_y), opts, cancel)?.0)
 }
 
@@ -261,6 +250,18 @@ fn zoomout_on_samples(
     check_cols("psi", psi, kf)?;
     check_sample("x", sample_x, phi.nrows(), kf)?;
     check_sample("y", sample_y, psi.nrows(), kf)?;
+    if let Some(w) = weights_y {
+        if w.len() != sample_y.len() || w.iter().any(|v| !(v.is_finite() && *v >= 0.0)) {
+            return Err(RefineError::BadSubsample {
+                which: "y",
+                reason: format!(
+                    "{} weights for {} samples (each must be finite and ≥ 0)",
+                    w.len(),
+                    sample_y.len()
+                ),
+            });
+        }
+    }
     let phi_s = gather_rows(phi, sample_x, kf); // |S_X|×kf
     let psi_s = gather_rows(psi, sample_y, kf); // |S_Y|×kf
     // One thin QR of all kf columns serves every iteration: Householder QR works column by
