@@ -182,6 +182,9 @@ pub struct MatchOptions {
     /// after one full-resolution iteration of each, the run of lower spectral energy
     /// ([`Diagnostics::spectral_energy`]). 0 = off.
     pub zoomout_alt_step: usize,
+    /// Subsampled path: refine C1 and C2 together by the coupled ZoomOut
+    /// ([`refine::zoomout_subsampled_coupled`], C2 starting from C1ᵀ) instead of C1 alone.
+    pub zoomout_coupled: Option<refine::CoupledForm>,
 }
 
 impl Default for MatchOptions {
@@ -225,6 +228,7 @@ impl Default for MatchOptions {
             zoomout_seeded_final: false,
             zoomout_weighted: false,
             zoomout_alt_step: 0,
+            zoomout_coupled: None,
         }
     }
 }
@@ -644,7 +648,21 @@ pub fn match_bases(
             let c1_init = c1;
             let c1 = if opts.zoomout_samples > 0 {
                 let zo = ZoomOutOptions { k_final: opts.k, step: opts.zoomout_step.max(1) };
-                if opts.zoomout_weighted {
+                if let Some(form) = opts.zoomout_coupled {
+                    let c2_init = c1_init.transpose().to_owned();
+                    refine::zoomout_subsampled_coupled(
+                        phi,
+                        psi,
+                        c1_init.as_ref(),
+                        c2_init.as_ref(),
+                        &sx,
+                        &sy,
+                        &zo,
+                        form,
+                        no,
+                    )?
+                    .0
+                } else if opts.zoomout_weighted {
                     let wy = refine::sample_cell_masses(target.vertices(), &mass_y, &sy);
                     refine::zoomout_subsampled_weighted_only(
                         phi,

@@ -41,6 +41,20 @@ pub enum RefineError {
         /// What is wrong.
         reason: String,
     },
+    /// Two maps that must have transposed shapes do not.
+    #[error(
+        "C2 is {c2_rows}×{c2_cols}, but C1 is {c1_rows}×{c1_cols} (C2 must be {c1_cols}×{c1_rows})"
+    )]
+    MapShapes {
+        /// Rows of C1.
+        c1_rows: usize,
+        /// Columns of C1.
+        c1_cols: usize,
+        /// Rows of C2.
+        c2_rows: usize,
+        /// Columns of C2.
+        c2_cols: usize,
+    },
     /// The SVD of the Procrustes step did not converge.
     #[error("svd failed in the Procrustes step")]
     Svd,
@@ -318,6 +332,132 @@ fn zoomout_on_samples(
         iterations += 1;
     }
     Ok((c1, iterations))
+}
+
+/// Which pair of terms the point-map updates of [`zoomout_subsampled_coupled`] minimise.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum CoupledForm {
+    /// `π(y) = argmin_x ‖Φ_x C1ᵀ − Ψ_y‖² + ‖Φ_x C2 − Ψ_y‖²` (and the mirror for σ): both maps
+    /// pull the candidate's embedding to the query's.
+    Pullback,
+    /// `π(y) = argmin_x ‖Φ_x C1ᵀ − Ψ_y‖² + ‖Φ_x − Ψ_y C2ᵀ‖²` (and the mirror for σ): the
+    /// second term is the R1 conversion of C2 seen from the other side.
+    Adjoint,
+}
+
+/// Coupled (bijective) ZoomOut on vertex subsamples: refines C1 (k_Y×k_X, X→Y) and C2
+/// (k_X×k_Y, Y→X) together. Each iteration computes both sample point maps, π (S_Y → S_X) and
+/// σ (S_X → S_Y), each by nearest neighbours in embeddings that stack the terms of both maps
+/// (see [`CoupledForm`]), so that a point map is only cheap when it agrees with both functional
+/// maps; then both maps grow by `step` and are refitted by least squares, `C1 = Ψ_S⁺ Φ_S[π]`
+/// and `C2 = Φ_S⁺ Ψ_S[σ]`.
+///
+/// * `phi`: n_X×(≥k_final), `psi`: n_Y×(≥k_final), `c1_init`: k_Y0×k_X0, `c2_init`: k_X0×k_Y0.
+/// * Returns `(C1, C2)`, both k_final×k_final, and the iteration count.
+///
+/// # Errors
+/// As [`zoomout_subsampled_only`], and [`RefineError::MapShapes`] when C2 is not k_X0×k_Y0.
+///
+/// Each iteration makes two searches of doubled width: four times the work of
+/// [`zoomout_subsampled_only`].
+#[allow(clippy::too_many_arguments)]
+pub fn zoomout_subsampled_coupled(
+    phi: MatRef<'_, f64>,
+    psi: MatRef<'_, f64>,
+    c1_init: MatRef<'_, f64>,
+    c2_init: MatRef<'_, f64>,
+    sample_x: &[u32],
+    sample_y: &[u32],
+    opts: &ZoomOutOptions,
+    form: CoupledForm,
+    cancel: &dyn Fn() -> bool,
+) -> Result<(Mat<f64>, Mat<f64>, usize), RefineError> {
+    let kf = opts.k_final.max(c1_init.nrows()).max(c1_init.ncols());
+    check_cols("phi", phi, kf)?;
+    check_cols("psi", psi, kf)?;
+    check_sample("x", sample_x, phi.nrows(), kf)?;
+    check_sample("y", sample_y, psi.nrows(), kf)?;
+    if (c2_init.nrows(), c2_init.ncols()) != (c1_init.ncols(), c1_init.nrows()) {
+        return Err(RefineError::MapShapes {
+            c1_rows: c1_init.nrows(),
+            c1_cols: c1_init.ncols(),
+            c2_rows: c2_init.nrows(),
+            c2_cols: c2_init.ncols(),
+        });
+    }
+    let phi_s = gather_rows(phi, sample_x, kf); // |S_X|×kf
+    let psi_s = gather_rows(psi, sample_y, kf); // |S_Y|×kf
+    let qr_y = psi_s.as_ref().qr();
+    let (q_y, r_y) = (qr_y.compute_thin_Q(), qr_y.thin_R());
+    let qr_x = phi_s.as_ref().qr();
+    let (q_x, r_x) = (qr_x.compute_thin_Q(), qr_x.thin_R());
+    // Least-squares fit `basis[:, :rows]⁺ · target[map, :cols]` through the thin QR of `basis`.
+    let fit = |q: &Mat<f64>, r: MatRef<'_, f64>, target: &Mat<f64>, map: &[u32], rows, cols| {
+        let rhs = Mat::<f64>::from_fn(map.len(), cols, |i, j| target[(map[i] as usize, j)]);
+        let mut c = Mat::<f64>::zeros(rows, cols);
+        matmul(
+            c.as_mut(),
+            Accum::Replace,
+            q.as_ref().subcols(0, rows).transpose(),
+            rhs.as_ref(),
+            1.0,
+            Par::Seq,
+        );
+        faer::linalg::triangular_solve::solve_upper_triangular_in_place(
+            r.submatrix(0, 0, rows, rows),
+            c.as_mut(),
+            Par::Seq,
+        );
+        c
+    };
+    let mut c1 = c1_init.to_owned();
+    let mut c2 = c2_init.to_owned();
+    let mut iterations = 0;
+    while c1.nrows() < kf || c1.ncols() < kf {
+        if cancel() {
+            return Err(RefineError::Cancelled);
+        }
+        let (ky, kx) = (c1.nrows(), c1.ncols());
+        let px = phi_s.as_ref().subcols(0, kx);
+        let py = psi_s.as_ref().subcols(0, ky);
+        let x_c1t: Mat<f64> = px * c1.transpose(); // |S_X|×ky
+        let y_c2t: Mat<f64> = py * c2.transpose(); // |S_Y|×kx
+        let (pi, sigma) = match form {
+            CoupledForm::Pullback => {
+                let x_c2: Mat<f64> = px * c2.as_ref(); // |S_X|×ky
+                let y_c1: Mat<f64> = py * c1.as_ref(); // |S_Y|×kx
+                let refs_x = Mat::from_fn(px.nrows(), 2 * ky, |i, j| {
+                    if j < ky { x_c1t[(i, j)] } else { x_c2[(i, j - ky)] }
+                });
+                let q_yy = Mat::from_fn(py.nrows(), 2 * ky, |i, j| py[(i, j % ky)]);
+                let refs_y = Mat::from_fn(py.nrows(), 2 * kx, |i, j| {
+                    if j < kx { y_c2t[(i, j)] } else { y_c1[(i, j - kx)] }
+                });
+                let q_xx = Mat::from_fn(px.nrows(), 2 * kx, |i, j| px[(i, j % kx)]);
+                let pi = nearest_rows_cancellable(q_yy.as_ref(), refs_x.as_ref(), cancel);
+                let sigma = nearest_rows_cancellable(q_xx.as_ref(), refs_y.as_ref(), cancel);
+                (pi, sigma)
+            }
+            CoupledForm::Adjoint => {
+                let sx = Mat::from_fn(px.nrows(), ky + kx, |i, j| {
+                    if j < ky { x_c1t[(i, j)] } else { px[(i, j - ky)] }
+                });
+                let sy = Mat::from_fn(py.nrows(), ky + kx, |i, j| {
+                    if j < ky { py[(i, j)] } else { y_c2t[(i, j - ky)] }
+                });
+                let pi = nearest_rows_cancellable(sy.as_ref(), sx.as_ref(), cancel);
+                let sigma = nearest_rows_cancellable(sx.as_ref(), sy.as_ref(), cancel);
+                (pi, sigma)
+            }
+        };
+        let (pi, sigma) = (pi.ok_or(RefineError::Cancelled)?, sigma.ok_or(RefineError::Cancelled)?);
+        let ky = next_size(ky, opts.step, kf);
+        let kx = next_size(kx, opts.step, kf);
+        c1 = fit(&q_y, r_y.as_ref(), &phi_s, &pi, ky, kx);
+        c2 = fit(&q_x, r_x.as_ref(), &psi_s, &sigma, kx, ky);
+        iterations += 1;
+    }
+    Ok((c1, c2, iterations))
 }
 
 /// ICP on functional maps: alternately `π_YX ← R1(C1)` and the orthogonal Procrustes step

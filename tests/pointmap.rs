@@ -534,3 +534,64 @@ fn weighted_subsampled_zoomout_checks_weights_and_equal_weights_change_nothing()
     let cells = sample_cell_masses(&pts, &m, &[0, 9]);
     assert_eq!(cells, vec![2.5, 2.5]);
 }
+
+#[test]
+fn coupled_subsampled_zoomout_recovers_a_permutation_with_inverse_maps() {
+    use cfm::refine::{CoupledForm, zoomout_subsampled_coupled};
+    let (bx, by, pi_yx, perm) = permuted_pair(2, 20);
+    let (phi, psi) = (bx.eigenvectors.as_ref(), by.eigenvectors.as_ref());
+    // Samples of X and their exact images on Y, so the true sample maps are known.
+    let sx: Vec<u32> = (0..phi.nrows() as u32).step_by(2).collect();
+    let sy: Vec<u32> = sx.iter().map(|&x| perm[x as usize]).collect();
+    let c1_0 = fmap_from_pointmap(phi.subcols(0, 6), psi.subcols(0, 6), &by.mass, &pi_yx);
+    let c2_0 = c1_0.transpose().to_owned();
+    let opts = ZoomOutOptions { k_final: 20, step: 2 };
+    for form in [CoupledForm::Pullback, CoupledForm::Adjoint] {
+        let (c1, c2, it) = zoomout_subsampled_coupled(
+            phi,
+            psi,
+            c1_0.as_ref(),
+            c2_0.as_ref(),
+            &sx,
+            &sy,
+            &opts,
+            form,
+            &|| false,
+        )
+        .unwrap();
+        assert_eq!(it, 7, "{form:?}: 6 → 20 in steps of 2");
+        assert_eq!((c1.nrows(), c1.ncols(), c2.nrows(), c2.ncols()), (20, 20, 20, 20));
+        // The true map is an isometry: C1 orthogonal and C2 its inverse.
+        let prod = c2.as_ref() * c1.as_ref();
+        let gram = c1.transpose() * c1.as_ref();
+        let off = |m: &Mat<f64>| {
+            let mut e = 0.0f64;
+            for i in 0..20 {
+                for j in 0..20 {
+                    e = e.max((m[(i, j)] - if i == j { 1.0 } else { 0.0 }).abs());
+                }
+            }
+            e
+        };
+        assert!(off(&prod) < 1e-6, "{form:?}: ‖C2C1 − I‖max = {}", off(&prod));
+        assert!(off(&gram) < 1e-6, "{form:?}: ‖C1ᵀC1 − I‖max = {}", off(&gram));
+        let pi = pointmap_from_c1(phi, psi, c1.as_ref());
+        let hits = pi.iter().zip(&pi_yx).filter(|(a, b)| a == b).count();
+        assert!(hits * 100 >= 99 * pi.len(), "{form:?}: {hits} of {} exact", pi.len());
+    }
+    // The shapes of C1 and C2 must agree.
+    let bad = Mat::<f64>::zeros(5, 6);
+    let e = zoomout_subsampled_coupled(
+        phi,
+        psi,
+        c1_0.as_ref(),
+        bad.as_ref(),
+        &sx,
+        &sy,
+        &opts,
+        CoupledForm::Adjoint,
+        &|| false,
+    )
+    .unwrap_err();
+    assert!(e.to_string().contains("C2 is 5×6"), "{e}");
+}

@@ -93,6 +93,10 @@ pub struct MatchArgs {
     /// iteration each, the run of lower spectral energy (0 = off).
     #[arg(long, default_value_t = 0)]
     zoomout_alt_step: usize,
+    /// Subsampled ZoomOut: refine C1 and C2 together (coupled point-map updates):
+    /// `none`, `pullback` or `adjoint`.
+    #[arg(long, default_value = "none", value_parser = ["none", "pullback", "adjoint"])]
+    zoomout_coupled: String,
     /// For `--method fm`: solve and refine both directions on their own.
     #[arg(long)]
     both_directions: bool,
@@ -215,6 +219,11 @@ pub fn run_match(a: MatchArgs) -> Result<(), String> {
         zoomout_seeded_final: a.zoomout_seeded_final,
         zoomout_weighted: a.zoomout_weighted,
         zoomout_alt_step: a.zoomout_alt_step,
+        zoomout_coupled: match a.zoomout_coupled.as_str() {
+            "pullback" => Some(cfm::refine::CoupledForm::Pullback),
+            "adjoint" => Some(cfm::refine::CoupledForm::Adjoint),
+            _ => None,
+        },
         cfm_init_oriented: a.cfm_init_oriented,
         refine: match a.refine {
             RefineArg::None => Refinement::None,
