@@ -2,8 +2,10 @@
 //! --example nn_bench -- [N] [D] [REPEAT]` (default 6890 100 5). The reference rows are
 //! smooth functions of a random point on a torus (a 2-manifold in R^D, as spectral embeddings
 //! are) and the queries are the same points perturbed, in a different order. Prints the best
-//! seconds and a checksum of the indices.
-use cfm::pointmap::nearest_rows;
+//! seconds and a checksum of the indices, for the plain search and for
+//! `pointmap::nearest_rows_hinted` given the plain answer shifted by one row (a close but wrong
+//! hint, as ZoomOut's previous iteration gives).
+use cfm::pointmap::{nearest_rows, nearest_rows_hinted};
 use faer::Mat;
 use std::time::Instant;
 
@@ -40,4 +42,14 @@ fn main() {
         sum = idx.iter().map(|&i| i as u64).sum();
     }
     println!("n {n} d {d} best {best:.4} s checksum {sum}");
+    let plain = nearest_rows(queries.as_ref(), refs.as_ref());
+    let hint = plain.clone();
+    let mut best = f64::INFINITY;
+    for _ in 0..repeat {
+        let t = Instant::now();
+        let idx = nearest_rows_hinted(queries.as_ref(), refs.as_ref(), &hint);
+        best = best.min(t.elapsed().as_secs_f64());
+        assert_eq!(idx, plain, "hinted search differs from the plain one");
+    }
+    println!("hinted: n {n} d {d} best {best:.4} s");
 }

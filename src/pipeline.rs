@@ -646,11 +646,13 @@ pub fn match_bases(
             let sx = refine::farthest_point_sample(source.vertices(), ns, 0);
             let sy = refine::farthest_point_sample(target.vertices(), ns, 0);
             let c1_init = c1;
-            let c1 = if opts.zoomout_samples > 0 {
+            // `seed`: for each Y vertex a guess of its X match (the match of its nearest Y
+            // sample), the hint of the first full-resolution search.
+            let (c1, seed) = if opts.zoomout_samples > 0 {
                 let zo = ZoomOutOptions { k_final: opts.k, step: opts.zoomout_step.max(1) };
                 if let Some(form) = opts.zoomout_coupled {
                     let c2_init = c1_init.transpose().to_owned();
-                    refine::zoomout_subsampled_coupled(
+                    let r = refine::zoomout_subsampled_coupled(
                         phi,
                         psi,
                         c1_init.as_ref(),
@@ -660,26 +662,38 @@ pub fn match_bases(
                         &zo,
                         form,
                         no,
-                    )?
-                    .0
-                } else if opts.zoomout_weighted {
-                    let wy = refine::sample_cell_masses(target.vertices(), &mass_y, &sy);
-                    refine::zoomout_subsampled_weighted_only(
-                        phi,
-                        psi,
-                        c1_init.as_ref(),
-                        &sx,
-                        &sy,
-                        &wy,
-                        &zo,
-                        no,
-                    )?
+                    )?;
+                    (r.0, None)
                 } else {
-                    refine::zoomout_subsampled_only(phi, psi, c1_init.as_ref(), &sx, &sy, &zo, no)?
+                    let r = if opts.zoomout_weighted {
+                        let wy = refine::sample_cell_masses(target.vertices(), &mass_y, &sy);
+                        refine::zoomout_subsampled_weighted_only(
+                            phi,
+                            psi,
+                            c1_init.as_ref(),
+                            &sx,
+                            &sy,
+                            &wy,
+                            &zo,
+                            no,
+                        )?
+                    } else {
+                        refine::zoomout_subsampled_only(
+                            phi,
+                            psi,
+                            c1_init.as_ref(),
+                            &sx,
+                            &sy,
+                            &zo,
+                            no,
+                        )?
+                    };
+                    let seed = seed_from_samples(target.vertices(), &sx, &sy, &r.sample_map);
+                    (r.c1, Some(seed))
                 }
             } else {
                 let zo = ZoomOutOptions { k_final: opts.k, step: opts.zoomout_step.max(1) };
-                refine::zoomout(phi, psi, &mass_y, c1_init.as_ref(), &zo, no)?.c1
+                (refine::zoomout(phi, psi, &mass_y, c1_init.as_ref(), &zo, no)?.c1, None)
             };
             if opts.zoomout_full_propagate {
                 let adj_x = refine::Adjacency::from_faces(source.n_vertices(), source.faces());
@@ -702,13 +716,16 @@ pub fn match_bases(
                 let c2 = pointmap::fmap_from_pointmap(psi, phi, &mass_x, &r.pi_xy);
                 (r.c1, c2, r.pi_yx, r.pi_xy)
             } else {
-                // One full-resolution ZoomOut iteration at size k: π_YX = R1(C1), then C1 from π.
-                let full_iteration = |c: &Mat<f64>| -> Result<(Vec<u32>, Mat<f64>), MatchError> {
-                    let pi = pointmap::pointmap_from_c1_cancellable(phi, psi, c.as_ref(), cancel)
-                        .ok_or(MatchError::Cancelled)?;
+                // One full-resolution ZoomOut iteration at size k: π_YX = R1(C1), then C1 from π
+                // (the search hinted by the previous π_YX or the sample seed, when there is one).
+                let full_iteration = |c: &Mat<f64>,
+                                      hint: Option<&[u32]>|
+                 -> Result<(Vec<u32>, Mat<f64>), MatchError> {
+                    let pi = pointmap_maybe_hinted(phi, psi, c.as_ref(), hint, cancel)?;
                     let c_next = pointmap::fmap_from_pointmap(phi, psi, &mass_y, &pi);
                     Ok((pi, c_next))
                 };
+                let mut last_pi = seed;
                 let mut c1 = c1;
                 let mut full_iters = opts.zoomout_full_iters;
                 if opts.zoomout_alt_step > 0 && ns > 0 && full_iters > 0 {
@@ -725,22 +742,33 @@ pub fn match_bases(
                         &zo,
                         no,
                     )?;
-                    let (pi_a, c_a) = full_iteration(&c1)?;
-                    let (pi_b, c_b) = full_iteration(&c1_alt)?;
+                    let (pi_a, c_a) = full_iteration(&c1, last_pi.as_deref())?;
+                    let (pi_b, c_b) = full_iteration(&c1_alt.c1, None)?;
                     let e_a = spectral_energy(phi, psi, &mass_y, c_a.as_ref(), &pi_a);
                     let e_b = spectral_energy(phi, psi, &mass_y, c_b.as_ref(), &pi_b);
                     energies = vec![e_a, e_b];
-                    (c1, selected_step) = if e_b < e_a {
-                        (c_b, Some(opts.zoomout_alt_step))
+                    (c1, selected_step, last_pi) = if e_b < e_a {
+                        (c_b, Some(opts.zoomout_alt_step), Some(pi_b))
                     } else {
-                        (c_a, Some(opts.zoomout_step.max(1)))
+                        (c_a, Some(opts.zoomout_step.max(1)), Some(pi_a))
                     };
                     full_iters -= 1;
                 }
                 for _ in 0..full_iters {
-                    c1 = full_iteration(&c1)?.1;
+                    let (pi, c_next) = full_iteration(&c1, last_pi.as_deref())?;
+                    (c1, last_pi) = (c_next, Some(pi));
                 }
-                let (t2s, s2t) = pointmaps_from_one(phi, psi, c1.as_ref(), cancel)?;
+                let (t2s, s2t) = match &last_pi {
+                    Some(h) => pointmaps_from_one_hinted(
+                        phi,
+                        psi,
+                        c1.as_ref(),
+                        h,
+                        source.vertices(),
+                        cancel,
+                    )?,
+                    None => pointmaps_from_one(phi, psi, c1.as_ref(), cancel)?,
+                };
                 let c2 = pointmap::fmap_from_pointmap(psi, phi, &mass_x, &s2t);
                 if opts.coupled_final {
                     let (t2s, s2t) = coupled_pointmaps(phi, psi, c1.as_ref(), c2.as_ref(), cancel)?;
@@ -765,8 +793,8 @@ pub fn match_bases(
             let ns = opts.zoomout_samples.max(opts.k);
             let sx = refine::farthest_point_sample(source.vertices(), ns, 0);
             let sy = refine::farthest_point_sample(target.vertices(), ns, 0);
-            let r1 = refine::zoomout_subsampled_only(phi, psi, c1.as_ref(), &sx, &sy, &zo, no)?;
-            let r2 = refine::zoomout_subsampled_only(psi, phi, c2.as_ref(), &sy, &sx, &zo, no)?;
+            let r1 = refine::zoomout_subsampled_only(phi, psi, c1.as_ref(), &sx, &sy, &zo, no)?.c1;
+            let r2 = refine::zoomout_subsampled_only(psi, phi, c2.as_ref(), &sy, &sx, &zo, no)?.c1;
             let (t2s, s2t) = both_pointmaps(phi, psi, r1.as_ref(), r2.as_ref(), cancel)?;
             (r1, r2, t2s, s2t)
         }
@@ -903,6 +931,90 @@ fn pointmaps_from_one(
         |c| pointmap::nearest_rows_cancellable(psi, emb, c),
         |c| pointmap::nearest_rows_cancellable(emb, psi, c),
     )
+}
+
+/// As [`pointmaps_from_one`], with `hint_t2s` (one X vertex per Y vertex, e.g. the previous
+/// iteration's π_YX) as the hint of the target→source search and its inverse
+/// ([`inverse_hint`]) as the hint of the other one. The same maps as [`pointmaps_from_one`].
+fn pointmaps_from_one_hinted(
+    phi: MatRef<'_, f64>,
+    psi: MatRef<'_, f64>,
+    c1: MatRef<'_, f64>,
+    hint_t2s: &[u32],
+    points_x: &[[f64; 3]],
+    cancel: &dyn Fn() -> bool,
+) -> Result<(Vec<u32>, Vec<u32>), MatchError> {
+    let (ky, kx) = (c1.nrows(), c1.ncols());
+    let psi = psi.subcols(0, ky);
+    let emb: Mat<f64> = phi.subcols(0, kx) * c1.transpose();
+    let emb = emb.as_ref();
+    let hint_s2t = inverse_hint(points_x, hint_t2s);
+    two_searches(
+        cancel,
+        |c| pointmap::nearest_rows_hinted_cancellable(psi, emb, hint_t2s, c),
+        |c| pointmap::nearest_rows_hinted_cancellable(emb, psi, &hint_s2t, c),
+    )
+}
+
+/// π_YX = R1(`c1`), by a hinted search when `hint` is given (the same map either way).
+fn pointmap_maybe_hinted(
+    phi: MatRef<'_, f64>,
+    psi: MatRef<'_, f64>,
+    c1: MatRef<'_, f64>,
+    hint: Option<&[u32]>,
+    cancel: &dyn Fn() -> bool,
+) -> Result<Vec<u32>, MatchError> {
+    let found = match hint {
+        Some(h) => {
+            let (ky, kx) = (c1.nrows(), c1.ncols());
+            let emb: Mat<f64> = phi.subcols(0, kx) * c1.transpose();
+            pointmap::nearest_rows_hinted_cancellable(psi.subcols(0, ky), emb.as_ref(), h, cancel)
+        }
+        None => pointmap::pointmap_from_c1_cancellable(phi, psi, c1, cancel),
+    };
+    found.ok_or(MatchError::Cancelled)
+}
+
+/// For each Y vertex, the X match of its nearest Y sample (Euclidean, in 3D): `sample_map`
+/// holds, for each entry of `sy`, an index into `sx`. A guess, used only as a search hint.
+fn seed_from_samples(
+    points_y: &[[f64; 3]],
+    sx: &[u32],
+    sy: &[u32],
+    sample_map: &[u32],
+) -> Vec<u32> {
+    let centres: Vec<[f64; 3]> = sy.iter().map(|&v| points_y[v as usize]).collect();
+    let owner = pointmap::nearest_3d(&centres, points_y);
+    owner.iter().map(|&s| sx[sample_map[s as usize] as usize]).collect()
+}
+
+/// A guess of π_XY from π_YX (`pi_yx`: one X vertex per Y vertex; `points_x`: the X vertices):
+/// an X vertex hit by π_YX gets the first Y vertex that hits it, any other the guess of the
+/// nearest hit X vertex (Euclidean, in 3D). Used only as a search hint.
+fn inverse_hint(points_x: &[[f64; 3]], pi_yx: &[u32]) -> Vec<u32> {
+    let mut inv = vec![u32::MAX; points_x.len()];
+    for (y, &x) in pi_yx.iter().enumerate() {
+        if inv[x as usize] == u32::MAX {
+            inv[x as usize] = y as u32;
+        }
+    }
+    let hit: Vec<u32> =
+        (0..points_x.len() as u32).filter(|&x| inv[x as usize] != u32::MAX).collect();
+    let missing: Vec<usize> = (0..points_x.len()).filter(|&x| inv[x] == u32::MAX).collect();
+    if !missing.is_empty() && !hit.is_empty() {
+        let centres: Vec<[f64; 3]> = hit.iter().map(|&x| points_x[x as usize]).collect();
+        let queries: Vec<[f64; 3]> = missing.iter().map(|&x| points_x[x]).collect();
+        let owner = pointmap::nearest_3d(&centres, &queries);
+        for (&x, &o) in missing.iter().zip(&owner) {
+            inv[x] = inv[hit[o as usize] as usize];
+        }
+    }
+    for v in &mut inv {
+        if *v == u32::MAX {
+            *v = 0;
+        }
+    }
+    inv
 }
 
 /// Both point maps by nearest neighbours in stacked embeddings: rows `[Ψ[y], (ΨC2ᵀ)[y]]` of

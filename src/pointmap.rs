@@ -19,7 +19,7 @@ use faer::linalg::matmul::matmul;
 use faer::{Accum, Mat, MatRef, Par};
 
 /// Query rows per block of [`nearest_rows`].
-pub const QUERY_BLOCK: usize = 256;
+pub const QUERY_BLOCK: usize = 256; // a multiple of 64 (one bit mask word per 64 queries)
 /// Reference rows per block of [`nearest_rows`].
 pub const REF_BLOCK: usize = 2048;
 /// Largest candidate list kept per query by the f32 filter before the query is recomputed
@@ -62,6 +62,69 @@ pub fn nearest_rows_cancellable(
     refs: MatRef<'_, f64>,
     cancel: &dyn Fn() -> bool,
 ) -> Option<Vec<u32>> {
+    nearest_impl(queries, refs, None, cancel)
+}
+
+/// Width from which [`nearest_rows_hinted`] filters on the leading two thirds of the columns.
+pub const PREFIX_MIN_DIM: usize = 32;
+
+/// As [`nearest_rows`], with a guess `hint[i]` (an index into `refs`) for every query, e.g. the
+/// previous iteration's answer in ZoomOut. The result is the same as [`nearest_rows`] (exact,
+/// ties to the lowest index) whatever the hints; good hints only make it faster.
+///
+/// Algorithm: the exact f64 distance `U_i = ‖q_i − r_{hint_i}‖²` bounds the nearest distance
+/// from above, and the distance over the leading `p` columns bounds every distance from below
+/// (`‖q_i − r_j‖² ≥ Σ_{c<p} (q_ic − r_jc)²`). So one f32 GEMM over those `p` columns (two
+/// thirds of them once d ≥ [`PREFIX_MIN_DIM`], else all) with the same rigorous rounding bound
+/// as [`nearest_rows`] selects the candidates `j` whose partial distance is at most `U_i`,
+/// which are then rescored in f64 over all d columns. There is no first pass for the
+/// thresholds, since they are known up front. A query whose candidate list fills up rescores
+/// it and tightens `U_i` to the best distance found so far; one whose list still overflows (a
+/// far hint, or a far nearest neighbour) is searched again by [`nearest_rows`].
+///
+/// On a ZoomOut sample search of the FAUST pair (2000 × 2000 rows, d = 60, previous iteration's
+/// map as hint) about 25 candidates per query survive at p = d/2 and 9 at p = 3d/4; p = 2d/3
+/// was the fastest of d/2, 2d/3 and 3d/4, about 20 % under the plain search (4.6–5.7 ms
+/// against 5.7–6.1 ms, interleaved). Smaller p keeps too many candidates: rescoring them costs
+/// more than the GEMM columns it saves.
+///
+/// # Panics
+/// As [`nearest_rows`], and if `hint` does not hold one in-range index per query.
+pub fn nearest_rows_hinted(
+    queries: MatRef<'_, f64>,
+    refs: MatRef<'_, f64>,
+    hint: &[u32],
+) -> Vec<u32> {
+    nearest_rows_hinted_cancellable(queries, refs, hint, &|| false).unwrap_or_default()
+}
+
+/// As [`nearest_rows_hinted`], polling `cancel` before every query block; `None` when
+/// cancelled.
+pub fn nearest_rows_hinted_cancellable(
+    queries: MatRef<'_, f64>,
+    refs: MatRef<'_, f64>,
+    hint: &[u32],
+    cancel: &dyn Fn() -> bool,
+) -> Option<Vec<u32>> {
+    assert_eq!(
+        hint.len(),
+        queries.nrows(),
+        "nearest_rows_hinted: {} hints for {} queries",
+        hint.len(),
+        queries.nrows()
+    );
+    if let Some(&h) = hint.iter().find(|&&h| h as usize >= refs.nrows()) {
+        panic!("nearest_rows_hinted: hint {h} out of range ({} reference rows)", refs.nrows());
+    }
+    nearest_impl(queries, refs, Some(hint), cancel)
+}
+
+fn nearest_impl(
+    queries: MatRef<'_, f64>,
+    refs: MatRef<'_, f64>,
+    hint: Option<&[u32]>,
+    cancel: &dyn Fn() -> bool,
+) -> Option<Vec<u32>> {
     let (m, n, d) = (queries.nrows(), refs.nrows(), refs.ncols());
     assert_eq!(
         queries.ncols(),
@@ -75,11 +138,30 @@ pub fn nearest_rows_cancellable(
     if m == 0 {
         return Some(out);
     }
+    // Unit row stride (contiguous columns), copying the rare strided view.
+    let (q_own, r_own);
+    let queries = if queries.row_stride() == 1 {
+        queries
+    } else {
+        q_own = queries.to_owned();
+        q_own.as_ref()
+    };
+    let refs = if refs.row_stride() == 1 {
+        refs
+    } else {
+        r_own = refs.to_owned();
+        r_own.as_ref()
+    };
+    // Columns of the f32 filter: all of them, or with hints a leading half (a lower bound).
+    let p = match hint {
+        Some(_) if d >= PREFIX_MIN_DIM => (2 * d).div_ceil(3),
+        _ => d,
+    };
     let u = f32::EPSILON as f64 / 2.0; // unit roundoff of f32
-    let mean: Vec<f64> = (0..d).map(|c| refs.col(c).iter().sum::<f64>() / n as f64).collect();
-    let r32 = Mat::<f32>::from_fn(n, d, |j, c| (refs[(j, c)] - mean[c]) as f32);
+    let mean: Vec<f64> = (0..p).map(|c| refs.col(c).iter().sum::<f64>() / n as f64).collect();
+    let r32 = Mat::<f32>::from_fn(n, p, |j, c| (refs[(j, c)] - mean[c]) as f32);
     let mut norms = vec![0.0f64; n];
-    for c in 0..d {
+    for c in 0..p {
         let col = r32.col_as_slice(c);
         for (nj, &v) in norms.iter_mut().zip(col) {
             *nj += v as f64 * v as f64;
@@ -87,18 +169,22 @@ pub fn nearest_rows_cancellable(
     }
     let r_max = norms.iter().fold(0.0f64, |a, &b| a.max(b)).sqrt() * (1.0 + 4.0 * u);
     let norms32: Vec<f32> = norms.iter().map(|&v| v as f32).collect();
-    // Row-major f64 copy of the original rows, for rescoring.
+    // Row-major f64 copy of the original rows (all d columns), for rescoring; transposed eight
+    // rows at a time, so that the strided writes stay in a few cache lines.
     let mut r_rows = vec![0.0f64; n * d];
-    for c in 0..d {
-        let col = refs.col(c);
-        for j in 0..n {
-            r_rows[j * d + c] = col[j];
+    for j0 in (0..n).step_by(8) {
+        let j1 = (j0 + 8).min(n);
+        for c in 0..d {
+            let col = &contiguous_col(refs, c)[j0..j1];
+            for (j, &v) in (j0..j1).zip(col) {
+                r_rows[j * d + c] = v;
+            }
         }
     }
     let bq = QUERY_BLOCK.min(m);
     let br = REF_BLOCK.min(n);
     let mut tile = Mat::<f32>::zeros(bq, br);
-    let mut q32 = Mat::<f32>::zeros(bq, d);
+    let mut q32 = Mat::<f32>::zeros(bq, p);
     let mut q_rows = vec![0.0f64; bq * d];
     let mut best = vec![f32::INFINITY; bq];
     let mut thr = vec![f32::INFINITY; bq];
@@ -106,44 +192,73 @@ pub fn nearest_rows_cancellable(
     let mut tile_min = vec![f32::INFINITY; bq];
     let arch = pulp::Arch::new();
     let mut qn2_buf = vec![0.0f64; bq];
+    // With hints: the best exact distance known per query, and its slack in f64.
+    let mut upper = vec![f64::INFINITY; bq];
+    let mut slack64 = vec![0.0f64; bq];
     let mut cands: Vec<Vec<(u32, f32)>> = vec![Vec::with_capacity(MAX_CANDIDATES); bq];
     let mut overflow = vec![false; bq];
     let mut fallback: Vec<usize> = Vec::new();
+    // Score threshold of a query with exact upper bound `ub` on its nearest distance: the
+    // partial distance is `s + ‖q̃_p‖²`, so `s ≤ ub − ‖q̃_p‖²`, widened by the f32 bound and
+    // by the rounding of ‖q̃_p‖² (from f32 values), of ub and of the threshold itself.
+    let hint_thr =
+        |ub: f64, qn2: f64, sl: f64| -> f32 { (ub - qn2 + sl + 8.0 * u * (ub.abs() + qn2)) as f32 };
     for q0 in (0..m).step_by(bq) {
         if cancel() {
             return None;
         }
         let qb = bq.min(m - q0);
-        for c in 0..d {
-            let col = queries.col(c);
-            let dst = q32.col_as_slice_mut(c);
-            for i in 0..qb {
-                let v = col[q0 + i];
-                q_rows[i * d + c] = v;
-                dst[i] = (v - mean[c]) as f32;
+        for i0 in (0..qb).step_by(8) {
+            let i1 = (i0 + 8).min(qb);
+            for c in 0..d {
+                let col = &contiguous_col(queries, c)[q0 + i0..q0 + i1];
+                for (i, &v) in (i0..i1).zip(col) {
+                    q_rows[i * d + c] = v;
+                }
+            }
+        }
+        for c in 0..p {
+            let col = &contiguous_col(queries, c)[q0..q0 + qb];
+            let dst = &mut q32.col_as_slice_mut(c)[..qb];
+            for (t, &v) in dst.iter_mut().zip(col) {
+                *t = (v - mean[c]) as f32;
             }
         }
         let qn2 = &mut qn2_buf[..qb];
         qn2.fill(0.0);
-        for c in 0..d {
+        for c in 0..p {
             for (acc, &v) in qn2.iter_mut().zip(&q32.col_as_slice(c)[..qb]) {
                 *acc += v as f64 * v as f64;
             }
         }
         for i in 0..qb {
             let qn = qn2[i].sqrt();
-            // |s̃ − s| ≤ δ = u·(5 R² + (2d + 9) ‖q‖ R) (module docs); the threshold test
+            // |s̃ − s| ≤ δ = u·(5 R² + (2p + 9) ‖q‖ R) (module docs); the threshold test
             // allows 2δ plus the rounding of the threshold itself, so use 3δ, with margin.
-            let delta = 1.25 * u * (5.0 * r_max * r_max + (2.0 * d as f64 + 9.0) * qn * r_max);
+            let delta = 1.25 * u * (5.0 * r_max * r_max + (2.0 * p as f64 + 9.0) * qn * r_max);
             slack[i] = (3.0 * delta) as f32;
+            slack64[i] = 3.0 * delta;
             best[i] = f32::INFINITY;
             thr[i] = f32::INFINITY;
             cands[i].clear();
             overflow[i] = !slack[i].is_finite();
         }
+        if let Some(h) = hint {
+            arch.dispatch(HintBounds {
+                d,
+                q_rows: &q_rows[..qb * d],
+                r_rows: &r_rows,
+                hint: &h[q0..q0 + qb],
+                upper: &mut upper[..qb],
+            });
+            for i in 0..qb {
+                thr[i] = hint_thr(upper[i], qn2[i], slack64[i]);
+                overflow[i] |= !thr[i].is_finite();
+            }
+        }
         for r0 in (0..n).step_by(br) {
             let rb = br.min(n - r0);
-            // tile = −2 Q̃_b R̃_bᵀ (f32)
+            // tile = −2 Q̃_b R̃_bᵀ (f32, over the p filter columns)
             matmul(
                 tile.as_mut().submatrix_mut(0, 0, qb, rb),
                 Accum::Replace,
@@ -152,94 +267,127 @@ pub fn nearest_rows_cancellable(
                 -2.0f32,
                 Par::Seq,
             );
-            // Pass 1: the tile's smallest score of every query, branch-free so that it
-            // vectorises; then the thresholds are final for this tile.
-            let tmin = &mut tile_min[..qb];
-            tmin.fill(f32::INFINITY);
-            let tile_ref = &tile;
-            arch.dispatch(|| {
-                for jj in 0..rb {
-                    let nj = norms32[r0 + jj];
-                    let col = &tile_ref.col_as_slice(jj)[..qb];
-                    for (m, &c) in tmin.iter_mut().zip(col) {
-                        let s = nj + c;
-                        *m = if s < *m { s } else { *m };
+            if hint.is_none() {
+                // Pass 1: the tile's smallest score of every query, branch-free so that it
+                // vectorises; then the thresholds are final for this tile.
+                let tmin = &mut tile_min[..qb];
+                tmin.fill(f32::INFINITY);
+                let tile_ref = &tile;
+                arch.dispatch(|| {
+                    for jj in 0..rb {
+                        let nj = norms32[r0 + jj];
+                        let col = &tile_ref.col_as_slice(jj)[..qb];
+                        for (m, &c) in tmin.iter_mut().zip(col) {
+                            let s = nj + c;
+                            *m = if s < *m { s } else { *m };
+                        }
                     }
+                });
+                let mut any = false;
+                for i in 0..qb {
+                    if !overflow[i] && tmin[i] < best[i] {
+                        best[i] = tmin[i];
+                        thr[i] = tmin[i] + slack[i];
+                    }
+                    any |= tmin[i] <= thr[i];
                 }
-            });
-            let mut any = false;
-            for i in 0..qb {
-                if !overflow[i] && tmin[i] < best[i] {
-                    best[i] = tmin[i];
-                    thr[i] = tmin[i] + slack[i];
+                if !any {
+                    continue;
                 }
-                any |= tmin[i] <= thr[i];
-            }
-            if !any {
-                continue;
             }
             // Pass 2: collect the tile's candidates, `s ≤ thr` (the best and its near-ties).
-            // `thr` stays fixed during the pass: a query whose list overflows is only flagged
-            // here, and its threshold set to −∞ afterwards. (The hit count is dispatched per
-            // column: a closure around the whole pass was not inlined into pulp's AVX2 context
-            // and ran as baseline code, twice as slow.)
-            let thr_b = &thr[..qb];
+            // Without hints `thr` stays fixed during the pass: a query whose list overflows is
+            // only flagged here, and its threshold set to −∞ afterwards. With hints a full
+            // list is rescored, which can only lower the threshold. (The hit count is
+            // dispatched per column: a closure around the whole pass was not inlined into
+            // pulp's AVX2 context and ran as baseline code, twice as slow.)
+            let words = qb.div_ceil(64);
             for jj in 0..rb {
                 let j = r0 + jj;
                 let nj = norms32[j];
                 let col = &tile.col_as_slice(jj)[..qb];
-                let hits: u32 = arch.dispatch(|| {
-                    col.iter().zip(thr_b).map(|(&c, &t)| u32::from(nj + c <= t)).sum()
+                let thr_b = &thr[..qb];
+                // One bit per query of the block: `s ≤ thr`, built branch-free in the SIMD
+                // context, so that the scalar work below is proportional to the hits.
+                let mut masks = [0u64; QUERY_BLOCK / 64];
+                arch.dispatch(|| {
+                    for (w, mask) in masks[..words].iter_mut().enumerate() {
+                        let lo = w * 64;
+                        let hi = (lo + 64).min(qb);
+                        let mut bits = 0u64;
+                        for (b, (&c, &t)) in col[lo..hi].iter().zip(&thr_b[lo..hi]).enumerate() {
+                            bits |= u64::from(nj + c <= t) << b;
+                        }
+                        *mask = bits;
+                    }
                 });
-                if hits == 0 {
-                    continue;
-                }
-                for i in 0..qb {
-                    let s = nj + col[i];
-                    if overflow[i] || !(s <= thr_b[i]) {
-                        continue;
-                    }
-                    let list = &mut cands[i];
-                    if list.len() == MAX_CANDIDATES {
-                        let t = thr_b[i];
-                        list.retain(|&(_, sc)| sc <= t);
-                    }
-                    if list.len() == MAX_CANDIDATES {
-                        overflow[i] = true;
-                    } else {
-                        list.push((j as u32, s));
+                for (w, &mask) in masks[..words].iter().enumerate() {
+                    let mut bits = mask;
+                    while bits != 0 {
+                        let i = w * 64 + bits.trailing_zeros() as usize;
+                        bits &= bits - 1;
+                        let s = nj + col[i];
+                        if overflow[i] || !(s <= thr[i]) {
+                            continue;
+                        }
+                        let list = &mut cands[i];
+                        if list.len() == MAX_CANDIDATES {
+                            if hint.is_some() {
+                                let q = &q_rows[i * d..(i + 1) * d];
+                                for &(jc, _) in list.iter() {
+                                    let jc = jc as usize;
+                                    upper[i] =
+                                        upper[i].min(dist2(q, &r_rows[jc * d..(jc + 1) * d]));
+                                }
+                                thr[i] = hint_thr(upper[i], qn2[i], slack64[i]);
+                            }
+                            let t = thr[i];
+                            list.retain(|&(_, sc)| sc <= t);
+                        }
+                        if list.len() == MAX_CANDIDATES {
+                            overflow[i] = true;
+                        } else if s <= thr[i] {
+                            list.push((j as u32, s));
+                        }
                     }
                 }
             }
-            for (t, &o) in thr[..qb].iter_mut().zip(&overflow[..qb]) {
-                if o {
-                    *t = f32::NEG_INFINITY;
+            if hint.is_none() {
+                for (t, &o) in thr[..qb].iter_mut().zip(&overflow[..qb]) {
+                    if o {
+                        *t = f32::NEG_INFINITY;
+                    }
                 }
             }
         }
+        let mut win = [u32::MAX; QUERY_BLOCK];
+        arch.dispatch(Rescore {
+            d,
+            q_rows: &q_rows[..qb * d],
+            r_rows: &r_rows,
+            cands: &cands[..qb],
+            thr: &thr[..qb],
+            skip: &overflow[..qb],
+            win: &mut win[..qb],
+        });
         for i in 0..qb {
-            if overflow[i] || cands[i].is_empty() || !thr[i].is_finite() {
-                fallback.push(q0 + i);
-                continue;
-            }
-            let q = &q_rows[i * d..(i + 1) * d];
-            let mut win = (f64::INFINITY, u32::MAX);
-            for &(j, s) in &cands[i] {
-                if s > thr[i] {
-                    continue;
-                }
-                let r = &r_rows[j as usize * d..(j as usize + 1) * d];
-                let dist = dist2(q, r);
-                if dist < win.0 || (dist == win.0 && j < win.1) {
-                    win = (dist, j);
-                }
-            }
-            if win.1 == u32::MAX {
+            if win[i] == u32::MAX {
                 fallback.push(q0 + i);
             } else {
-                out[q0 + i] = win.1;
+                out[q0 + i] = win[i];
             }
         }
+    }
+    // With hints, a query whose filter kept too many candidates (a far hint, or a far nearest
+    // neighbour, so that the partial-distance bound is weak) is searched again without hint,
+    // over all d columns: the blocked search on that subset of queries.
+    if hint.is_some() && !fallback.is_empty() {
+        let sub = Mat::<f64>::from_fn(fallback.len(), d, |i, c| queries[(fallback[i], c)]);
+        let found = nearest_impl(sub.as_ref(), refs, None, cancel)?;
+        for (&i, &j) in fallback.iter().zip(&found) {
+            out[i] = j;
+        }
+        return Some(out);
     }
     // Degenerate queries (more than MAX_CANDIDATES near-ties, non-finite scores): direct f64
     // distances to every reference row, ties to the lowest index.
@@ -264,9 +412,11 @@ pub fn nearest_rows_cancellable(
     Some(out)
 }
 
-/// `Σ_c (q_c − r_c)²` in f64, with eight interleaved partial sums (so that it vectorises);
-/// the one distance every exact comparison of this module uses.
-#[inline]
+/// `Σ_c (q_c − r_c)²` in f64 with eight interleaved partial sums, the one distance every exact
+/// comparison of this module uses. Plain multiplies and adds in a fixed order, so that the
+/// value is the same bit for bit whether it runs as scalar code or in a SIMD context (where
+/// the eight sums vectorise), on every CPU.
+#[inline(always)]
 fn dist2(q: &[f64], r: &[f64]) -> f64 {
     let mut acc = [0.0f64; 8];
     let qc = q.chunks_exact(8);
@@ -283,6 +433,119 @@ fn dist2(q: &[f64], r: &[f64]) -> f64 {
         tail += (a - b) * (a - b);
     }
     ((acc[0] + acc[4]) + (acc[1] + acc[5])) + ((acc[2] + acc[6]) + (acc[3] + acc[7])) + tail
+}
+
+/// Column `c` of a matrix with unit row stride, as a slice.
+fn contiguous_col(m: MatRef<'_, f64>, c: usize) -> &[f64] {
+    m.col(c).try_as_col_major().expect("unit row stride").as_slice()
+}
+
+/// [`dist2`] with explicit SIMD vectors of 8 or 4 lanes (the same eight partial sums, in the
+/// same order, so the same value bit for bit); other widths fall back to [`dist2`].
+#[inline(always)]
+fn dist2_simd<S: pulp::Simd>(simd: S, q: &[f64], r: &[f64]) -> f64 {
+    let lanes = S::F64_LANES;
+    if lanes != 8 && lanes != 4 {
+        return dist2(q, r);
+    }
+    let n8 = q.len() / 8 * 8;
+    let (qh, _) = S::as_simd_f64s(&q[..n8]);
+    let (rh, _) = S::as_simd_f64s(&r[..n8]);
+    let zero = simd.splat_f64s(0.0);
+    let (mut acc0, mut acc1) = (zero, zero);
+    if lanes == 8 {
+        for (&a, &b) in qh.iter().zip(rh) {
+            let t = simd.sub_f64s(a, b);
+            acc0 = simd.add_f64s(acc0, simd.mul_f64s(t, t));
+        }
+    } else {
+        for (a, b) in qh.chunks_exact(2).zip(rh.chunks_exact(2)) {
+            let t0 = simd.sub_f64s(a[0], b[0]);
+            let t1 = simd.sub_f64s(a[1], b[1]);
+            acc0 = simd.add_f64s(acc0, simd.mul_f64s(t0, t0));
+            acc1 = simd.add_f64s(acc1, simd.mul_f64s(t1, t1));
+        }
+    }
+    let mut acc = [0.0f64; 8];
+    {
+        let (dst, _) = S::as_mut_simd_f64s(&mut acc);
+        dst[0] = acc0;
+        if lanes == 4 {
+            dst[1] = acc1;
+        }
+    }
+    let mut tail = 0.0;
+    for (a, b) in q[n8..].iter().zip(&r[n8..]) {
+        tail += (a - b) * (a - b);
+    }
+    ((acc[0] + acc[4]) + (acc[1] + acc[5])) + ((acc[2] + acc[6]) + (acc[3] + acc[7])) + tail
+}
+
+/// The exact distances of a query block to its hints (`upper[i] = ‖q_i − r_{hint[i]}‖²`), in
+/// pulp's SIMD context.
+struct HintBounds<'a> {
+    d: usize,
+    q_rows: &'a [f64],
+    r_rows: &'a [f64],
+    hint: &'a [u32],
+    upper: &'a mut [f64],
+}
+
+impl pulp::WithSimd for HintBounds<'_> {
+    type Output = ();
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, simd: S) {
+        let d = self.d;
+        for (i, ub) in self.upper.iter_mut().enumerate() {
+            let j = self.hint[i] as usize;
+            *ub = dist2_simd(
+                simd,
+                &self.q_rows[i * d..(i + 1) * d],
+                &self.r_rows[j * d..(j + 1) * d],
+            );
+        }
+    }
+}
+
+/// f64 rescoring of one query block's candidates, run in pulp's SIMD context (so that
+/// [`dist2`] vectorises): for each query `i` that is not `skip`ped, the candidate of smallest
+/// distance among those with score `≤ thr[i]`, ties to the lowest index; `u32::MAX` when
+/// there is none or the query is skipped.
+struct Rescore<'a> {
+    d: usize,
+    q_rows: &'a [f64],
+    r_rows: &'a [f64],
+    cands: &'a [Vec<(u32, f32)>],
+    thr: &'a [f32],
+    skip: &'a [bool],
+    win: &'a mut [u32],
+}
+
+impl pulp::WithSimd for Rescore<'_> {
+    type Output = ();
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, simd: S) {
+        let d = self.d;
+        for (i, w) in self.win.iter_mut().enumerate() {
+            *w = u32::MAX;
+            if self.skip[i] || !self.thr[i].is_finite() {
+                continue;
+            }
+            let q = &self.q_rows[i * d..(i + 1) * d];
+            let mut best = (f64::INFINITY, u32::MAX);
+            for &(j, s) in &self.cands[i] {
+                if s > self.thr[i] {
+                    continue;
+                }
+                let r = &self.r_rows[j as usize * d..(j as usize + 1) * d];
+                let dist = dist2_simd(simd, q, r);
+                if dist < best.0 || (dist == best.0 && j < best.1) {
+                    best = (dist, j);
+                }
+            }
+            *w = best.1;
+        }
+    }
 }
 
 /// `a · b` for a (r×p) and b (p×c), sequential.

@@ -13,7 +13,10 @@
 use faer::linalg::matmul::matmul;
 use faer::{Accum, Mat, MatRef, Par};
 
-use crate::pointmap::{fmap_from_pointmap, nearest_rows_cancellable, pointmap_from_c1_cancellable};
+use crate::pointmap::{
+    fmap_from_pointmap, nearest_rows_cancellable, nearest_rows_hinted_cancellable,
+    pointmap_from_c1_cancellable,
+};
 use crate::synthetic::SplitMix64;
 
 /// Errors of the refinements.
@@ -190,15 +193,27 @@ pub fn zoomout_subsampled(
     opts: &ZoomOutOptions,
     cancel: &dyn Fn() -> bool,
 ) -> Result<Refined, RefineError> {
-    let (c1, iterations) =
+    let (c1, iterations, _) =
         zoomout_on_samples(phi, psi, c1_init, sample_x, sample_y, None, opts, cancel)?;
     let pi_yx = pointmap_from_c1_cancellable(phi, psi, c1.as_ref(), cancel)
         .ok_or(RefineError::Cancelled)?;
     Ok(Refined { c1, pi_yx, iterations })
 }
 
+/// What [`zoomout_subsampled_only`] returns: the refined map and the last map of the samples.
+#[derive(Debug, Clone)]
+pub struct SampleZoomOut {
+    /// Refined C1, k_final×k_final (X-coefficients → Y-coefficients).
+    pub c1: Mat<f64>,
+    /// The sample point map of the last iteration: for each entry of `sample_y`, an index into
+    /// `sample_x` (a cheap seed for full-resolution searches, e.g. by
+    /// [`crate::pointmap::nearest_rows_hinted`]).
+    pub sample_map: Vec<u32>,
+}
+
 /// The loop of [`zoomout_subsampled`] without the final full-resolution conversion: returns
-/// the refined C1 (k_final×k_final) only, for callers that convert it themselves.
+/// the refined C1 (k_final×k_final) and the last sample map, for callers that convert C1
+/// themselves.
 pub fn zoomout_subsampled_only(
     phi: MatRef<'_, f64>,
     psi: MatRef<'_, f64>,
@@ -207,8 +222,10 @@ pub fn zoomout_subsampled_only(
     sample_y: &[u32],
     opts: &ZoomOutOptions,
     cancel: &dyn Fn() -> bool,
-) -> Result<Mat<f64>, RefineError> {
-    Ok(zoomout_on_samples(phi, psi, c1_init, sample_x, sample_y, None, opts, cancel)?.0)
+) -> Result<SampleZoomOut, RefineError> {
+    let (c1, _, sample_map) =
+        zoomout_on_samples(phi, psi, c1_init, sample_x, sample_y, None, opts, cancel)?;
+    Ok(SampleZoomOut { c1, sample_map })
 }
 
 /// As [`zoomout_subsampled_only`], but the least-squares fit weights the Y samples by
@@ -231,8 +248,10 @@ pub fn zoomout_subsampled_weighted_only(
     weights_y: &[f64],
     opts: &ZoomOutOptions,
     cancel: &dyn Fn() -> bool,
-) -> Result<Mat<f64>, RefineError> {
-    Ok(zoomout_on_samples(phi, psi, c1_init, sample_x, sample_y, Some(weights_y), opts, cancel)?.0)
+) -> Result<SampleZoomOut, RefineError> {
+    let (c1, _, sample_map) =
+        zoomout_on_samples(phi, psi, c1_init, sample_x, sample_y, Some(weights_y), opts, cancel)?;
+    Ok(SampleZoomOut { c1, sample_map })
 }
 
 /// For each sample of `sample` (vertex indices into `points`), the total `mass` of the
@@ -258,7 +277,7 @@ fn zoomout_on_samples(
     weights_y: Option<&[f64]>,
     opts: &ZoomOutOptions,
     cancel: &dyn Fn() -> bool,
-) -> Result<(Mat<f64>, usize), RefineError> {
+) -> Result<(Mat<f64>, usize, Vec<u32>), RefineError> {
     let kf = opts.k_final.max(c1_init.nrows()).max(c1_init.ncols());
     check_cols("phi", phi, kf)?;
     check_cols("psi", psi, kf)?;
@@ -291,6 +310,7 @@ fn zoomout_on_samples(
     let r_thin = qr.thin_R(); // kf×kf, upper triangular
     let mut c1 = c1_init.to_owned();
     let mut iterations = 0;
+    let mut prev: Option<Vec<u32>> = None;
     while c1.nrows() < kf || c1.ncols() < kf {
         if cancel() {
             return Err(RefineError::Cancelled);
@@ -305,8 +325,13 @@ fn zoomout_on_samples(
             1.0,
             Par::Seq,
         );
-        let local = nearest_rows_cancellable(psi_s.as_ref().subcols(0, ky), emb_x.as_ref(), cancel)
-            .ok_or(RefineError::Cancelled)?;
+        // The previous iteration's sample map is the hint of this one's exact search.
+        let queries = psi_s.as_ref().subcols(0, ky);
+        let found = match &prev {
+            Some(h) => nearest_rows_hinted_cancellable(queries, emb_x.as_ref(), h, cancel),
+            None => nearest_rows_cancellable(queries, emb_x.as_ref(), cancel),
+        };
+        let local = found.ok_or(RefineError::Cancelled)?;
         let ky = next_size(ky, opts.step, kf);
         let kx = next_size(kx, opts.step, kf);
         // Φ[π, :kx] on the Y samples, in sample order.
@@ -314,24 +339,39 @@ fn zoomout_on_samples(
             let v = phi_s[(local[i] as usize, j)];
             sqrt_w.as_ref().map_or(v, |sw| sw[i] * v)
         });
-        let mut fit = Mat::<f64>::zeros(ky, kx);
-        matmul(
-            fit.as_mut(),
-            Accum::Replace,
-            q_thin.as_ref().subcols(0, ky).transpose(),
-            rhs.as_ref(),
-            1.0,
-            Par::Seq,
-        );
-        faer::linalg::triangular_solve::solve_upper_triangular_in_place(
-            r_thin.submatrix(0, 0, ky, ky),
-            fit.as_mut(),
-            Par::Seq,
-        );
-        c1 = fit;
+        c1 = qr_solve(q_thin.as_ref(), r_thin.as_ref(), rhs.as_ref(), ky);
+        prev = Some(local);
         iterations += 1;
     }
-    Ok((c1, iterations))
+    let sample_map = match prev {
+        Some(map) => map,
+        None => {
+            let emb_x = gather_rows(phi, sample_x, c1.ncols()) * c1.transpose();
+            let queries = psi_s.as_ref().subcols(0, c1.nrows());
+            nearest_rows_cancellable(queries, emb_x.as_ref(), cancel)
+                .ok_or(RefineError::Cancelled)?
+        }
+    };
+    Ok((c1, iterations, sample_map))
+}
+
+/// `R[:rows, :rows]⁻¹ Q[:, :rows]ᵀ rhs`: the least-squares solution X (rows×c) of
+/// `B[:, :rows] X ≈ rhs` (rhs m×c) from the thin QR `B = Q R` (Q m×k, R k×k, rows ≤ k). Valid for
+/// every column prefix, since Householder QR of a prefix of B is the prefix of its QR.
+fn qr_solve(
+    q_thin: MatRef<'_, f64>,
+    r_thin: MatRef<'_, f64>,
+    rhs: MatRef<'_, f64>,
+    rows: usize,
+) -> Mat<f64> {
+    let mut x = Mat::<f64>::zeros(rows, rhs.ncols());
+    matmul(x.as_mut(), Accum::Replace, q_thin.subcols(0, rows).transpose(), rhs, 1.0, Par::Seq);
+    faer::linalg::triangular_solve::solve_upper_triangular_in_place(
+        r_thin.submatrix(0, 0, rows, rows),
+        x.as_mut(),
+        Par::Seq,
+    );
+    x
 }
 
 /// Which pair of terms the point-map updates of [`zoomout_subsampled_coupled`] minimise.
@@ -394,21 +434,7 @@ pub fn zoomout_subsampled_coupled(
     // Least-squares fit `basis[:, :rows]⁺ · target[map, :cols]` through the thin QR of `basis`.
     let fit = |q: &Mat<f64>, r: MatRef<'_, f64>, target: &Mat<f64>, map: &[u32], rows, cols| {
         let rhs = Mat::<f64>::from_fn(map.len(), cols, |i, j| target[(map[i] as usize, j)]);
-        let mut c = Mat::<f64>::zeros(rows, cols);
-        matmul(
-            c.as_mut(),
-            Accum::Replace,
-            q.as_ref().subcols(0, rows).transpose(),
-            rhs.as_ref(),
-            1.0,
-            Par::Seq,
-        );
-        faer::linalg::triangular_solve::solve_upper_triangular_in_place(
-            r.submatrix(0, 0, rows, rows),
-            c.as_mut(),
-            Par::Seq,
-        );
-        c
+        qr_solve(q.as_ref(), r, rhs.as_ref(), rows)
     };
     let mut c1 = c1_init.to_owned();
     let mut c2 = c2_init.to_owned();

@@ -106,6 +106,62 @@ fn blocked_nn_is_exact_below_f32_resolution() {
 }
 
 #[test]
+fn hinted_nn_equals_naive_whatever_the_hints() {
+    use cfm::pointmap::{PREFIX_MIN_DIM, nearest_rows_hinted};
+    let mut rng = SplitMix64::new(43);
+    // Widths below and above the prefix threshold, sizes straddling the block sizes.
+    for &(m, n, d) in &[(1, 1, 1), (7, 3, 5), (300, 2100, 12), (513, 4097, 40), (50, 10, 101)] {
+        assert!(d < PREFIX_MIN_DIM || d.div_ceil(2) < d);
+        let q = random_mat(&mut rng, m, d);
+        let r = random_mat(&mut rng, n, d);
+        let want = naive_nearest(&q, &r);
+        // Perfect hints, hints one off, constant hints and random hints.
+        let perfect = want.clone();
+        let off: Vec<u32> = want.iter().map(|&w| (w + 1) % n as u32).collect();
+        let zero = vec![0u32; m];
+        let random: Vec<u32> = (0..m).map(|_| (rng.next_u64() % n as u64) as u32).collect();
+        for (name, h) in
+            [("perfect", &perfect), ("off", &off), ("zero", &zero), ("random", &random)]
+        {
+            assert_eq!(
+                nearest_rows_hinted(q.as_ref(), r.as_ref(), h),
+                want,
+                "m={m} n={n} d={d} {name}"
+            );
+        }
+    }
+    // Smooth embeddings like ZoomOut's (decaying columns): a near-identity match of a jittered copy.
+    let d = 64;
+    let r = Mat::<f64>::from_fn(3000, d, |_, j| rng.next_signed() / (1.0 + j as f64).sqrt());
+    let q = Mat::<f64>::from_fn(3000, d, |i, j| r[(i, j)] + 0.05 * rng.next_signed());
+    let want = naive_nearest(&q, &r);
+    let ident: Vec<u32> = (0..3000).collect();
+    assert_eq!(nearest_rows_hinted(q.as_ref(), r.as_ref(), &ident), want);
+    // Clusters of near-copies below f32 resolution, more of them than the candidate cap, so
+    // full lists are rescored and tightened, and some queries fall back to the direct scan.
+    let base = random_mat(&mut rng, 4, 40);
+    let r = Mat::<f64>::from_fn(1200, 40, |i, j| 1e3 + base[(i % 4, j)] + 1e-9 * rng.next_signed());
+    let q = Mat::<f64>::from_fn(100, 40, |i, j| 1e3 + base[(i % 4, j)] + 1e-9 * rng.next_signed());
+    let h: Vec<u32> = (0..100).map(|i| (1199 - i) as u32).collect();
+    assert_eq!(nearest_rows_hinted(q.as_ref(), r.as_ref(), &h), naive_nearest(&q, &r));
+    // Duplicates: ties still go to the lowest index, even when the hint names a later copy.
+    let base = random_mat(&mut rng, 100, 50);
+    let r = Mat::<f64>::from_fn(3000, 50, |i, j| base[(i % 100, j)]);
+    let q = Mat::<f64>::from_fn(400, 50, |i, j| base[(i % 100, j)]);
+    let h: Vec<u32> = (0..400).map(|i| (2900 + i % 100) as u32).collect();
+    let got = nearest_rows_hinted(q.as_ref(), r.as_ref(), &h);
+    assert!(got.iter().enumerate().all(|(i, &g)| g as usize == i % 100));
+}
+
+#[test]
+#[should_panic(expected = "out of range")]
+fn hinted_nn_rejects_out_of_range_hints() {
+    let r = Mat::<f64>::zeros(5, 3);
+    let q = Mat::<f64>::zeros(2, 3);
+    cfm::pointmap::nearest_rows_hinted(q.as_ref(), r.as_ref(), &[0, 5]);
+}
+
+#[test]
 fn blocked_nn_breaks_ties_by_lowest_index() {
     // Duplicated reference rows: every query must get the first copy.
     let mut rng = SplitMix64::new(5);
@@ -510,12 +566,14 @@ fn weighted_subsampled_zoomout_checks_weights_and_equal_weights_change_nothing()
     let sy: Vec<u32> = (0..psi.nrows() as u32).step_by(2).collect();
     let c0 = Mat::<f64>::identity(6, 6);
     let opts = ZoomOutOptions { k_final: 20, step: 1 };
-    let plain = zoomout_subsampled_only(phi, psi, c0.as_ref(), &sx, &sy, &opts, &|| false).unwrap();
+    let plain =
+        zoomout_subsampled_only(phi, psi, c0.as_ref(), &sx, &sy, &opts, &|| false).unwrap().c1;
     // Equal weights scale every row of the fit alike: the same C1 up to rounding.
     let w = vec![0.25; sy.len()];
     let eq =
         zoomout_subsampled_weighted_only(phi, psi, c0.as_ref(), &sx, &sy, &w, &opts, &|| false)
-            .unwrap();
+            .unwrap()
+            .c1;
     let diff = (0..20).flat_map(|i| (0..20).map(move |j| (i, j)));
     let max = diff.map(|(i, j)| (plain[(i, j)] - eq[(i, j)]).abs()).fold(0.0, f64::max);
     assert!(max < 1e-8, "max |ΔC1| = {max}");
