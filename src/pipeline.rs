@@ -19,6 +19,13 @@
 //! return two independently computed maps, `target_to_source` from `C1` and
 //! `source_to_target` from `C2`.
 //!
+//! Speed: every exact search after the first is hinted by the previous map
+//! ([`pointmap::nearest_rows_hinted`], the same maps bit for bit), and independent coarse
+//! tasks run on two threads: the two eigenbases, the two samplings, the two halves of every
+//! ZoomOut search ([`pointmap::nearest_rows_two_threads`]) and the two final searches. On the
+//! 2-vCPU development VM this took the FAUST match from 1.36–1.83 s to 0.97–1.40 s
+//! (interleaved runs, bench/MATCH.md), where faer's own fine-grained rayon split was slower.
+//!
 //! Conventions: the source is X (basis Φ, n_X×k), the target is Y (Ψ, n_Y×k); `C1` is
 //! k_Y×k_X and maps X-coefficients to Y-coefficients, `C2` is k_X×k_Y. `target_to_source[y]`
 //! is the source vertex matched to target vertex `y`.
@@ -415,8 +422,29 @@ pub fn match_shapes_cancellable(
 ) -> Result<MatchResult, MatchError> {
     check_options(source, target, opts)?;
     let t = Instant::now();
-    let bx = basis(source, opts.k, "source", cancel)?;
-    let by = basis(target, opts.k, "target", cancel)?;
+    // The two eigenbases on two threads: the target's polls a flag that this thread raises
+    // when `cancel` fires or the source's basis fails.
+    let (bx, by) = {
+        use std::sync::atomic::{AtomicBool, Ordering};
+        let flag = AtomicBool::new(false);
+        let poll = || flag.load(Ordering::Relaxed);
+        std::thread::scope(|s| {
+            let h = s.spawn(|| basis(target, opts.k, "target", &poll));
+            let bx = basis(source, opts.k, "source", &|| {
+                let c = cancel();
+                if c {
+                    flag.store(true, Ordering::Relaxed);
+                }
+                c
+            });
+            if bx.is_err() {
+                flag.store(true, Ordering::Relaxed);
+            }
+            let by = h.join().unwrap_or(Err(MatchError::Cancelled));
+            (bx, by)
+        })
+    };
+    let (bx, by) = (bx?, by?);
     let secs = t.elapsed().as_secs_f64();
     let mut r = match_bases(source, target, &bx, &by, opts, cancel)?;
     r.seconds.insert(0, ("eigenbases", secs));
@@ -643,8 +671,11 @@ pub fn match_bases(
         }
         Refinement::Zoomout if single => {
             let ns = if opts.zoomout_samples > 0 { opts.zoomout_samples.max(opts.k) } else { 0 };
-            let sx = refine::farthest_point_sample(source.vertices(), ns, 0);
-            let sy = refine::farthest_point_sample(target.vertices(), ns, 0);
+            let (sx, sy) = std::thread::scope(|s| {
+                let h = s.spawn(|| refine::farthest_point_sample(target.vertices(), ns, 0));
+                let sx = refine::farthest_point_sample(source.vertices(), ns, 0);
+                (sx, h.join().expect("farthest-point sampling does not panic"))
+            });
             let c1_init = c1;
             // `seed`: for each Y vertex a guess of its X match (the match of its nearest Y
             // sample), the hint of the first full-resolution search.
@@ -956,7 +987,8 @@ fn pointmaps_from_one_hinted(
     )
 }
 
-/// π_YX = R1(`c1`), by a hinted search when `hint` is given (the same map either way).
+/// π_YX = R1(`c1`), by a hinted search when `hint` is given (the same map either way), on two
+/// threads ([`pointmap::nearest_rows_two_threads`]).
 fn pointmap_maybe_hinted(
     phi: MatRef<'_, f64>,
     psi: MatRef<'_, f64>,
@@ -964,15 +996,10 @@ fn pointmap_maybe_hinted(
     hint: Option<&[u32]>,
     cancel: &dyn Fn() -> bool,
 ) -> Result<Vec<u32>, MatchError> {
-    let found = match hint {
-        Some(h) => {
-            let (ky, kx) = (c1.nrows(), c1.ncols());
-            let emb: Mat<f64> = phi.subcols(0, kx) * c1.transpose();
-            pointmap::nearest_rows_hinted_cancellable(psi.subcols(0, ky), emb.as_ref(), h, cancel)
-        }
-        None => pointmap::pointmap_from_c1_cancellable(phi, psi, c1, cancel),
-    };
-    found.ok_or(MatchError::Cancelled)
+    let (ky, kx) = (c1.nrows(), c1.ncols());
+    let emb: Mat<f64> = phi.subcols(0, kx) * c1.transpose();
+    pointmap::nearest_rows_two_threads(psi.subcols(0, ky), emb.as_ref(), hint, cancel)
+        .ok_or(MatchError::Cancelled)
 }
 
 /// For each Y vertex, the X match of its nearest Y sample (Euclidean, in 3D): `sample_map`

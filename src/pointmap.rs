@@ -119,6 +119,57 @@ pub fn nearest_rows_hinted_cancellable(
     nearest_impl(queries, refs, Some(hint), cancel)
 }
 
+/// As [`nearest_rows_cancellable`] (no hints) or [`nearest_rows_hinted_cancellable`], with
+/// the queries split into two halves searched on two threads (the same result: each query's
+/// search is independent of the others). The second thread polls a flag that this one raises
+/// when `cancel` fires or its half gives up. Below 512 queries it runs on this thread only.
+///
+/// # Panics
+/// As the single-threaded searches.
+pub fn nearest_rows_two_threads(
+    queries: MatRef<'_, f64>,
+    refs: MatRef<'_, f64>,
+    hint: Option<&[u32]>,
+    cancel: &dyn Fn() -> bool,
+) -> Option<Vec<u32>> {
+    use std::sync::atomic::{AtomicBool, Ordering};
+    let m = queries.nrows();
+    let search = |q: MatRef<'_, f64>, h: Option<&[u32]>, c: &dyn Fn() -> bool| match h {
+        Some(h) => nearest_rows_hinted_cancellable(q, refs, h, c),
+        None => nearest_rows_cancellable(q, refs, c),
+    };
+    if m < 512 {
+        return search(queries, hint, cancel);
+    }
+    let half = m / 2;
+    let (h_lo, h_hi) = match hint {
+        Some(h) => {
+            let (a, b) = h.split_at(half);
+            (Some(a), Some(b))
+        }
+        None => (None, None),
+    };
+    let flag = AtomicBool::new(false);
+    let poll = || flag.load(Ordering::Relaxed);
+    let (lo, hi) = std::thread::scope(|s| {
+        let t = s.spawn(|| search(queries.subrows(half, m - half), h_hi, &poll));
+        let lo = search(queries.subrows(0, half), h_lo, &|| {
+            let c = cancel();
+            if c {
+                flag.store(true, Ordering::Relaxed);
+            }
+            c || poll()
+        });
+        if lo.is_none() {
+            flag.store(true, Ordering::Relaxed);
+        }
+        (lo, t.join().ok().flatten())
+    });
+    let mut out = lo?;
+    out.extend(hi?);
+    Some(out)
+}
+
 fn nearest_impl(
     queries: MatRef<'_, f64>,
     refs: MatRef<'_, f64>,

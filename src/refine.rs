@@ -14,7 +14,7 @@ use faer::linalg::matmul::matmul;
 use faer::{Accum, Mat, MatRef, Par};
 
 use crate::pointmap::{
-    fmap_from_pointmap, nearest_rows_cancellable, nearest_rows_hinted_cancellable,
+    fmap_from_pointmap, nearest_rows_cancellable, nearest_rows_two_threads,
     pointmap_from_c1_cancellable,
 };
 use crate::synthetic::SplitMix64;
@@ -325,12 +325,10 @@ fn zoomout_on_samples(
             1.0,
             Par::Seq,
         );
-        // The previous iteration's sample map is the hint of this one's exact search.
+        // The previous iteration's sample map is the hint of this one's exact search, which
+        // runs on two threads (two halves of the queries).
         let queries = psi_s.as_ref().subcols(0, ky);
-        let found = match &prev {
-            Some(h) => nearest_rows_hinted_cancellable(queries, emb_x.as_ref(), h, cancel),
-            None => nearest_rows_cancellable(queries, emb_x.as_ref(), cancel),
-        };
+        let found = nearest_rows_two_threads(queries, emb_x.as_ref(), prev.as_deref(), cancel);
         let local = found.ok_or(RefineError::Cancelled)?;
         let ky = next_size(ky, opts.step, kf);
         let kx = next_size(kx, opts.step, kf);

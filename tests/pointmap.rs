@@ -653,3 +653,24 @@ fn coupled_subsampled_zoomout_recovers_a_permutation_with_inverse_maps() {
     .unwrap_err();
     assert!(e.to_string().contains("C2 is 5×6"), "{e}");
 }
+
+#[test]
+fn two_thread_search_equals_one_thread_and_stops_on_cancel() {
+    use cfm::pointmap::{nearest_rows_hinted, nearest_rows_two_threads};
+    let mut rng = SplitMix64::new(99);
+    for &(m, n, d) in &[(100, 300, 8), (1001, 1500, 40), (2048, 700, 64)] {
+        let q = random_mat(&mut rng, m, d);
+        let r = random_mat(&mut rng, n, d);
+        let want = nearest_rows(q.as_ref(), r.as_ref());
+        assert_eq!(
+            nearest_rows_two_threads(q.as_ref(), r.as_ref(), None, &|| false).unwrap(),
+            want
+        );
+        let hint: Vec<u32> = (0..m).map(|i| (i % n) as u32).collect();
+        assert_eq!(nearest_rows_hinted(q.as_ref(), r.as_ref(), &hint), want);
+        let got = nearest_rows_two_threads(q.as_ref(), r.as_ref(), Some(&hint), &|| false).unwrap();
+        assert_eq!(got, want, "m={m} n={n} d={d}");
+        // A raised cancel flag stops both halves.
+        assert!(nearest_rows_two_threads(q.as_ref(), r.as_ref(), Some(&hint), &|| true).is_none());
+    }
+}

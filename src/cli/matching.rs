@@ -107,7 +107,9 @@ pub struct MatchArgs {
     /// Threads of faer's parallel kernels (0 = all cores). The default is 1: on the 2-core
     /// development VM the whole FAUST match took 1.5–1.8 s with one thread and 2.6–3.5 s with
     /// two (faer's rayon split of the many small products and factorisations costs more than
-    /// it gains there). The two final point-map searches run on two threads either way.
+    /// it gains there). Independent coarse tasks run on two threads either way: the two
+    /// eigenbases, the two farthest-point samplings, the two halves of every ZoomOut search and
+    /// the two final point-map searches (measured faster on the same VM).
     #[arg(long, default_value_t = 1)]
     threads: usize,
 }
