@@ -544,30 +544,30 @@ pub fn match_bases(
     let c00 = (phi_u[(0, 0)] * psi_u[(0, 0)]).signum();
     let oriented_fm =
         |cancel: &dyn Fn() -> bool| -> Result<(Mat<f64>, Mat<f64>, usize), MatchError> {
-            let dox = descriptors::multiplication_operators(phi_i, &mass_x, kept.f.as_ref())?;
-            let doy = descriptors::multiplication_operators(psi_i, &mass_y, kept.g.as_ref())?;
-            let (rox, roy) = if opts.pyfm.w_orient > 0.0 {
-                let sx = descriptors::winding_sign(source.vertices(), source.faces());
-                let sy = descriptors::winding_sign(target.vertices(), target.faces());
-                (
+            // The descriptor-commutativity and orientation operators of one shape; the two
+            // shapes' run on two threads.
+            let operators = |mesh: &TriMesh, basis: MatRef<'_, f64>, mass: &[f64], fields| {
+                let dops = descriptors::multiplication_operators(basis, mass, fields)?;
+                let rops = if opts.pyfm.w_orient > 0.0 {
+                    let sign = descriptors::winding_sign(mesh.vertices(), mesh.faces());
                     descriptors::orientation_operators(
-                        source.vertices(),
-                        source.faces(),
-                        phi_i,
-                        kept.f.as_ref(),
-                        sx,
-                    )?,
-                    descriptors::orientation_operators(
-                        target.vertices(),
-                        target.faces(),
-                        psi_i,
-                        kept.g.as_ref(),
-                        sy,
-                    )?,
-                )
-            } else {
-                (Vec::new(), Vec::new())
+                        mesh.vertices(),
+                        mesh.faces(),
+                        basis,
+                        fields,
+                        sign,
+                    )?
+                } else {
+                    Vec::new()
+                };
+                Ok::<_, MatchError>((dops, rops))
             };
+            let (ops_x, ops_y) = std::thread::scope(|s| {
+                let h = s.spawn(|| operators(target, psi_i, &mass_y, kept.g.as_ref()));
+                let ops_x = operators(source, phi_i, &mass_x, kept.f.as_ref());
+                (ops_x, h.join().expect("operator construction does not panic"))
+            });
+            let ((dox, rox), (doy, roy)) = (ops_x?, ops_y?);
             let po = PyFmOptions { c00, ..opts.pyfm.clone() };
             let p1 = PyFmProblem {
                 a: a.as_ref(),
