@@ -44,6 +44,7 @@ pub mod experiment;
 pub mod fmap;
 pub mod geodesic;
 pub mod geometry;
+mod join;
 pub mod mesh;
 pub mod operators;
 pub mod paper;

@@ -422,28 +422,14 @@ pub fn match_shapes_cancellable(
 ) -> Result<MatchResult, MatchError> {
     check_options(source, target, opts)?;
     let t = Instant::now();
-    // The two eigenbases on two threads: the target's polls a flag that this thread raises
-    // when `cancel` fires or the source's basis fails.
-    let (bx, by) = {
-        use std::sync::atomic::{AtomicBool, Ordering};
-        let flag = AtomicBool::new(false);
-        let poll = || flag.load(Ordering::Relaxed);
-        std::thread::scope(|s| {
-            let h = s.spawn(|| basis(target, opts.k, "target", &poll));
-            let bx = basis(source, opts.k, "source", &|| {
-                let c = cancel();
-                if c {
-                    flag.store(true, Ordering::Relaxed);
-                }
-                c
-            });
-            if bx.is_err() {
-                flag.store(true, Ordering::Relaxed);
-            }
-            let by = h.join().unwrap_or(Err(MatchError::Cancelled));
-            (bx, by)
-        })
-    };
+    // The two eigenbases on two threads, stopped together.
+    let (bx, by) = crate::join::join_cancellable(
+        cancel,
+        |c| basis(source, opts.k, "source", c),
+        |c| basis(target, opts.k, "target", c),
+        Result::is_err,
+    );
+    let by = by.unwrap_or(Err(MatchError::Cancelled));
     let (bx, by) = (bx?, by?);
     let secs = t.elapsed().as_secs_f64();
     let mut r = match_bases(source, target, &bx, &by, opts, cancel)?;
@@ -562,11 +548,10 @@ pub fn match_bases(
                 };
                 Ok::<_, MatchError>((dops, rops))
             };
-            let (ops_x, ops_y) = std::thread::scope(|s| {
-                let h = s.spawn(|| operators(target, psi_i, &mass_y, kept.g.as_ref()));
-                let ops_x = operators(source, phi_i, &mass_x, kept.f.as_ref());
-                (ops_x, h.join().expect("operator construction does not panic"))
-            });
+            let (ops_x, ops_y) = crate::join::join(
+                || operators(source, phi_i, &mass_x, kept.f.as_ref()),
+                || operators(target, psi_i, &mass_y, kept.g.as_ref()),
+            );
             let ((dox, rox), (doy, roy)) = (ops_x?, ops_y?);
             let po = PyFmOptions { c00, ..opts.pyfm.clone() };
             let p1 = PyFmProblem {
@@ -671,11 +656,10 @@ pub fn match_bases(
         }
         Refinement::Zoomout if single => {
             let ns = if opts.zoomout_samples > 0 { opts.zoomout_samples.max(opts.k) } else { 0 };
-            let (sx, sy) = std::thread::scope(|s| {
-                let h = s.spawn(|| refine::farthest_point_sample(target.vertices(), ns, 0));
-                let sx = refine::farthest_point_sample(source.vertices(), ns, 0);
-                (sx, h.join().expect("farthest-point sampling does not panic"))
-            });
+            let (sx, sy) = crate::join::join(
+                || refine::farthest_point_sample(source.vertices(), ns, 0),
+                || refine::farthest_point_sample(target.vertices(), ns, 0),
+            );
             let c1_init = c1;
             // `seed`: for each Y vertex a guess of its X match (the match of its nearest Y
             // sample), the hint of the first full-resolution search.
@@ -1101,24 +1085,8 @@ fn two_searches(
     first: impl FnOnce(&dyn Fn() -> bool) -> Option<Vec<u32>>,
     second: impl FnOnce(&dyn Fn() -> bool) -> Option<Vec<u32>> + Send,
 ) -> Result<(Vec<u32>, Vec<u32>), MatchError> {
-    use std::sync::atomic::{AtomicBool, Ordering};
-    let flag = AtomicBool::new(false);
-    let poll = || flag.load(Ordering::Relaxed);
-    let (a, b) = std::thread::scope(|s| {
-        let h = s.spawn(|| second(&poll));
-        let a = first(&|| {
-            let c = cancel();
-            if c {
-                flag.store(true, Ordering::Relaxed);
-            }
-            c || poll()
-        });
-        if a.is_none() {
-            flag.store(true, Ordering::Relaxed);
-        }
-        (a, h.join().ok().flatten())
-    });
-    match (a, b) {
+    let (a, b) = crate::join::join_cancellable(cancel, first, second, Option::is_none);
+    match (a, b.flatten()) {
         (Some(a), Some(b)) => Ok((a, b)),
         _ => Err(MatchError::Cancelled),
     }

@@ -121,8 +121,8 @@ pub fn nearest_rows_hinted_cancellable(
 
 /// As [`nearest_rows_cancellable`] (no hints) or [`nearest_rows_hinted_cancellable`], with
 /// the queries split into two halves searched on two threads (the same result: each query's
-/// search is independent of the others). The second thread polls a flag that this one raises
-/// when `cancel` fires or its half gives up. Below 512 queries it runs on this thread only.
+/// search is independent of the others), stopped together when `cancel` fires or one half
+/// gives up. Below 512 queries it runs on this thread only.
 ///
 /// # Panics
 /// As the single-threaded searches.
@@ -132,7 +132,6 @@ pub fn nearest_rows_two_threads(
     hint: Option<&[u32]>,
     cancel: &dyn Fn() -> bool,
 ) -> Option<Vec<u32>> {
-    use std::sync::atomic::{AtomicBool, Ordering};
     let m = queries.nrows();
     let search = |q: MatRef<'_, f64>, h: Option<&[u32]>, c: &dyn Fn() -> bool| match h {
         Some(h) => nearest_rows_hinted_cancellable(q, refs, h, c),
@@ -149,22 +148,13 @@ pub fn nearest_rows_two_threads(
         }
         None => (None, None),
     };
-    let flag = AtomicBool::new(false);
-    let poll = || flag.load(Ordering::Relaxed);
-    let (lo, hi) = std::thread::scope(|s| {
-        let t = s.spawn(|| search(queries.subrows(half, m - half), h_hi, &poll));
-        let lo = search(queries.subrows(0, half), h_lo, &|| {
-            let c = cancel();
-            if c {
-                flag.store(true, Ordering::Relaxed);
-            }
-            c || poll()
-        });
-        if lo.is_none() {
-            flag.store(true, Ordering::Relaxed);
-        }
-        (lo, t.join().ok().flatten())
-    });
+    let (lo, hi) = crate::join::join_cancellable(
+        cancel,
+        |c| search(queries.subrows(0, half), h_lo, c),
+        |c| search(queries.subrows(half, m - half), h_hi, c),
+        Option::is_none,
+    );
+    let hi = hi.flatten();
     let mut out = lo?;
     out.extend(hi?);
     Some(out)

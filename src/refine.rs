@@ -172,6 +172,24 @@ fn check_sample(which: &'static str, s: &[u32], n: usize, k: usize) -> Result<()
     Ok(())
 }
 
+/// The checks of the subsampled ZoomOuts: both bases have the final size's columns and both
+/// subsamples hold at least that many in-range vertices. Returns the final size.
+fn check_sampled(
+    phi: MatRef<'_, f64>,
+    psi: MatRef<'_, f64>,
+    c1_init: MatRef<'_, f64>,
+    sample_x: &[u32],
+    sample_y: &[u32],
+    opts: &ZoomOutOptions,
+) -> Result<usize, RefineError> {
+    let kf = opts.k_final.max(c1_init.nrows()).max(c1_init.ncols());
+    check_cols("phi", phi, kf)?;
+    check_cols("psi", psi, kf)?;
+    check_sample("x", sample_x, phi.nrows(), kf)?;
+    check_sample("y", sample_y, psi.nrows(), kf)?;
+    Ok(kf)
+}
+
 /// ZoomOut on vertex subsamples (the authors' "fast" variant), with a final full-resolution
 /// conversion.
 ///
@@ -278,11 +296,7 @@ fn zoomout_on_samples(
     opts: &ZoomOutOptions,
     cancel: &dyn Fn() -> bool,
 ) -> Result<(Mat<f64>, usize, Vec<u32>), RefineError> {
-    let kf = opts.k_final.max(c1_init.nrows()).max(c1_init.ncols());
-    check_cols("phi", phi, kf)?;
-    check_cols("psi", psi, kf)?;
-    check_sample("x", sample_x, phi.nrows(), kf)?;
-    check_sample("y", sample_y, psi.nrows(), kf)?;
+    let kf = check_sampled(phi, psi, c1_init, sample_x, sample_y, opts)?;
     if let Some(w) = weights_y {
         if w.len() != sample_y.len() || w.iter().any(|v| !(v.is_finite() && *v >= 0.0)) {
             return Err(RefineError::BadSubsample {
@@ -410,11 +424,7 @@ pub fn zoomout_subsampled_coupled(
     form: CoupledForm,
     cancel: &dyn Fn() -> bool,
 ) -> Result<(Mat<f64>, Mat<f64>, usize), RefineError> {
-    let kf = opts.k_final.max(c1_init.nrows()).max(c1_init.ncols());
-    check_cols("phi", phi, kf)?;
-    check_cols("psi", psi, kf)?;
-    check_sample("x", sample_x, phi.nrows(), kf)?;
-    check_sample("y", sample_y, psi.nrows(), kf)?;
+    let kf = check_sampled(phi, psi, c1_init, sample_x, sample_y, opts)?;
     if (c2_init.nrows(), c2_init.ncols()) != (c1_init.ncols(), c1_init.nrows()) {
         return Err(RefineError::MapShapes {
             c1_rows: c1_init.nrows(),
