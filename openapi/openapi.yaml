@@ -302,6 +302,15 @@ components:
           type:
           - number
           - 'null'
+        orientation:
+          description: |-
+            Orientation score of `target_to_source` in [−1, 1]: +1 when every image triangle keeps
+            its orientation, −1 for a mirror (left/right flipped) map (no ground truth needed; null
+            when every image triangle is degenerate).
+          format: double
+          type:
+          - number
+          - 'null'
         spectral_energy:
           description: |-
             ZoomOut energy of the final maps, `Σ_y m_y ‖Ψ[y] − (Φ C1ᵀ)[π_YX(y)]‖²` on unit-area

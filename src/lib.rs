@@ -47,6 +47,7 @@ pub mod geometry;
 mod join;
 pub mod mesh;
 pub mod operators;
+pub mod orientation;
 pub mod paper;
 pub mod pipeline;
 pub mod plots;

@@ -192,6 +192,10 @@ pub struct MatchOptions {
     /// Subsampled path: refine C1 and C2 together by the coupled ZoomOut
     /// ([`refine::zoomout_subsampled_coupled`], C2 starting from C1ᵀ) instead of C1 alone.
     pub zoomout_coupled: Option<refine::CoupledForm>,
+    /// Eigenpairs the spectral descriptors (WKS, HKS, landmark kernels) are computed from;
+    /// 0 (the default) = all k. Fewer eigenpairs give smoother signatures (bench/MATCH.md,
+    /// session 6: 50 of 100 fixes the cat/lion pair but flips FAUST).
+    pub descr_k: usize,
 }
 
 impl Default for MatchOptions {
@@ -236,6 +240,7 @@ impl Default for MatchOptions {
             zoomout_weighted: false,
             zoomout_alt_step: 0,
             zoomout_coupled: None,
+            descr_k: 0,
         }
     }
 }
@@ -366,6 +371,10 @@ pub struct Diagnostics {
     pub candidate_energies: Vec<f64>,
     /// With `zoomout_alt_step`: the ZoomOut step of the candidate that was kept.
     pub zoomout_step_selected: Option<usize>,
+    /// Orientation score of `target_to_source` ([`crate::orientation::map_orientation`]): +1
+    /// when every image triangle keeps its orientation, −1 for a mirror (left/right flipped)
+    /// map. Needs no ground truth. NaN when every image triangle is degenerate.
+    pub orientation: f64,
 }
 
 /// What [`match_shapes`] returns.
@@ -833,6 +842,7 @@ pub fn match_bases(
         spectral_energy,
         candidate_energies: energies,
         zoomout_step_selected: selected_step,
+        orientation: crate::orientation::map_orientation(source, target, &t2s),
         iterations,
         objective,
         coupling_residual_initial: coupling_initial,
@@ -854,6 +864,14 @@ fn descriptor_fields(
     opts: &MatchOptions,
 ) -> Result<(Mat<f64>, Mat<f64>), MatchError> {
     let step = opts.descr_step.max(1);
+    let (tx, ty);
+    let (bx, by) = if opts.descr_k > 0 && opts.descr_k < bx.k().min(by.k()) {
+        tx = bx.truncated(opts.descr_k);
+        ty = by.truncated(opts.descr_k);
+        (&tx, &ty)
+    } else {
+        (bx, by)
+    };
     let every = |m: Mat<f64>| {
         let cols: Vec<usize> = (0..m.ncols()).step_by(step).collect();
         Mat::from_fn(m.nrows(), cols.len(), |i, j| m[(i, cols[j])])

@@ -97,6 +97,9 @@ pub struct MatchArgs {
     /// `none`, `pullback` or `adjoint`.
     #[arg(long, default_value = "none", value_parser = ["none", "pullback", "adjoint"])]
     zoomout_coupled: String,
+    /// Eigenpairs the spectral descriptors are computed from (0 = all k).
+    #[arg(long, default_value_t = 0)]
+    descr_k: usize,
     /// For `--method fm`: solve and refine both directions on their own.
     #[arg(long)]
     both_directions: bool,
@@ -226,6 +229,7 @@ pub fn run_match(a: MatchArgs) -> Result<(), String> {
             "adjoint" => Some(cfm::refine::CoupledForm::Adjoint),
             _ => None,
         },
+        descr_k: a.descr_k,
         cfm_init_oriented: a.cfm_init_oriented,
         refine: match a.refine {
             RefineArg::None => Refinement::None,

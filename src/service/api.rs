@@ -413,6 +413,10 @@ pub struct MatchDiagnostics {
     pub candidate_energies: Vec<f64>,
     /// ZoomOut step of the kept candidate (null unless two were run).
     pub zoomout_step_selected: Option<usize>,
+    /// Orientation score of `target_to_source` in [−1, 1]: +1 when every image triangle keeps
+    /// its orientation, −1 for a mirror (left/right flipped) map (no ground truth needed; null
+    /// when every image triangle is degenerate).
+    pub orientation: Option<f64>,
 }
 
 /// Answer of `POST /match`: the object `cfm match` prints.
