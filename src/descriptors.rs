@@ -30,6 +30,7 @@ use faer::{Accum, Mat, MatMut, MatRef, Par};
 use thiserror::Error;
 
 use crate::geodesic::{GeodesicError, HeatGeodesics};
+use crate::geometry::v3::{cross, dot};
 use crate::spectral::SpectralBasis;
 
 /// Eigenvalues at or below this (on the unit-area spectrum) count as zero (pyFM's WKS
@@ -697,14 +698,6 @@ pub fn winding_sign(vertices: &[[f64; 3]], faces: &[[u32; 3]]) -> f64 {
         vol += dot(a, cross(b, d));
     }
     if vol < 0.0 { -1.0 } else { 1.0 }
-}
-
-fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
-}
-
-fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
-    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 }
 
 /// Orientation operators (§4.3, pyFM's construction; Ren et al. 2018): for every column

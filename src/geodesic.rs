@@ -47,6 +47,7 @@ use faer::sparse::{SparseColMat, Triplet};
 use faer::{Mat, Par};
 use thiserror::Error;
 
+use crate::geometry::v3::{cross, norm, sub};
 use crate::mesh::TriMesh;
 use crate::operators::{Laplacian, LaplacianOptions, OperatorError};
 use crate::spectral::cholesky::{Cholesky, Workspace};
@@ -200,18 +201,6 @@ pub struct HeatGeodesics {
     heat: Reduced,
     heat_dirichlet: Option<Reduced>,
     poisson: Reduced,
-}
-
-fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
-}
-
-fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
-}
-
-fn norm(a: [f64; 3]) -> f64 {
-    (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt()
 }
 
 /// Vertices on an edge used by exactly one face.

@@ -93,3 +93,26 @@ mod tests {
         assert_eq!(mollify_epsilon(&[[1.0, 1.0, 1.0]], 1e-5), 0.0);
     }
 }
+
+/// Small 3-vector helpers shared by the modules that work on vertex positions and normals.
+pub(crate) mod v3 {
+    /// `a − b`.
+    pub(crate) fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+        [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
+    }
+
+    /// `a · b`.
+    pub(crate) fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
+        a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+    }
+
+    /// `a × b`.
+    pub(crate) fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+        [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+    }
+
+    /// `‖a‖`.
+    pub(crate) fn norm(a: [f64; 3]) -> f64 {
+        dot(a, a).sqrt()
+    }
+}

@@ -15,6 +15,7 @@
 //! from [`crate::descriptors::winding_sign`], so the scores do not depend on whether a file's
 //! faces wind clockwise or counter-clockwise.
 
+use crate::geometry::v3::{cross, dot, norm, sub};
 use crate::mesh::TriMesh;
 
 /// The orientation score of a point map π_YX at full resolution: over the faces `(a, b, c)` of
@@ -64,22 +65,6 @@ pub fn outward_normals(mesh: &TriMesh) -> Vec<[f64; 3]> {
     n
 }
 
-fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
-}
-
 fn add3(a: [f64; 3], b: [f64; 3], c: [f64; 3]) -> [f64; 3] {
     [a[0] + b[0] + c[0], a[1] + b[1] + c[1], a[2] + b[2] + c[2]]
-}
-
-fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
-    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-}
-
-fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
-}
-
-fn norm(a: [f64; 3]) -> f64 {
-    dot(a, a).sqrt()
 }

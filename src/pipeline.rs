@@ -670,6 +670,11 @@ pub fn match_bases(
                 || refine::farthest_point_sample(target.vertices(), ns, 0),
             );
             let c1_init = c1;
+            // The plain subsampled ZoomOut from C1_init with a given step.
+            let sample_zoomout = |step: usize| {
+                let zo = ZoomOutOptions { k_final: opts.k, step };
+                refine::zoomout_subsampled_only(phi, psi, c1_init.as_ref(), &sx, &sy, &zo, no)
+            };
             // `seed`: for each Y vertex a guess of its X match (the match of its nearest Y
             // sample), the hint of the first full-resolution search.
             let (c1, seed) = if opts.zoomout_samples > 0 {
@@ -702,15 +707,7 @@ pub fn match_bases(
                             no,
                         )?
                     } else {
-                        refine::zoomout_subsampled_only(
-                            phi,
-                            psi,
-                            c1_init.as_ref(),
-                            &sx,
-                            &sy,
-                            &zo,
-                            no,
-                        )?
+                        sample_zoomout(opts.zoomout_step.max(1))?
                     };
                     let seed = seed_from_samples(target.vertices(), &sx, &sy, &r.sample_map);
                     (r.c1, Some(seed))
@@ -756,16 +753,7 @@ pub fn match_bases(
                     // Two subsampled ZoomOut runs (the configured step and the alternative);
                     // after one full-resolution iteration each, keep the one of lower spectral
                     // energy (no ground truth involved).
-                    let zo = ZoomOutOptions { k_final: opts.k, step: opts.zoomout_alt_step };
-                    let c1_alt = refine::zoomout_subsampled_only(
-                        phi,
-                        psi,
-                        c1_init.as_ref(),
-                        &sx,
-                        &sy,
-                        &zo,
-                        no,
-                    )?;
+                    let c1_alt = sample_zoomout(opts.zoomout_alt_step)?;
                     let (pi_a, c_a) = full_iteration(&c1, last_pi.as_deref())?;
                     let (pi_b, c_b) = full_iteration(&c1_alt.c1, None)?;
                     let e_a = spectral_energy(phi, psi, &mass_y, c_a.as_ref(), &pi_a);

@@ -41,6 +41,7 @@ use std::f64::consts::{FRAC_PI_2, FRAC_PI_4, PI};
 use faer::Mat;
 use thiserror::Error;
 
+use crate::geometry::v3::{cross, dot, norm, sub};
 use crate::mesh::TriMesh;
 
 /// Options of [`shot`].
@@ -408,19 +409,6 @@ fn sym3_eigen(mut a: [[f64; 3]; 3]) -> ([f64; 3], [[f64; 3]; 3]) {
     let vals = [a[0][0], a[1][1], a[2][2]];
     let vecs = [0, 1, 2].map(|j| [v[0][j], v[1][j], v[2][j]]);
     (vals, vecs)
-}
-
-fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
-}
-fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
-    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-}
-fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
-}
-fn norm(a: [f64; 3]) -> f64 {
-    dot(a, a).sqrt()
 }
 
 #[cfg(test)]
