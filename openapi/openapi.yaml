@@ -311,6 +311,13 @@ components:
           type:
           - number
           - 'null'
+        orientation_retry:
+          description: |-
+            The candidates of the orientation retry, the first run first (empty when its score
+            was not below `retry_below`).
+          items:
+            $ref: '#/components/schemas/MatchRetryCandidate'
+          type: array
         spectral_energy:
           description: |-
             ZoomOut energy of the final maps, `Σ_y m_y ‖Ψ[y] − (Φ C1ᵀ)[π_YX(y)]‖²` on unit-area
@@ -329,6 +336,7 @@ components:
       - iterations
       - descriptors
       - candidate_energies
+      - orientation_retry
       type: object
     MatchJsonRequest:
       additionalProperties: false
@@ -423,6 +431,16 @@ components:
           - type: 'null'
           - $ref: '#/components/schemas/MatchRefine'
             description: Refinement (default `zoomout`).
+        retry_below:
+          description: |-
+            Orientation retry threshold (default 0.5, as `cfm match --retry-below`): when the
+            final map's orientation score is below it, the default pipeline also runs from
+            descriptors on half the eigenpairs and, for a negative score, from the map composed
+            with the source's reflective self-map, and keeps the best-oriented map. −1 turns it off.
+          format: double
+          type:
+          - number
+          - 'null'
       type: object
     MatchRefine:
       description: Refinement of `/match`.
@@ -511,6 +529,43 @@ components:
       - diagnostics
       - seconds
       type: object
+    MatchRetryCandidate:
+      description: One candidate of the orientation retry.
+      properties:
+        descr_k:
+          description: Eigenpairs its descriptors were computed from.
+          minimum: 0
+          type: integer
+        orientation:
+          description: Its orientation score (highest is kept; null when degenerate).
+          format: double
+          type:
+          - number
+          - 'null'
+        selected:
+          description: Whether it is the returned map.
+          type: boolean
+        spectral_energy:
+          description: Its spectral energy (reported only).
+          format: double
+          type:
+          - number
+          - 'null'
+        start:
+          $ref: '#/components/schemas/MatchRetryStart'
+          description: Where it started.
+      required:
+      - start
+      - descr_k
+      - selected
+      type: object
+    MatchRetryStart:
+      description: Where a candidate of the orientation retry started from.
+      enum:
+      - descriptors
+      - half-band
+      - mirrored
+      type: string
     Matrix:
       additionalProperties: false
       description: |-

@@ -15,6 +15,17 @@
 //! pipeline): 1000 → 2000 samples took the FAUST pair's mean error from 0.061 to 0.039, and
 //! FAUST-5k, horse and wolf down slightly, but cat/lion up from 0.061 to 0.076; a second
 //! full-resolution iteration changed nothing measurable at 2000 samples (bench/MATCH.md).
+//!
+//! Orientation retry ([`MatchOptions::retry_below`], default 0.5): when the final map's
+//! orientation score ([`crate::orientation::map_orientation`]) is below the threshold, i.e.
+//! more than a quarter of the target is mapped mirrored, the pipeline runs again from WKS on
+//! half the eigenpairs and, when the score is negative (a mirror map), from the first map
+//! composed with the source's reflective self-map ([`reflective_self_map`], refined by
+//! [`match_bases_from`]); it returns the candidate of highest score. No ground truth is
+//! involved. On the data folder it fires on cat/lion (score 0.36; 0.0757 → 0.0240) and on
+//! the held-out FAUST 012 → BCICP 001 (−0.38; 0.374 → 0.203), and on no other pair, whose
+//! default maps score 0.82–0.99 (bench/MATCH.md, session 7).
+//!
 //! [`Method::Cfm`] (started from the oriented FM maps), [`Method::FmReg`] and [`Method::Fmn`]
 //! return two independently computed maps, `target_to_source` from `C1` and
 //! `source_to_target` from `C2`.
@@ -196,6 +207,15 @@ pub struct MatchOptions {
     /// 0 (the default) = all k. Fewer eigenpairs give smoother signatures (bench/MATCH.md,
     /// session 6: 50 of 100 fixes the cat/lion pair but flips FAUST).
     pub descr_k: usize,
+    /// Orientation retry (default path: single-direction FM with the subsampled ZoomOut): when
+    /// the final map's orientation score ([`Diagnostics::orientation`]) is below this value,
+    /// the pipeline runs again from descriptors on half the eigenpairs and, when the score is
+    /// negative (a mirror map) and the descriptors are intrinsic (WKS/HKS without landmarks or
+    /// user fields), from the first map composed with the source's reflective self-map; the
+    /// best-oriented map is kept. The score is 1 − 2·(area fraction mapped mirrored), so 0.5
+    /// (the default) retries when more than a quarter of the target is folded onto its
+    /// mirror image. Any value ≤ −1 turns the retry off. See bench/MATCH.md, session 7.
+    pub retry_below: f64,
 }
 
 impl Default for MatchOptions {
@@ -241,6 +261,7 @@ impl Default for MatchOptions {
             zoomout_alt_step: 0,
             zoomout_coupled: None,
             descr_k: 0,
+            retry_below: 0.5,
         }
     }
 }
@@ -334,6 +355,9 @@ pub enum MatchError {
     /// Landmark descriptors were asked for without landmarks.
     #[error("landmark descriptors need at least one landmark pair")]
     NoLandmarks,
+    /// A start map handed to [`match_bases_from`] does not fit the meshes.
+    #[error("start map: {0}")]
+    StartMap(String),
     /// The caller's cancel flag was raised.
     #[error("cancelled")]
     Cancelled,
@@ -375,6 +399,37 @@ pub struct Diagnostics {
     /// when every image triangle keeps its orientation, −1 for a mirror (left/right flipped)
     /// map. Needs no ground truth. NaN when every image triangle is degenerate.
     pub orientation: f64,
+    /// The candidates of the orientation retry ([`MatchOptions::retry_below`]), the first
+    /// run first; empty when the first run's orientation score was not below the threshold.
+    pub orientation_retry: Vec<RetryCandidate>,
+}
+
+/// Where a candidate of the orientation retry started from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RetryStart {
+    /// The first run: the initial map from the descriptors as configured.
+    Descriptors,
+    /// The initial map from descriptors on half as many eigenpairs (smoother signatures).
+    HalfBand,
+    /// The first run's map composed with the source's orientation-reversing self-map (the
+    /// mirror repair, only when the first run's score is negative).
+    Mirrored,
+}
+
+/// One candidate of the orientation retry.
+#[derive(Debug, Clone, Serialize)]
+pub struct RetryCandidate {
+    /// Where it started.
+    pub start: RetryStart,
+    /// Eigenpairs its descriptors were computed from.
+    pub descr_k: usize,
+    /// Its orientation score (the selection criterion: highest wins).
+    pub orientation: f64,
+    /// Its spectral energy (reported, not used).
+    pub spectral_energy: f64,
+    /// Whether it is the returned map.
+    pub selected: bool,
 }
 
 /// What [`match_shapes`] returns.
@@ -512,6 +567,204 @@ pub fn match_bases(
     } else {
         (bx, by)
     };
+    let first = run_once(source, target, bx, by, opts, None, cancel)?;
+    let score = first.diagnostics.orientation;
+    let retry_path = opts.method == Method::Fm
+        && !opts.fm_both_directions
+        && opts.refine == Refinement::Zoomout
+        && !opts.zoomout_descent;
+    if !retry_path || !(score < opts.retry_below) {
+        return Ok(first);
+    }
+    let t = Instant::now();
+    let band = if opts.descr_k == 0 || opts.descr_k >= opts.k { opts.k } else { opts.descr_k };
+    let mut candidates = vec![(RetryStart::Descriptors, band, first)];
+    if band / 2 >= 2 {
+        let alt = MatchOptions { descr_k: band / 2, ..opts.clone() };
+        let r = run_once(source, target, bx, by, &alt, None, cancel)?;
+        candidates.push((RetryStart::HalfBand, band / 2, r));
+    }
+    if score < 0.0 && mirror_repair_applies(opts) {
+        let s = reflective_self_map(source, bx, opts, cancel)?;
+        let t2s0: Vec<u32> =
+            candidates[0].2.target_to_source.iter().map(|&x| s[x as usize]).collect();
+        let r = run_once(source, target, bx, by, opts, Some(&t2s0), cancel)?;
+        candidates.push((RetryStart::Mirrored, band, r));
+    }
+    // The best-oriented candidate; the first one on ties, NaN never wins.
+    let mut best = 0;
+    for (i, c) in candidates.iter().enumerate() {
+        if c.2.diagnostics.orientation > candidates[best].2.diagnostics.orientation {
+            best = i;
+        }
+    }
+    let report: Vec<RetryCandidate> = candidates
+        .iter()
+        .enumerate()
+        .map(|(i, (start, descr_k, r))| RetryCandidate {
+            start: *start,
+            descr_k: *descr_k,
+            orientation: r.diagnostics.orientation,
+            spectral_energy: r.diagnostics.spectral_energy,
+            selected: i == best,
+        })
+        .collect();
+    let mut seconds = candidates[0].2.seconds.clone();
+    seconds.push(("orientation_retry", t.elapsed().as_secs_f64()));
+    let mut chosen = candidates.swap_remove(best).2;
+    chosen.diagnostics.orientation_retry = report;
+    chosen.seconds = seconds;
+    Ok(chosen)
+}
+
+/// Whether the mirror repair of [`match_bases`] may run: WKS or HKS only (intrinsic, so the
+/// same on a shape and its mirror image), no landmarks and no user fields (which would tie the
+/// self-map to the identity).
+fn mirror_repair_applies(opts: &MatchOptions) -> bool {
+    matches!(opts.descriptors, Descriptors::Wks | Descriptors::Hks)
+        && opts.landmarks.is_empty()
+        && opts.user_descriptors.is_none()
+}
+
+/// An orientation-reversing self-map S of `mesh` (`s[i]` is the vertex matched to vertex `i`
+/// under the shape's intrinsic reflective symmetry, e.g. left ↔ right on a human; length
+/// n_vertices), found without landmarks: the pyFM-style FM from the shape to itself at
+/// `opts.k_init` with its WKS/HKS (`opts.descriptors`; landmarks and user fields are ignored,
+/// they would tie the map to the identity) on both sides and the orientation term reversed
+/// (the second copy's orientation operators negated, so the identity is penalised and a
+/// reflection preferred), refined by the subsampled ZoomOut to `opts.k`, then one
+/// full-resolution search. `basis` is the shape's basis as from [`basis`] with at least
+/// `opts.k` pairs. A shape without a reflective symmetry gets the least distorted
+/// orientation-reversing map the energy finds; its [`crate::orientation::map_orientation`]
+/// against the shape itself says how mirror-like it is.
+///
+/// # Errors
+/// [`MatchError::InvalidK`] when k_init or k does not fit, and the descriptor and solver errors
+/// of the pipeline.
+pub fn reflective_self_map(
+    mesh: &TriMesh,
+    basis: &SpectralBasis,
+    opts: &MatchOptions,
+    cancel: &dyn Fn() -> bool,
+) -> Result<Vec<u32>, MatchError> {
+    let max = spectral::max_k(mesh.n_vertices()).min(basis.k());
+    if opts.k_init < 2 || opts.k_init > opts.k || opts.k > max {
+        return Err(MatchError::InvalidK { k_init: opts.k_init, k: opts.k, max });
+    }
+    let opts = &MatchOptions {
+        landmarks: Vec::new(),
+        user_descriptors: None,
+        descriptors: match opts.descriptors {
+            Descriptors::Hks => Descriptors::Hks,
+            _ => Descriptors::Wks,
+        },
+        ..opts.clone()
+    };
+    let (source, bx) = (mesh, &basis.truncated(opts.k));
+    let (phi_u, mass_x) = unit_area_basis(bx);
+    let ki = opts.k_init;
+    let phi_i = phi_u.as_ref().subcols(0, ki);
+    let (mut f, _) = descriptor_fields(source, source, bx, bx, opts)?;
+    descriptors::normalize_columns(f.as_mut(), &mass_x)?;
+    let kept = descriptors::drop_zero_columns(f.as_ref(), &mass_x, f.as_ref(), &mass_x)?;
+    let a = descriptors::project(phi_i, &mass_x, kept.f.as_ref())?;
+    let ux: Vec<f64> = bx.eigenvalues[..ki].iter().map(|l| l * area(bx)).collect();
+    let dops = descriptors::multiplication_operators(phi_i, &mass_x, kept.f.as_ref())?;
+    let sign = descriptors::winding_sign(source.vertices(), source.faces());
+    let rops = descriptors::orientation_operators(
+        source.vertices(),
+        source.faces(),
+        phi_i,
+        kept.f.as_ref(),
+        sign,
+    )?;
+    let reversed: Vec<Mat<f64>> =
+        rops.iter().map(|m| Mat::from_fn(m.nrows(), m.ncols(), |i, j| -m[(i, j)])).collect();
+    let po = PyFmOptions { c00: 1.0, w_orient: opts.pyfm.w_orient.max(1.0), ..opts.pyfm.clone() };
+    let p = PyFmProblem {
+        a: a.as_ref(),
+        b: a.as_ref(),
+        evals_x: &ux,
+        evals_y: &ux,
+        descr_ops_x: &dops,
+        descr_ops_y: &dops,
+        orient_ops_x: &rops,
+        orient_ops_y: &reversed,
+    };
+    let c_init = fmap::fm::fm_pyfm(p, &po, cancel)?.c;
+    let phi = phi_u.as_ref();
+    let ns = opts.zoomout_samples.max(opts.k);
+    let sx = refine::farthest_point_sample(source.vertices(), ns, 0);
+    let zo = ZoomOutOptions { k_final: opts.k, step: opts.zoomout_step.max(1) };
+    let c = refine::zoomout_subsampled_only(phi, phi, c_init.as_ref(), &sx, &sx, &zo, cancel)?.c1;
+    pointmap_maybe_hinted(phi, phi, c.as_ref(), None, cancel)
+}
+
+/// The pipeline's refinement from a given correspondence instead of descriptors: the
+/// functional map (k_init×k_init) of `start` (for each target vertex a source vertex, length
+/// n_target) is refined as [`match_bases`] refines its initial map (the single-direction
+/// path: `opts.method`, the descriptors and the orientation retry are not used). With the
+/// default options this is the mirror repair's second half.
+///
+/// # Errors
+/// [`MatchError::StartMap`] when `start` has the wrong length or an out-of-range entry, and
+/// the errors of [`match_bases`].
+pub fn match_bases_from(
+    source: &TriMesh,
+    target: &TriMesh,
+    bx: &SpectralBasis,
+    by: &SpectralBasis,
+    start: &[u32],
+    opts: &MatchOptions,
+    cancel: &dyn Fn() -> bool,
+) -> Result<MatchResult, MatchError> {
+    let (nx, ny) = (source.n_vertices(), target.n_vertices());
+    if start.len() != ny {
+        return Err(MatchError::StartMap(format!(
+            "{} entries for a target of {ny} vertices",
+            start.len()
+        )));
+    }
+    if let Some((y, &x)) = start.iter().enumerate().find(|(_, x)| **x as usize >= nx) {
+        return Err(MatchError::StartMap(format!(
+            "entry {y} is source vertex {x}, but the source has {nx} vertices"
+        )));
+    }
+    let opts = &MatchOptions {
+        method: Method::Fm,
+        fm_both_directions: false,
+        refine: Refinement::Zoomout,
+        zoomout_descent: false,
+        ..opts.clone()
+    };
+    check_options(source, target, opts)?;
+    for (which, b, mesh) in [("source", bx, source), ("target", by, target)] {
+        if b.k() < opts.k || b.eigenvectors.nrows() != mesh.n_vertices() {
+            return Err(MatchError::BasisMismatch {
+                which,
+                k: b.k(),
+                rows: b.eigenvectors.nrows(),
+                need_k: opts.k,
+                n_vertices: mesh.n_vertices(),
+            });
+        }
+    }
+    let (bx, by) = (&bx.truncated(opts.k), &by.truncated(opts.k));
+    run_once(source, target, bx, by, opts, Some(start), cancel)
+}
+
+/// One pass of the pipeline (see [`match_bases`]): from the descriptors' initial maps, or, when
+/// `start` is given (one source vertex per target vertex), from that point map's functional
+/// map at size k_init.
+fn run_once(
+    source: &TriMesh,
+    target: &TriMesh,
+    bx: &SpectralBasis,
+    by: &SpectralBasis,
+    opts: &MatchOptions,
+    start: Option<&[u32]>,
+    cancel: &dyn Fn() -> bool,
+) -> Result<MatchResult, MatchError> {
     let mut seconds = Vec::new();
 
     // Everything below works on unit-area copies (ALGORITHMS §1.1): Φ·sqrt(A_X), D_X/A_X and
@@ -520,113 +773,30 @@ pub fn match_bases(
     let t = Instant::now();
     let (phi_u, mass_x) = unit_area_basis(bx);
     let (psi_u, mass_y) = unit_area_basis(by);
-    let (mut f, mut g) = descriptor_fields(source, target, bx, by, opts)?;
-    // D-normalised per shape in the unit-area mass (the mass the projection uses), so that
-    // the coefficients of both shapes have the same scale whatever the meshes' units.
-    descriptors::normalize_columns(f.as_mut(), &mass_x)?;
-    descriptors::normalize_columns(g.as_mut(), &mass_y)?;
-    let kept = descriptors::drop_zero_columns(f.as_ref(), &mass_x, g.as_ref(), &mass_y)?;
     let ki = opts.k_init;
     let phi_i = phi_u.as_ref().subcols(0, ki);
     let psi_i = psi_u.as_ref().subcols(0, ki);
-    let a = descriptors::project(phi_i, &mass_x, kept.f.as_ref())?;
-    let b = descriptors::project(psi_i, &mass_y, kept.g.as_ref())?;
-    seconds.push(("descriptors", t.elapsed().as_secs_f64()));
-
-    let t = Instant::now();
-    let ux: Vec<f64> = bx.eigenvalues[..ki].iter().map(|l| l * area(bx)).collect();
-    let uy: Vec<f64> = by.eigenvalues[..ki].iter().map(|l| l * area(by)).collect();
-    let c00 = (phi_u[(0, 0)] * psi_u[(0, 0)]).signum();
-    let oriented_fm =
-        |cancel: &dyn Fn() -> bool| -> Result<(Mat<f64>, Mat<f64>, usize), MatchError> {
-            // The descriptor-commutativity and orientation operators of one shape; the two
-            // shapes' run on two threads.
-            let operators = |mesh: &TriMesh, basis: MatRef<'_, f64>, mass: &[f64], fields| {
-                let dops = descriptors::multiplication_operators(basis, mass, fields)?;
-                let rops = if opts.pyfm.w_orient > 0.0 {
-                    let sign = descriptors::winding_sign(mesh.vertices(), mesh.faces());
-                    descriptors::orientation_operators(
-                        mesh.vertices(),
-                        mesh.faces(),
-                        basis,
-                        fields,
-                        sign,
-                    )?
-                } else {
-                    Vec::new()
-                };
-                Ok::<_, MatchError>((dops, rops))
-            };
-            let (ops_x, ops_y) = crate::join::join(
-                || operators(source, phi_i, &mass_x, kept.f.as_ref()),
-                || operators(target, psi_i, &mass_y, kept.g.as_ref()),
-            );
-            let ((dox, rox), (doy, roy)) = (ops_x?, ops_y?);
-            let po = PyFmOptions { c00, ..opts.pyfm.clone() };
-            let p1 = PyFmProblem {
-                a: a.as_ref(),
-                b: b.as_ref(),
-                evals_x: &ux,
-                evals_y: &uy,
-                descr_ops_x: &dox,
-                descr_ops_y: &doy,
-                orient_ops_x: &rox,
-                orient_ops_y: &roy,
-            };
-            let r1 = fmap::fm::fm_pyfm(p1, &po, cancel)?;
-            if !opts.fm_both_directions && opts.method == Method::Fm {
-                let c2 = r1.c.transpose().to_owned();
-                return Ok((r1.c, c2, r1.report.iterations));
-            }
-            let p2 = PyFmProblem {
-                a: b.as_ref(),
-                b: a.as_ref(),
-                evals_x: &uy,
-                evals_y: &ux,
-                descr_ops_x: &doy,
-                descr_ops_y: &dox,
-                orient_ops_x: &roy,
-                orient_ops_y: &rox,
-            };
-            let r2 = fmap::fm::fm_pyfm(p2, &po, cancel)?;
-            if cancel() {
-                return Err(MatchError::Cancelled);
-            }
-            Ok((r1.c, r2.c, r1.report.iterations + r2.report.iterations))
-        };
-    let (c1, c2, iterations, objective) = match opts.method {
-        Method::Fm => {
-            let (c1, c2, it) = oriented_fm(cancel)?;
-            (c1, c2, it, f64::NAN)
+    let InitialMaps { c1, c2, iterations, objective, descriptors: n_descriptors } = match start {
+        // A given target→source map: its functional map at size k_init (C2 = C1ᵀ, only the
+        // single-direction path takes this start).
+        Some(t2s0) => {
+            let c1 = pointmap::fmap_from_pointmap(phi_i, psi_i, &mass_y, t2s0);
+            let c2 = c1.transpose().to_owned();
+            seconds.push(("initial_maps", t.elapsed().as_secs_f64()));
+            InitialMaps { c1, c2, iterations: 0, objective: f64::NAN, descriptors: 0 }
         }
-        Method::FmReg => {
-            let m1 = fmap::funnel::laplacian_mask(&ux, &uy)?;
-            let m2 = fmap::funnel::laplacian_mask(&uy, &ux)?;
-            let c1 = fmap::fm::fm_regularized(a.as_ref(), b.as_ref(), m1.as_ref(), opts.fm_mu)?;
-            let c2 = fmap::fm::fm_regularized(b.as_ref(), a.as_ref(), m2.as_ref(), opts.fm_mu)?;
-            (c1, c2, 0, f64::NAN)
-        }
-        Method::Cfm => {
-            let mut co = opts.cfm.clone();
-            let mut it0 = 0;
-            if opts.cfm_init_oriented {
-                let (c1, c2, it) = oriented_fm(cancel)?;
-                it0 = it;
-                co.init = fmap::coupled::CfmInit::Given { c1, c2 };
-            }
-            let r = fmap::coupled::cfm(a.as_ref(), b.as_ref(), &co, cancel)?;
-            if cancel() {
-                return Err(MatchError::Cancelled);
-            }
-            (r.c1, r.c2, it0 + r.iterations, r.objective)
-        }
-        Method::Fmn => {
-            let r = fmap::fmn::fmn(a.as_ref(), b.as_ref(), &fmap::fmn::FmnOptions::default())?;
-            (r.c1, r.c2, r.iterations, f64::NAN)
-        }
+        None => initial_maps(
+            source,
+            target,
+            bx,
+            by,
+            Unit { phi: phi_i, psi: psi_i, mass_x: &mass_x, mass_y: &mass_y },
+            opts,
+            &mut seconds,
+            cancel,
+        )?,
     };
     let coupling_initial = fmap::coupling_residual(c1.as_ref(), c2.as_ref());
-    seconds.push(("initial_maps", t.elapsed().as_secs_f64()));
 
     let t = Instant::now();
     let phi = phi_u.as_ref();
@@ -835,9 +1005,150 @@ pub fn match_bases(
         objective,
         coupling_residual_initial: coupling_initial,
         coupling_residual: fmap::coupling_residual(c1.as_ref(), c2.as_ref()),
-        descriptors: kept.kept.len(),
+        descriptors: n_descriptors,
+        orientation_retry: Vec::new(),
     };
     Ok(MatchResult { target_to_source: t2s, source_to_target: s2t, c1, c2, diagnostics, seconds })
+}
+
+/// The unit-area bases at size k_init and the unit-area masses, as the initial maps use them.
+#[derive(Clone, Copy)]
+struct Unit<'a> {
+    phi: MatRef<'a, f64>,
+    psi: MatRef<'a, f64>,
+    mass_x: &'a [f64],
+    mass_y: &'a [f64],
+}
+
+/// The initial maps of [`match_bases`] and their solver figures.
+struct InitialMaps {
+    c1: Mat<f64>,
+    c2: Mat<f64>,
+    iterations: usize,
+    objective: f64,
+    descriptors: usize,
+}
+
+/// Descriptors, their projections and the initial maps (k_init×k_init) by `opts.method`; pushes
+/// the "descriptors" and "initial_maps" stage times.
+#[allow(clippy::too_many_arguments)]
+fn initial_maps(
+    source: &TriMesh,
+    target: &TriMesh,
+    bx: &SpectralBasis,
+    by: &SpectralBasis,
+    unit: Unit<'_>,
+    opts: &MatchOptions,
+    seconds: &mut Vec<(&'static str, f64)>,
+    cancel: &dyn Fn() -> bool,
+) -> Result<InitialMaps, MatchError> {
+    let Unit { phi: phi_i, psi: psi_i, mass_x, mass_y } = unit;
+    let t = Instant::now();
+    let (mut f, mut g) = descriptor_fields(source, target, bx, by, opts)?;
+    // D-normalised per shape in the unit-area mass (the mass the projection uses), so that
+    // the coefficients of both shapes have the same scale whatever the meshes' units.
+    descriptors::normalize_columns(f.as_mut(), mass_x)?;
+    descriptors::normalize_columns(g.as_mut(), mass_y)?;
+    let kept = descriptors::drop_zero_columns(f.as_ref(), mass_x, g.as_ref(), mass_y)?;
+    let ki = opts.k_init;
+    let a = descriptors::project(phi_i, mass_x, kept.f.as_ref())?;
+    let b = descriptors::project(psi_i, mass_y, kept.g.as_ref())?;
+    seconds.push(("descriptors", t.elapsed().as_secs_f64()));
+
+    let t = Instant::now();
+    let ux: Vec<f64> = bx.eigenvalues[..ki].iter().map(|l| l * area(bx)).collect();
+    let uy: Vec<f64> = by.eigenvalues[..ki].iter().map(|l| l * area(by)).collect();
+    let c00 = (phi_i[(0, 0)] * psi_i[(0, 0)]).signum();
+    let oriented_fm =
+        |cancel: &dyn Fn() -> bool| -> Result<(Mat<f64>, Mat<f64>, usize), MatchError> {
+            // The descriptor-commutativity and orientation operators of one shape; the two
+            // shapes' run on two threads.
+            let operators = |mesh: &TriMesh, basis: MatRef<'_, f64>, mass: &[f64], fields| {
+                let dops = descriptors::multiplication_operators(basis, mass, fields)?;
+                let rops = if opts.pyfm.w_orient > 0.0 {
+                    let sign = descriptors::winding_sign(mesh.vertices(), mesh.faces());
+                    descriptors::orientation_operators(
+                        mesh.vertices(),
+                        mesh.faces(),
+                        basis,
+                        fields,
+                        sign,
+                    )?
+                } else {
+                    Vec::new()
+                };
+                Ok::<_, MatchError>((dops, rops))
+            };
+            let (ops_x, ops_y) = crate::join::join(
+                || operators(source, phi_i, mass_x, kept.f.as_ref()),
+                || operators(target, psi_i, mass_y, kept.g.as_ref()),
+            );
+            let ((dox, rox), (doy, roy)) = (ops_x?, ops_y?);
+            let po = PyFmOptions { c00, ..opts.pyfm.clone() };
+            let p1 = PyFmProblem {
+                a: a.as_ref(),
+                b: b.as_ref(),
+                evals_x: &ux,
+                evals_y: &uy,
+                descr_ops_x: &dox,
+                descr_ops_y: &doy,
+                orient_ops_x: &rox,
+                orient_ops_y: &roy,
+            };
+            let r1 = fmap::fm::fm_pyfm(p1, &po, cancel)?;
+            if !opts.fm_both_directions && opts.method == Method::Fm {
+                let c2 = r1.c.transpose().to_owned();
+                return Ok((r1.c, c2, r1.report.iterations));
+            }
+            let p2 = PyFmProblem {
+                a: b.as_ref(),
+                b: a.as_ref(),
+                evals_x: &uy,
+                evals_y: &ux,
+                descr_ops_x: &doy,
+                descr_ops_y: &dox,
+                orient_ops_x: &roy,
+                orient_ops_y: &rox,
+            };
+            let r2 = fmap::fm::fm_pyfm(p2, &po, cancel)?;
+            if cancel() {
+                return Err(MatchError::Cancelled);
+            }
+            Ok((r1.c, r2.c, r1.report.iterations + r2.report.iterations))
+        };
+    let (c1, c2, iterations, objective) = match opts.method {
+        Method::Fm => {
+            let (c1, c2, it) = oriented_fm(cancel)?;
+            (c1, c2, it, f64::NAN)
+        }
+        Method::FmReg => {
+            let m1 = fmap::funnel::laplacian_mask(&ux, &uy)?;
+            let m2 = fmap::funnel::laplacian_mask(&uy, &ux)?;
+            let c1 = fmap::fm::fm_regularized(a.as_ref(), b.as_ref(), m1.as_ref(), opts.fm_mu)?;
+            let c2 = fmap::fm::fm_regularized(b.as_ref(), a.as_ref(), m2.as_ref(), opts.fm_mu)?;
+            (c1, c2, 0, f64::NAN)
+        }
+        Method::Cfm => {
+            let mut co = opts.cfm.clone();
+            let mut it0 = 0;
+            if opts.cfm_init_oriented {
+                let (c1, c2, it) = oriented_fm(cancel)?;
+                it0 = it;
+                co.init = fmap::coupled::CfmInit::Given { c1, c2 };
+            }
+            let r = fmap::coupled::cfm(a.as_ref(), b.as_ref(), &co, cancel)?;
+            if cancel() {
+                return Err(MatchError::Cancelled);
+            }
+            (r.c1, r.c2, it0 + r.iterations, r.objective)
+        }
+        Method::Fmn => {
+            let r = fmap::fmn::fmn(a.as_ref(), b.as_ref(), &fmap::fmn::FmnOptions::default())?;
+            (r.c1, r.c2, r.iterations, f64::NAN)
+        }
+    };
+    seconds.push(("initial_maps", t.elapsed().as_secs_f64()));
+    Ok(InitialMaps { c1, c2, iterations, objective, descriptors: kept.kept.len() })
 }
 
 /// The descriptor fields F (n_X×q) and G (n_Y×q) chosen by `opts.descriptors`, every

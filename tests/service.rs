@@ -109,6 +109,32 @@ async fn full_flow_upload_match_and_cache() {
         ms["target_to_source"].as_array().unwrap().len(),
         m["target_to_source"].as_array().unwrap().len()
     );
+    // The orientation retry: not run on this good map by default, forced by a threshold above
+    // every score (two candidates, one selected), and a wrong type is a named 4xx.
+    assert_eq!(m["diagnostics"]["orientation_retry"], json!([]));
+    let r = srv
+        .post_json(
+            "/match",
+            &json!({"source": ida, "target": idb,
+                    "options": {"k": 30, "k_init": 12, "retry_below": 2.0}}),
+        )
+        .await;
+    assert_eq!(r.status(), StatusCode::OK);
+    let mr: Value = r.json().await.unwrap();
+    let cands = mr["diagnostics"]["orientation_retry"].as_array().unwrap();
+    assert_eq!(cands.len(), 2, "{cands:?}");
+    assert_eq!(cands[0]["start"], "descriptors");
+    assert_eq!(cands[1]["start"], "half-band");
+    assert_eq!(cands.iter().filter(|c| c["selected"] == true).count(), 1);
+    let r = srv
+        .post_json(
+            "/match",
+            &json!({"source": ida, "target": idb, "options": {"retry_below": "high"}}),
+        )
+        .await;
+    assert!(r.status().is_client_error(), "{}", r.status());
+    let body = r.text().await.unwrap();
+    assert!(body.contains("retry_below"), "{body}");
     let r = srv
         .post_json(
             "/match",

@@ -100,6 +100,12 @@ pub struct MatchArgs {
     /// Eigenpairs the spectral descriptors are computed from (0 = all k).
     #[arg(long, default_value_t = 0)]
     descr_k: usize,
+    /// Orientation retry: when the final map's orientation score is below this, also run
+    /// from descriptors on half the eigenpairs and (for a negative score) from the map
+    /// composed with the source's reflective self-map, and keep the best-oriented map;
+    /// −1 turns it off.
+    #[arg(long, default_value_t = 0.5, allow_hyphen_values = true)]
+    retry_below: f64,
     /// For `--method fm`: solve and refine both directions on their own.
     #[arg(long)]
     both_directions: bool,
@@ -230,6 +236,7 @@ pub fn run_match(a: MatchArgs) -> Result<(), String> {
             _ => None,
         },
         descr_k: a.descr_k,
+        retry_below: a.retry_below,
         cfm_init_oriented: a.cfm_init_oriented,
         refine: match a.refine {
             RefineArg::None => Refinement::None,
@@ -239,6 +246,9 @@ pub fn run_match(a: MatchArgs) -> Result<(), String> {
         landmarks,
         ..Default::default()
     };
+    if a.retry_below.is_nan() {
+        return Err("--retry-below needs a number (−1 or less turns the retry off), got NaN".into());
+    }
     if a.fm_weights.len() != 3 || a.fm_weights.iter().any(|w| w.is_nan() || *w < 0.0) {
         return Err(format!(
             "--fm-weights needs three non-negative numbers descr,lap,dcomm, got {:?}",

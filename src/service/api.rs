@@ -362,6 +362,11 @@ pub struct MatchOptionsSpec {
     /// Landmark pairs `[source_vertex, target_vertex]` (0-based).
     #[serde(default)]
     pub landmarks: Vec<[usize; 2]>,
+    /// Orientation retry threshold (default 0.5, as `cfm match --retry-below`): when the
+    /// final map's orientation score is below it, the default pipeline also runs from
+    /// descriptors on half the eigenpairs and, for a negative score, from the map composed
+    /// with the source's reflective self-map, and keeps the best-oriented map. −1 turns it off.
+    pub retry_below: Option<f64>,
 }
 
 /// `POST /match` with stored meshes.
@@ -417,6 +422,38 @@ pub struct MatchDiagnostics {
     /// its orientation, −1 for a mirror (left/right flipped) map (no ground truth needed; null
     /// when every image triangle is degenerate).
     pub orientation: Option<f64>,
+    /// The candidates of the orientation retry, the first run first (empty when its score
+    /// was not below `retry_below`).
+    pub orientation_retry: Vec<MatchRetryCandidate>,
+}
+
+/// Where a candidate of the orientation retry started from.
+#[derive(Debug, Serialize, ToSchema)]
+#[serde(rename_all = "kebab-case")]
+#[allow(dead_code)]
+pub enum MatchRetryStart {
+    /// The first run (descriptors as configured).
+    Descriptors,
+    /// Descriptors on half as many eigenpairs.
+    HalfBand,
+    /// The first run's map composed with the source's orientation-reversing self-map.
+    Mirrored,
+}
+
+/// One candidate of the orientation retry.
+#[derive(Debug, Serialize, ToSchema)]
+#[allow(dead_code)]
+pub struct MatchRetryCandidate {
+    /// Where it started.
+    pub start: MatchRetryStart,
+    /// Eigenpairs its descriptors were computed from.
+    pub descr_k: usize,
+    /// Its orientation score (highest is kept; null when degenerate).
+    pub orientation: Option<f64>,
+    /// Its spectral energy (reported only).
+    pub spectral_energy: Option<f64>,
+    /// Whether it is the returned map.
+    pub selected: bool,
 }
 
 /// Answer of `POST /match`: the object `cfm match` prints.

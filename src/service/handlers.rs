@@ -766,6 +766,9 @@ fn match_options(spec: &MatchOptionsSpec) -> MatchOptions {
         };
     }
     o.landmarks = spec.landmarks.iter().map(|p| (p[0], p[1])).collect();
+    if let Some(t) = spec.retry_below {
+        o.retry_below = t;
+    }
     o
 }
 
