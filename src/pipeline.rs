@@ -207,14 +207,17 @@ pub struct MatchOptions {
     /// 0 (the default) = all k. Fewer eigenpairs give smoother signatures (bench/MATCH.md,
     /// session 6: 50 of 100 fixes the cat/lion pair but flips FAUST).
     pub descr_k: usize,
-    /// Orientation retry (default path: single-direction FM with the subsampled ZoomOut): when
-    /// the final map's orientation score ([`Diagnostics::orientation`]) is below this value,
-    /// the pipeline runs again from descriptors on half the eigenpairs and, when the score is
-    /// negative (a mirror map) and the descriptors are intrinsic (WKS/HKS without landmarks or
-    /// user fields), from the first map composed with the source's reflective self-map; the
-    /// best-oriented map is kept. The score is 1 − 2·(area fraction mapped mirrored), so 0.5
-    /// (the default) retries when more than a quarter of the target is folded onto its
-    /// mirror image. Any value ≤ −1 turns the retry off. See bench/MATCH.md, session 7.
+    /// Orientation retry (the single-direction FM path with ZoomOut, the default): when the
+    /// final map's orientation score ([`Diagnostics::orientation`]) is below this value, the
+    /// pipeline runs again from descriptors on half the eigenpairs (not for SHOT without
+    /// landmarks, which does not depend on them) and, when the score is negative (a mirror
+    /// map) and the descriptors are intrinsic (WKS/HKS without landmarks or user fields), from
+    /// the first map composed with the source's reflective self-map; the best-oriented map is
+    /// kept. The score is 1 − 2·(area fraction mapped mirrored), so 0.5 (the default) retries
+    /// when more than a quarter of the target is folded onto its mirror image. Any value ≤ −1
+    /// turns the retry off. Like the FM's orientation term, the score takes each mesh's
+    /// outward side from [`descriptors::winding_sign`]; for open surfaces whose windings
+    /// disagree both are wrong, and the retry should be off. See bench/MATCH.md, session 7.
     pub retry_below: f64,
 }
 
@@ -579,7 +582,9 @@ pub fn match_bases(
     let t = Instant::now();
     let band = if opts.descr_k == 0 || opts.descr_k >= opts.k { opts.k } else { opts.descr_k };
     let mut candidates = vec![(RetryStart::Descriptors, band, first)];
-    if band / 2 >= 2 {
+    // SHOT alone does not depend on the eigenpairs: a half-band run would repeat the first.
+    let spectral = opts.descriptors != Descriptors::Shot || !opts.landmarks.is_empty();
+    if spectral && band / 2 >= 2 {
         let alt = MatchOptions { descr_k: band / 2, ..opts.clone() };
         let r = run_once(source, target, bx, by, &alt, None, cancel)?;
         candidates.push((RetryStart::HalfBand, band / 2, r));

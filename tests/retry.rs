@@ -159,6 +159,12 @@ fn retry_keeps_the_best_oriented_candidate() {
     };
     assert_eq!(r.target_to_source, direct);
     assert!(r.seconds.iter().any(|(s, _)| *s == "orientation_retry"));
+    // SHOT alone does not depend on the eigenpairs: no half-band run, only the first reported.
+    let shot = MatchOptions { descriptors: pipeline::Descriptors::Shot, ..always };
+    let r = pipeline::match_bases(&x, &y, &bx, &by, &shot, &|| false).unwrap();
+    let c = &r.diagnostics.orientation_retry;
+    assert_eq!(c.len(), 1, "{c:?}");
+    assert!(c[0].selected && c[0].start == RetryStart::Descriptors);
 }
 
 #[test]
