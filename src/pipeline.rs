@@ -9,7 +9,8 @@
 //! orientation-preserving term (ALGORITHMS §4.3; operators from
 //! [`crate::descriptors::multiplication_operators`] and
 //! [`crate::descriptors::orientation_operators`]), pyFM 1.3.1 weight normalisation, L-BFGS;
-//! then ZoomOut from `k_init` to `k` (step 1) on 2000 farthest-point samples per shape with
+//! then ZoomOut from `k_init` to `k` (step 1) on 2000 farthest-point samples per shape (started
+//! at the vertex farthest from the centroid, so nothing depends on the vertex order) with
 //! one full-resolution iteration at `k`; finally both point maps from the refined C1 at full
 //! resolution. More samples move the result towards full-resolution ZoomOut (pyFM's
 //! pipeline): 1000 → 2000 samples took the FAUST pair's mean error from 0.061 to 0.039, and
@@ -699,7 +700,7 @@ pub fn reflective_self_map(
     let c_init = fmap::fm::fm_pyfm(p, &po, cancel)?.c;
     let phi = phi_u.as_ref();
     let ns = opts.zoomout_samples.max(opts.k);
-    let sx = refine::farthest_point_sample(source.vertices(), ns, 0);
+    let sx = samples(source.vertices(), ns);
     let zo = ZoomOutOptions { k_final: opts.k, step: opts.zoomout_step.max(1) };
     let c = refine::zoomout_subsampled_only(phi, phi, c_init.as_ref(), &sx, &sx, &zo, cancel)?.c1;
     pointmap_maybe_hinted(phi, phi, c.as_ref(), None, cancel)
@@ -841,8 +842,8 @@ fn run_once(
         Refinement::Zoomout if single => {
             let ns = if opts.zoomout_samples > 0 { opts.zoomout_samples.max(opts.k) } else { 0 };
             let (sx, sy) = crate::join::join(
-                || refine::farthest_point_sample(source.vertices(), ns, 0),
-                || refine::farthest_point_sample(target.vertices(), ns, 0),
+                || samples(source.vertices(), ns),
+                || samples(target.vertices(), ns),
             );
             let c1_init = c1;
             // The plain subsampled ZoomOut from C1_init with a given step.
@@ -978,8 +979,8 @@ fn run_once(
         Refinement::Zoomout if opts.zoomout_samples > 0 => {
             let zo = ZoomOutOptions { k_final: opts.k, step: opts.zoomout_step.max(1) };
             let ns = opts.zoomout_samples.max(opts.k);
-            let sx = refine::farthest_point_sample(source.vertices(), ns, 0);
-            let sy = refine::farthest_point_sample(target.vertices(), ns, 0);
+            let sx = samples(source.vertices(), ns);
+            let sy = samples(target.vertices(), ns);
             let r1 = refine::zoomout_subsampled_only(phi, psi, c1.as_ref(), &sx, &sy, &zo, no)?.c1;
             let r2 = refine::zoomout_subsampled_only(psi, phi, c2.as_ref(), &sy, &sx, &zo, no)?.c1;
             let (t2s, s2t) = both_pointmaps(phi, psi, r1.as_ref(), r2.as_ref(), cancel)?;
@@ -1460,6 +1461,15 @@ fn spectral_energy(
         }
     }
     e
+}
+
+/// The ZoomOut samples of a shape: `count` Euclidean farthest points
+/// ([`refine::farthest_point_sample`]) started at the vertex farthest from the centroid
+/// ([`refine::farthest_from_centroid`]), so that the samples, and with them the point maps, do
+/// not depend on the mesh's vertex order (a start at vertex 0 did: renumbering the FAUST target
+/// changed 30 % of the map; bench/MATCH.md, session 7).
+fn samples(points: &[[f64; 3]], count: usize) -> Vec<u32> {
+    refine::farthest_point_sample(points, count, refine::farthest_from_centroid(points))
 }
 
 /// Total area of the shape a basis belongs to (the sum of its mass).

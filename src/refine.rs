@@ -573,6 +573,27 @@ pub fn farthest_point_sample(points: &[[f64; 3]], count: usize, first: usize) ->
     out
 }
 
+/// The vertex farthest from the vertices' centroid (ties → lowest index; 0 for an empty
+/// list): a start for [`farthest_point_sample`] that does not depend on the vertex order, a
+/// rigid motion or a uniform scale (up to exact ties and rounding).
+pub fn farthest_from_centroid(points: &[[f64; 3]]) -> usize {
+    let n = points.len().max(1) as f64;
+    let mut c = [0.0; 3];
+    for p in points {
+        for d in 0..3 {
+            c[d] += p[d] / n;
+        }
+    }
+    let mut best = (f64::NEG_INFINITY, 0usize);
+    for (i, p) in points.iter().enumerate() {
+        let e = (p[0] - c[0]).powi(2) + (p[1] - c[1]).powi(2) + (p[2] - c[2]).powi(2);
+        if e > best.0 {
+            best = (e, i);
+        }
+    }
+    best.1
+}
+
 /// A uniform random subset of `min(count, n)` distinct indices in `[0, n)`, drawn with a
 /// seeded SplitMix64 (partial Fisher–Yates), in draw order. Deterministic for a given seed.
 pub fn random_sample(n: usize, count: usize, seed: u64) -> Vec<u32> {

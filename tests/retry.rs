@@ -186,3 +186,35 @@ fn bad_start_maps_are_named() {
         .unwrap_err();
     assert!(matches!(e, MatchError::InvalidK { .. }), "{e}");
 }
+
+/// `perm[old] = new`: renumbers a mesh's vertices (faces rewritten to match).
+fn renumbered(m: &RawMesh, seed: u64) -> (RawMesh, Vec<u32>) {
+    synthetic::permute(m, seed)
+}
+
+#[test]
+fn default_maps_do_not_depend_on_the_vertex_order() {
+    // The same geometric pair, the target numbered two ways: the maps must agree exactly once
+    // the numbering is undone (the ZoomOut samples start at the vertex farthest from the
+    // centroid, not at vertex 0).
+    let src = synthetic::bumpy_torus(36, 14, 0.0, 0);
+    let moved = synthetic::transform(&src, [0.2, 1.0, 0.3], 0.7, 1.7, [0.5, 2.0, -1.0]);
+    let (y1, _) = renumbered(&moved, 21);
+    let (y2, perm) = renumbered(&y1, 22);
+    let opts = MatchOptions { k: 30, k_init: 10, zoomout_samples: 300, ..Default::default() };
+    let x = trimesh(&src);
+    let r1 = pipeline::match_shapes(&x, &trimesh(&y1), &opts).unwrap();
+    let r2 = pipeline::match_shapes(&x, &trimesh(&y2), &opts).unwrap();
+    for (old, &new) in perm.iter().enumerate() {
+        assert_eq!(r2.target_to_source[new as usize], r1.target_to_source[old], "target {old}");
+    }
+    for (a, b) in r1.source_to_target.iter().zip(&r2.source_to_target) {
+        assert_eq!(*b, perm[*a as usize]);
+    }
+    // The start itself: the same point whatever the numbering, motion and scale.
+    let p1 = cfm::refine::farthest_from_centroid(&y1.0);
+    let p2 = cfm::refine::farthest_from_centroid(&y2.0);
+    assert_eq!(perm[p1] as usize, p2);
+    let m = synthetic::transform(&y1, [1.0, 0.0, 0.0], 1.1, 0.01, [9.0, 9.0, 9.0]);
+    assert_eq!(cfm::refine::farthest_from_centroid(&m.0), p1);
+}
