@@ -540,17 +540,14 @@ fn check_options(
     Ok(())
 }
 
-/// The pipeline after the eigenbases: `bx` and `by` are the bases of `source` and `target`
-/// (as from [`basis`], possibly cached) with at least `opts.k` pairs each; only their first
-/// `opts.k` pairs are used. The result's `seconds` has no "eigenbases" stage.
-pub fn match_bases(
+/// [`check_options`], and that each basis has at least `opts.k` pairs on its mesh's vertices.
+fn check_inputs(
     source: &TriMesh,
     target: &TriMesh,
     bx: &SpectralBasis,
     by: &SpectralBasis,
     opts: &MatchOptions,
-    cancel: &dyn Fn() -> bool,
-) -> Result<MatchResult, MatchError> {
+) -> Result<(), MatchError> {
     check_options(source, target, opts)?;
     for (which, b, mesh) in [("source", bx, source), ("target", by, target)] {
         if b.k() < opts.k || b.eigenvectors.nrows() != mesh.n_vertices() {
@@ -563,6 +560,21 @@ pub fn match_bases(
             });
         }
     }
+    Ok(())
+}
+
+/// The pipeline after the eigenbases: `bx` and `by` are the bases of `source` and `target`
+/// (as from [`basis`], possibly cached) with at least `opts.k` pairs each; only their first
+/// `opts.k` pairs are used. The result's `seconds` has no "eigenbases" stage.
+pub fn match_bases(
+    source: &TriMesh,
+    target: &TriMesh,
+    bx: &SpectralBasis,
+    by: &SpectralBasis,
+    opts: &MatchOptions,
+    cancel: &dyn Fn() -> bool,
+) -> Result<MatchResult, MatchError> {
+    check_inputs(source, target, bx, by, opts)?;
     let (tx, ty);
     let (bx, by) = if bx.k() > opts.k || by.k() > opts.k {
         tx = bx.truncated(opts.k);
@@ -743,18 +755,7 @@ pub fn match_bases_from(
         zoomout_descent: false,
         ..opts.clone()
     };
-    check_options(source, target, opts)?;
-    for (which, b, mesh) in [("source", bx, source), ("target", by, target)] {
-        if b.k() < opts.k || b.eigenvectors.nrows() != mesh.n_vertices() {
-            return Err(MatchError::BasisMismatch {
-                which,
-                k: b.k(),
-                rows: b.eigenvectors.nrows(),
-                need_k: opts.k,
-                n_vertices: mesh.n_vertices(),
-            });
-        }
-    }
+    check_inputs(source, target, bx, by, opts)?;
     let (bx, by) = (&bx.truncated(opts.k), &by.truncated(opts.k));
     run_once(source, target, bx, by, opts, Some(start), cancel)
 }

@@ -5,6 +5,7 @@
 use cfm::mesh::TriMesh;
 use cfm::orientation::map_orientation;
 use cfm::pipeline::{self, MatchError, MatchOptions, RetryStart};
+use cfm::spectral::SpectralBasis;
 use cfm::synthetic::{self, RawMesh};
 
 fn trimesh(m: &RawMesh) -> TriMesh {
@@ -49,6 +50,27 @@ fn moved_copy(src: &RawMesh) -> (RawMesh, Vec<u32>) {
     (tgt, t2s)
 }
 
+/// The one-plane shape, its moved copy, the true target→source map and both bases at
+/// [`small_opts`]' k.
+struct Pair {
+    src: RawMesh,
+    x: TriMesh,
+    y: TriMesh,
+    truth: Vec<u32>,
+    bx: SpectralBasis,
+    by: SpectralBasis,
+}
+
+fn pair() -> Pair {
+    let src = one_plane_shape();
+    let (tgt, truth) = moved_copy(&src);
+    let (x, y) = (trimesh(&src), trimesh(&tgt));
+    let k = small_opts().k;
+    let bx = pipeline::basis(&x, k, "source", &|| false).unwrap();
+    let by = pipeline::basis(&y, k, "target", &|| false).unwrap();
+    Pair { src, x, y, truth, bx, by }
+}
+
 #[test]
 fn reflective_self_map_is_the_mirror_symmetry() {
     let raw = one_plane_shape();
@@ -86,12 +108,8 @@ fn reflective_self_map_is_the_mirror_symmetry() {
 
 #[test]
 fn refinement_from_a_mirrored_start_is_repaired_by_the_self_map() {
-    let src = one_plane_shape();
-    let (tgt, truth) = moved_copy(&src);
-    let (x, y) = (trimesh(&src), trimesh(&tgt));
+    let Pair { src, x, y, truth, bx, by } = pair();
     let opts = small_opts();
-    let bx = pipeline::basis(&x, opts.k, "source", &|| false).unwrap();
-    let by = pipeline::basis(&y, opts.k, "target", &|| false).unwrap();
     let partner = mirror_partner(&src);
     // From the truth, the refinement stays on the truth.
     let r = pipeline::match_bases_from(&x, &y, &bx, &by, &truth, &opts, &|| false).unwrap();
@@ -118,13 +136,9 @@ fn refinement_from_a_mirrored_start_is_repaired_by_the_self_map() {
 
 #[test]
 fn retry_keeps_the_best_oriented_candidate() {
-    let src = one_plane_shape();
-    let (tgt, truth) = moved_copy(&src);
-    let (x, y) = (trimesh(&src), trimesh(&tgt));
+    let Pair { x, y, truth, bx, by, .. } = pair();
     // The default threshold: a good map is not retried.
     let opts = small_opts();
-    let bx = pipeline::basis(&x, opts.k, "source", &|| false).unwrap();
-    let by = pipeline::basis(&y, opts.k, "target", &|| false).unwrap();
     let first = pipeline::match_bases(&x, &y, &bx, &by, &opts, &|| false).unwrap();
     println!(
         "default: orientation {:.3}, exact {:.3}",
