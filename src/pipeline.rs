@@ -13,9 +13,11 @@
 //! at the vertex farthest from the centroid, so nothing depends on the vertex order) with
 //! one full-resolution iteration at `k`; finally both point maps from the refined C1 at full
 //! resolution. More samples move the result towards full-resolution ZoomOut (pyFM's
-//! pipeline): 1000 → 2000 samples took the FAUST pair's mean error from 0.061 to 0.039, and
-//! FAUST-5k, horse and wolf down slightly, but cat/lion up from 0.061 to 0.076; a second
-//! full-resolution iteration changed nothing measurable at 2000 samples (bench/MATCH.md).
+//! pipeline): with the vertex-0 start of sessions 3–6, 1000 → 2000 samples took the FAUST
+//! pair's mean error from 0.061 to 0.039, and FAUST-5k, horse and wolf down slightly, but
+//! cat/lion up from 0.061 to 0.076; a second full-resolution iteration changed nothing
+//! measurable at 2000 samples. Which vertex the samples start from moves single pairs about
+//! as much (FAUST 0.039–0.049 over four starts; bench/MATCH.md, session 7).
 //!
 //! Orientation retry ([`MatchOptions::retry_below`], default 0.5): when the final map's
 //! orientation score ([`crate::orientation::map_orientation`]) is below the threshold, i.e.
@@ -23,9 +25,10 @@
 //! half the eigenpairs and, when the score is negative (a mirror map), from the first map
 //! composed with the source's reflective self-map ([`reflective_self_map`], refined by
 //! [`match_bases_from`]); it returns the candidate of highest score. No ground truth is
-//! involved. On the data folder it fires on cat/lion (score 0.36; 0.0757 → 0.0240) and on
-//! the held-out FAUST 012 → BCICP 001 (−0.38; 0.374 → 0.203), and on no other pair, whose
-//! default maps score 0.82–0.99 (bench/MATCH.md, session 7).
+//! involved. On the data folder it fires on cat/lion (first score 0.29; the half-band map,
+//! 0.85, is kept: mean error 0.024) and on the held-out FAUST 012 → BCICP 001 (−0.32; the
+//! mirror repair, 0.68, is kept: 0.246 against 0.37 mirrored), and on no other pair, whose
+//! default maps score 0.85–0.99 (bench/MATCH.md, session 7).
 //!
 //! [`Method::Cfm`] (started from the oriented FM maps), [`Method::FmReg`] and [`Method::Fmn`]
 //! return two independently computed maps, `target_to_source` from `C1` and
