@@ -97,6 +97,9 @@ fn match_rejects_bad_landmarks_and_k() {
     let out = cfm(&["match", s, s, "--k", "5000"]);
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("k = 5000"));
+    let out = cfm(&["match", s, s, "--retry-below", "nan"]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--retry-below"));
 }
 
 fn trimesh(m: &RawMesh) -> cfm::mesh::TriMesh {
