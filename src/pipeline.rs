@@ -568,7 +568,10 @@ fn check_inputs(
 
 /// The pipeline after the eigenbases: `bx` and `by` are the bases of `source` and `target`
 /// (as from [`basis`], possibly cached) with at least `opts.k` pairs each; only their first
-/// `opts.k` pairs are used. The result's `seconds` has no "eigenbases" stage.
+/// `opts.k` pairs are used. The result's `seconds` has no "eigenbases" stage; when the
+/// orientation retry ([`MatchOptions::retry_below`]) runs, they are the first run's stages plus
+/// an "orientation_retry" stage with the time of the extra runs, and the returned maps and
+/// diagnostics are those of the kept candidate.
 pub fn match_bases(
     source: &TriMesh,
     target: &TriMesh,
