@@ -684,27 +684,33 @@ pub fn reflective_self_map(
         },
         ..opts.clone()
     };
-    let (source, bx) = (mesh, &basis.truncated(opts.k));
+    let owned;
+    let bx = if basis.k() > opts.k {
+        owned = basis.truncated(opts.k);
+        &owned
+    } else {
+        basis
+    };
+    let source = mesh;
     let (phi_u, mass_x) = unit_area_basis(bx);
     let ki = opts.k_init;
     let phi_i = phi_u.as_ref().subcols(0, ki);
-    let (mut f, _) = descriptor_fields(source, source, bx, bx, opts)?;
+    let band;
+    let bd = if opts.descr_k > 0 && opts.descr_k < bx.k() {
+        band = bx.truncated(opts.descr_k);
+        &band
+    } else {
+        bx
+    };
+    let mut f = spectral_signature(bd, opts)?.ok_or(MatchError::NoLandmarks)?;
     descriptors::normalize_columns(f.as_mut(), &mass_x)?;
     let kept = descriptors::drop_zero_columns(f.as_ref(), &mass_x, f.as_ref(), &mass_x)?;
     let a = descriptors::project(phi_i, &mass_x, kept.f.as_ref())?;
     let ux: Vec<f64> = bx.eigenvalues[..ki].iter().map(|l| l * area(bx)).collect();
-    let dops = descriptors::multiplication_operators(phi_i, &mass_x, kept.f.as_ref())?;
-    let sign = descriptors::winding_sign(source.vertices(), source.faces());
-    let rops = descriptors::orientation_operators(
-        source.vertices(),
-        source.faces(),
-        phi_i,
-        kept.f.as_ref(),
-        sign,
-    )?;
+    let po = PyFmOptions { c00: 1.0, w_orient: opts.pyfm.w_orient.max(1.0), ..opts.pyfm.clone() };
+    let (dops, rops) = fm_operators(source, phi_i, &mass_x, kept.f.as_ref(), po.w_orient)?;
     let reversed: Vec<Mat<f64>> =
         rops.iter().map(|m| Mat::from_fn(m.nrows(), m.ncols(), |i, j| -m[(i, j)])).collect();
-    let po = PyFmOptions { c00: 1.0, w_orient: opts.pyfm.w_orient.max(1.0), ..opts.pyfm.clone() };
     let p = PyFmProblem {
         a: a.as_ref(),
         b: a.as_ref(),
@@ -1076,25 +1082,10 @@ fn initial_maps(
         |cancel: &dyn Fn() -> bool| -> Result<(Mat<f64>, Mat<f64>, usize), MatchError> {
             // The descriptor-commutativity and orientation operators of one shape; the two
             // shapes' run on two threads.
-            let operators = |mesh: &TriMesh, basis: MatRef<'_, f64>, mass: &[f64], fields| {
-                let dops = descriptors::multiplication_operators(basis, mass, fields)?;
-                let rops = if opts.pyfm.w_orient > 0.0 {
-                    let sign = descriptors::winding_sign(mesh.vertices(), mesh.faces());
-                    descriptors::orientation_operators(
-                        mesh.vertices(),
-                        mesh.faces(),
-                        basis,
-                        fields,
-                        sign,
-                    )?
-                } else {
-                    Vec::new()
-                };
-                Ok::<_, MatchError>((dops, rops))
-            };
+            let w = opts.pyfm.w_orient;
             let (ops_x, ops_y) = crate::join::join(
-                || operators(source, phi_i, mass_x, kept.f.as_ref()),
-                || operators(target, psi_i, mass_y, kept.g.as_ref()),
+                || fm_operators(source, phi_i, mass_x, kept.f.as_ref(), w),
+                || fm_operators(target, psi_i, mass_y, kept.g.as_ref(), w),
             );
             let ((dox, rox), (doy, roy)) = (ops_x?, ops_y?);
             let po = PyFmOptions { c00, ..opts.pyfm.clone() };
@@ -1175,7 +1166,6 @@ fn descriptor_fields(
     by: &SpectralBasis,
     opts: &MatchOptions,
 ) -> Result<(Mat<f64>, Mat<f64>), MatchError> {
-    let step = opts.descr_step.max(1);
     let (tx, ty);
     let (bx, by) = if opts.descr_k > 0 && opts.descr_k < bx.k().min(by.k()) {
         tx = bx.truncated(opts.descr_k);
@@ -1184,20 +1174,11 @@ fn descriptor_fields(
     } else {
         (bx, by)
     };
-    let every = |m: Mat<f64>| {
-        let cols: Vec<usize> = (0..m.ncols()).step_by(step).collect();
-        Mat::from_fn(m.nrows(), cols.len(), |i, j| m[(i, cols[j])])
-    };
     let lx: Vec<usize> = opts.landmarks.iter().map(|p| p.0).collect();
     let ly: Vec<usize> = opts.landmarks.iter().map(|p| p.1).collect();
     let (mut f, mut g) = match opts.descriptors {
-        Descriptors::Wks => {
-            let o = WksOptions::default();
-            (Some(every(descriptors::wks(bx, &o)?)), Some(every(descriptors::wks(by, &o)?)))
-        }
-        Descriptors::Hks => {
-            let o = HksOptions::default();
-            (Some(every(descriptors::hks(bx, &o)?)), Some(every(descriptors::hks(by, &o)?)))
+        Descriptors::Wks | Descriptors::Hks => {
+            (spectral_signature(bx, opts)?, spectral_signature(by, opts)?)
         }
         Descriptors::Landmarks => {
             if opts.landmarks.is_empty() {
@@ -1248,6 +1229,21 @@ fn descriptor_fields(
         (Some(f), Some(g)) => Ok((f, g)),
         _ => Err(MatchError::NoLandmarks),
     }
+}
+
+/// The WKS or HKS of `opts.descriptors` on every eigenpair of `b` (the caller truncates it to
+/// `opts.descr_k`), every `opts.descr_step`-th column (n×q); `None` for the other families.
+fn spectral_signature(
+    b: &SpectralBasis,
+    opts: &MatchOptions,
+) -> Result<Option<Mat<f64>>, MatchError> {
+    let m = match opts.descriptors {
+        Descriptors::Wks => descriptors::wks(b, &WksOptions::default())?,
+        Descriptors::Hks => descriptors::hks(b, &HksOptions::default())?,
+        _ => return Ok(None),
+    };
+    let cols: Vec<usize> = (0..m.ncols()).step_by(opts.descr_step.max(1)).collect();
+    Ok(Some(Mat::from_fn(m.nrows(), cols.len(), |i, j| m[(i, cols[j])])))
 }
 
 /// Both point maps from one C1 (k_Y×k_X): `target_to_source[y] = argmin_x ‖Ψ[y] −
@@ -1468,6 +1464,29 @@ fn spectral_energy(
         }
     }
     e
+}
+
+/// One k×k operator per descriptor column.
+type Operators = Vec<Mat<f64>>;
+
+/// The descriptor-commutativity operators of one shape and, when `w_orient > 0`, its
+/// orientation operators (outward normals by [`descriptors::winding_sign`]), for `fields`
+/// (n×q) in `basis` (n×k, D-orthonormal in `mass`): the shape half of a [`PyFmProblem`].
+fn fm_operators(
+    mesh: &TriMesh,
+    basis: MatRef<'_, f64>,
+    mass: &[f64],
+    fields: MatRef<'_, f64>,
+    w_orient: f64,
+) -> Result<(Operators, Operators), MatchError> {
+    let dops = descriptors::multiplication_operators(basis, mass, fields)?;
+    let rops = if w_orient > 0.0 {
+        let sign = descriptors::winding_sign(mesh.vertices(), mesh.faces());
+        descriptors::orientation_operators(mesh.vertices(), mesh.faces(), basis, fields, sign)?
+    } else {
+        Vec::new()
+    };
+    Ok((dops, rops))
 }
 
 /// The ZoomOut samples of a shape: `count` Euclidean farthest points
