@@ -18,7 +18,7 @@
 use std::time::Instant;
 
 use cfm::fmap::coupled::{CfmOptions, cfm};
-use cfm::synthetic::SplitMix64;
+use cfm::util::rng::SplitMix64;
 use faer::Mat;
 
 fn gauss(rng: &mut SplitMix64) -> f64 {

@@ -6,9 +6,9 @@
 
 use std::time::Instant;
 
-use cfm::basis_store::{BasisStore, decode};
 use cfm::mesh::MeshId;
-use cfm::operators::{BasisKey, MassKind};
+use cfm::spectral::laplacian::{BasisKey, MassKind};
+use cfm::spectral::store::{BasisStore, decode};
 
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();

@@ -22,11 +22,11 @@
 //! ## Example
 //! ```
 //! use cfm::mesh::{MeshOptions, TriMesh};
-//! use cfm::operators::{Laplacian, LaplacianOptions};
+//! use cfm::spectral::laplacian::{Laplacian, LaplacianOptions};
 //! use cfm::spectral::{eigenbasis, EigenOptions};
 //!
 //! // A unit icosphere: its Laplace–Beltrami eigenvalues approach l(l+1).
-//! let (v, f) = cfm::synthetic::icosphere(3);
+//! let (v, f) = cfm::mesh::synthetic::icosphere(3);
 //! let mesh = TriMesh::try_new(v, f, &MeshOptions::default())?;
 //! let lap = Laplacian::new(&mesh, &LaplacianOptions::default())?;
 //! let basis = eigenbasis(&lap, &EigenOptions { k: 4, ..Default::default() })?;
@@ -37,24 +37,16 @@
 //! ```
 #![warn(missing_docs)]
 
-pub mod basis_store;
 pub mod descriptors;
 pub mod eval;
-pub mod experiment;
+pub mod experiments;
 pub mod fmap;
 pub mod geodesic;
 pub mod geometry;
-mod join;
 pub mod mesh;
-pub mod operators;
-pub mod orientation;
-pub mod paper;
 pub mod pipeline;
-pub mod plots;
 pub mod pointmap;
 pub mod refine;
-pub mod report;
 pub mod service;
-pub mod shot;
 pub mod spectral;
-pub mod synthetic;
+pub mod util;

@@ -3,8 +3,8 @@
 use std::path::PathBuf;
 use std::time::Instant;
 
+use cfm::descriptors::shot::{self, ShotOptions};
 use cfm::mesh::{self, MeshOptions, TriMesh};
-use cfm::shot::{self, ShotOptions};
 use serde_json::json;
 
 #[derive(Debug, clap::Args)]
@@ -51,7 +51,7 @@ fn run_shot(a: ShotArgs) -> Result<(), String> {
     let mut m =
         mesh::read(&a.mesh, None, &mopts).map_err(|e| format!("{}: {e}", a.mesh.display()))?;
     for _ in 0..a.subdivide {
-        let (v, f) = cfm::synthetic::subdivide(m.vertices(), m.faces());
+        let (v, f) = cfm::mesh::synthetic::subdivide(m.vertices(), m.faces());
         m = TriMesh::try_new(v, f, &mopts).map_err(|e| format!("subdivided mesh: {e}"))?;
     }
     let opts = ShotOptions {

@@ -1,10 +1,10 @@
-//! `cfm experiment fig3 --data DIR ...`: the paper's Fig. 3 sweep (see [`cfm::experiment`]).
+//! `cfm experiment fig3 --data DIR ...`: the paper's Fig. 3 sweep (see [`cfm::experiments::fig3`]).
 
 use std::io::Write;
 use std::path::PathBuf;
 use std::time::Instant;
 
-use cfm::experiment::{self, Fig3Options, LandmarkSampling, Method, PrepareOptions};
+use cfm::experiments::fig3::{self, Fig3Options, LandmarkSampling, Method, PrepareOptions};
 use cfm::fmap::coupled::CfmOptimizer;
 use cfm::fmap::optim::OptimOptions;
 use serde_json::json;
@@ -125,7 +125,7 @@ fn run_fig3(a: Fig3Args) -> Result<(), String> {
         cfm,
         ..Default::default()
     };
-    let specs = experiment::resolve_pairs(&a.data, &a.pairs).map_err(|e| e.to_string())?;
+    let specs = fig3::resolve_pairs(&a.data, &a.pairs).map_err(|e| e.to_string())?;
     let popts = PrepareOptions {
         k_max: a.k.iter().copied().max().unwrap_or(0),
         n_landmarks: a.landmarks,
@@ -137,9 +137,9 @@ fn run_fig3(a: Fig3Args) -> Result<(), String> {
     let mut reports = Vec::new();
     for spec in &specs {
         eprintln!("{}: preparing", spec.id);
-        let pair = experiment::load_pair(spec, a.seed, &popts).map_err(|e| e.to_string())?;
+        let pair = fig3::load_pair(spec, a.seed, &popts).map_err(|e| e.to_string())?;
         eprintln!("{}: prepared in {:.1} s", spec.id, pair.seconds);
-        let rep = experiment::run_fig3(&pair, &opts, &mut |line| eprintln!("{line}"))
+        let rep = fig3::run_fig3(&pair, &opts, &mut |line| eprintln!("{line}"))
             .map_err(|e| e.to_string())?;
         eprintln!("{}: evaluated in {:.1} s", spec.id, rep.seconds_eval);
         reports.push(rep);
@@ -157,7 +157,7 @@ fn run_fig3(a: Fig3Args) -> Result<(), String> {
         "seconds_total": t0.elapsed().as_secs_f64(),
         "pairs": reports,
     });
-    let md = experiment::markdown(&reports);
+    let md = fig3::markdown(&reports);
     let text = serde_json::to_string(&out).map_err(|e| e.to_string())?;
     match &a.out {
         Some(dir) => {

@@ -212,7 +212,7 @@ pub fn run_match(a: MatchArgs) -> Result<(), String> {
             DescriptorArg::Shot => Descriptors::Shot,
         },
         descr_step: a.descr_step,
-        shot: cfm::shot::ShotOptions {
+        shot: cfm::descriptors::shot::ShotOptions {
             bins: a.shot_bins,
             radius_rel: a.shot_radius,
             ..Default::default()
@@ -264,7 +264,7 @@ pub fn run_match(a: MatchArgs) -> Result<(), String> {
     let mut seconds = serde_json::Map::new();
     seconds.insert("read".into(), json!(t_read));
     seconds.insert("total".into(), json!(t_start.elapsed().as_secs_f64()));
-    let out = cfm::report::match_json(
+    let out = cfm::pipeline::report::match_json(
         &a.source.display().to_string(),
         &a.target.display().to_string(),
         src.n_vertices(),

@@ -1,15 +1,15 @@
 //! `cfm experiment report --data DIR --out DIR`: Fig. 3 (blobs, AUC against k), Figs. 5–6
 //! (SHOT inputs), Fig. 7 (coverage) and the default pipeline as the practical reference, as a
-//! folder with `report.json`, SVG plots and `index.md` (see [`cfm::paper`]).
+//! folder with `report.json`, SVG plots and `index.md` (see [`cfm::experiments::shot_figs`]).
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use cfm::experiment::{
+use cfm::experiments::fig3::{
     self, Fig3Options, Fig3PairReport, LandmarkSampling, Method, PrepareOptions,
 };
-use cfm::paper::{self, ShotExperimentOptions, ShotPairReport, ShotSetting};
-use cfm::plots;
+use cfm::experiments::plots;
+use cfm::experiments::shot_figs::{self, ShotExperimentOptions, ShotPairReport, ShotSetting};
 use serde_json::json;
 
 #[derive(Debug, clap::Args)]
@@ -149,7 +149,7 @@ pub fn run(a: ReportArgs) -> Result<(), String> {
         a.fig3_pairs.iter().map(|s| s.trim().to_string()).filter(|s| !s.is_empty()).collect();
     let mut fig3: Vec<Fig3PairReport> = Vec::new();
     if !fig3_names.is_empty() {
-        let specs = experiment::resolve_pairs(&a.data, &fig3_names).map_err(|e| e.to_string())?;
+        let specs = fig3::resolve_pairs(&a.data, &fig3_names).map_err(|e| e.to_string())?;
         let popts = PrepareOptions {
             k_max: a.fig3_k.iter().copied().max().unwrap_or(0),
             n_landmarks: a.landmarks,
@@ -157,8 +157,8 @@ pub fn run(a: ReportArgs) -> Result<(), String> {
         };
         for spec in &specs {
             eprintln!("fig3 {}: preparing", spec.id);
-            let pair = experiment::load_pair(spec, a.seed, &popts).map_err(|e| e.to_string())?;
-            let rep = experiment::run_fig3(&pair, &solvers, &mut |l| eprintln!("{l}"))
+            let pair = fig3::load_pair(spec, a.seed, &popts).map_err(|e| e.to_string())?;
+            let rep = fig3::run_fig3(&pair, &solvers, &mut |l| eprintln!("{l}"))
                 .map_err(|e| e.to_string())?;
             fig3.push(rep);
         }
@@ -169,7 +169,7 @@ pub fn run(a: ReportArgs) -> Result<(), String> {
     let t1 = Instant::now();
     let names: Vec<String> =
         a.pairs.iter().map(|s| s.trim().to_string()).filter(|s| !s.is_empty()).collect();
-    let specs = experiment::resolve_pairs(&a.data, &names).map_err(|e| e.to_string())?;
+    let specs = fig3::resolve_pairs(&a.data, &names).map_err(|e| e.to_string())?;
     let mut pipeline = cfm::pipeline::MatchOptions::default();
     pipeline.k = a.pipeline_k;
     pipeline.k_init = pipeline.k_init.min(a.pipeline_k);
@@ -189,13 +189,13 @@ pub fn run(a: ReportArgs) -> Result<(), String> {
         }
         let k_max = if sopts.references { setting.k.max(a.pipeline_k) } else { setting.k };
         eprintln!("shot {}: preparing ({} setting, k = {})", spec.id, setting.name, setting.k);
-        let pair = paper::load(spec, a.seed, k_max).map_err(|e| e.to_string())?;
-        let rep = paper::run_shot(&pair, &setting, &sopts, &mut |l| eprintln!("{l}"))
+        let pair = shot_figs::load(spec, a.seed, k_max).map_err(|e| e.to_string())?;
+        let rep = shot_figs::run_shot(&pair, &setting, &sopts, &mut |l| eprintln!("{l}"))
             .map_err(|e| e.to_string())?;
         shot.push(rep);
     }
     let seconds_shot = t1.elapsed().as_secs_f64();
-    let checks = paper::must_reach(&shot);
+    let checks = shot_figs::must_reach(&shot);
 
     // Plots.
     let mut plot_files: Vec<(String, String)> = Vec::new();
@@ -342,7 +342,7 @@ fn index_md(
     crates: &serde_json::Map<String, serde_json::Value>,
     fig3: &[Fig3PairReport],
     shot: &[ShotPairReport],
-    checks: &[paper::MustReach],
+    checks: &[shot_figs::MustReach],
     plots: &[(String, String)],
     seconds: f64,
     load: (&str, &str),
@@ -421,7 +421,7 @@ ZoomOut to k = 100); `pipeline-shot` is the same with `--descriptors shot` (the 
     }
     if !fig3.is_empty() {
         s += "\n## Fig. 3: Gaussian blobs, AUC against k\n";
-        s += &experiment::markdown(fig3);
+        s += &fig3::markdown(fig3);
     }
     s += "\n## Plots\n\n";
     for (file, caption) in plots {

@@ -119,7 +119,7 @@ pub fn run(a: ServeArgs) -> Result<(), String> {
     }
     let tier: Option<std::sync::Arc<dyn service::cache::BasisTier>> = match &a.cache_dir {
         Some(dir) => {
-            let store = cfm::basis_store::BasisStore::open(dir)
+            let store = cfm::spectral::store::BasisStore::open(dir)
                 .map_err(|e| format!("--cache-dir {}: {e}", dir.display()))?;
             Some(std::sync::Arc::new(store))
         }

@@ -5,7 +5,7 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use cfm::mesh::{self, Format, MeshOptions};
-use cfm::operators::{Laplacian, LaplacianOptions, MassKind};
+use cfm::spectral::laplacian::{Laplacian, LaplacianOptions, MassKind};
 use cfm::spectral::{self, EigenOptions, SolverKind};
 use serde_json::json;
 

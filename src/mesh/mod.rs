@@ -20,6 +20,7 @@ mod hash;
 mod obj;
 mod off;
 mod ply;
+pub mod synthetic;
 mod text;
 mod topology;
 

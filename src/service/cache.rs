@@ -23,9 +23,9 @@ use utoipa::ToSchema;
 use super::pool::{Cancel, JobError, Pool};
 use super::problem::Problem;
 use crate::mesh::TriMesh;
-use crate::operators::BasisKey;
 use crate::pipeline::{self, MatchError};
 use crate::spectral::SpectralBasis;
+use crate::spectral::laplacian::BasisKey;
 
 /// Where a basis came from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, ToSchema)]

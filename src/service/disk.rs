@@ -1,13 +1,13 @@
-//! The persistent second cache tier: [`crate::basis_store::BasisStore`] behind the in-memory
+//! The persistent second cache tier: [`crate::spectral::store::BasisStore`] behind the in-memory
 //! cache (`--cache-dir DIR` / `CFM_CACHE_DIR`).
 //!
 //! Loads and saves run on a compute worker (blocking file I/O is fine there). A corrupt or
 //! truncated file is deleted by the store and reported as absent, so the basis is recomputed
 //! and the file replaced; a failed write is logged and does not fail the request.
 
-use crate::basis_store::BasisStore;
-use crate::operators::BasisKey;
 use crate::spectral::SpectralBasis;
+use crate::spectral::laplacian::BasisKey;
+use crate::spectral::store::BasisStore;
 
 use super::cache::BasisTier;
 

@@ -19,14 +19,14 @@ use super::cache::{CacheStatus, basis_problem};
 use super::pool::{Cancel, JobError};
 use super::problem::Problem;
 use super::store::{MeshInfo, StoredMesh};
+use crate::descriptors::shot::{self, ShotOptions};
 use crate::descriptors::{self, HksOptions, WksOptions};
 use crate::fmap;
 use crate::mesh::TriMesh;
 use crate::mesh::{self, Format, MeshId, MeshOptions};
-use crate::operators::{BasisKey, MassKind};
 use crate::pipeline::{self, Descriptors, MatchOptions, Method, Refinement};
 use crate::pointmap;
-use crate::shot::{self, ShotOptions};
+use crate::spectral::laplacian::{BasisKey, MassKind};
 use crate::spectral::{self, SpectralBasis};
 
 type Shared = State<Arc<AppState>>;
@@ -556,7 +556,7 @@ pub async fn fmap(
         target: sy.info.id.clone(),
         k,
         shape: [c1.nrows(), c1.ncols()],
-        c1: matrix(c1.as_ref(), Some(crate::report::C1_DIRECTION)),
+        c1: matrix(c1.as_ref(), Some(crate::pipeline::report::C1_DIRECTION)),
         direction: "source_to_target".into(),
         descriptors: q,
         cache,
@@ -616,8 +616,8 @@ pub async fn cfm(
         source: sx.info.id.clone(),
         target: sy.info.id.clone(),
         k,
-        c1: matrix(res.c1.as_ref(), Some(crate::report::C1_DIRECTION)),
-        c2: matrix(res.c2.as_ref(), Some(crate::report::C2_DIRECTION)),
+        c1: matrix(res.c1.as_ref(), Some(crate::pipeline::report::C1_DIRECTION)),
+        c2: matrix(res.c2.as_ref(), Some(crate::pipeline::report::C2_DIRECTION)),
         descriptors: q,
         diagnostics: CfmDiagnostics {
             iterations: res.iterations,
@@ -943,7 +943,7 @@ pub async fn match_shapes(State(state): Shared, req: Request) -> Result<Response
     seconds.insert("read".into(), json!(input.read_seconds));
     seconds.insert("eigenbases".into(), json!(t_bases));
     seconds.insert("total".into(), json!(t_start.elapsed().as_secs_f64()));
-    let out = crate::report::match_json(
+    let out = crate::pipeline::report::match_json(
         &input.labels.0,
         &input.labels.1,
         input.source.mesh.n_vertices(),

@@ -18,7 +18,7 @@ use faer::reborrow::{Reborrow, ReborrowMut};
 use faer::{Accum, Mat, MatMut, MatRef, Par, Side};
 
 use super::SpectralError;
-use crate::synthetic::SplitMix64;
+use crate::util::rng::SplitMix64;
 
 /// Parallelism of the tall-and-thin products of the expansion loop. They stream the basis
 /// from memory, and faer's rayon split of them was measured 1.5–2× slower than sequential on

@@ -39,7 +39,9 @@
 
 pub(crate) mod cholesky;
 mod lanczos;
+pub mod laplacian;
 mod simd;
+pub mod store;
 
 use std::time::Instant;
 
@@ -51,7 +53,7 @@ use faer::{Accum, Mat, MatMut, Par, Side};
 use serde::Serialize;
 use thiserror::Error;
 
-use crate::operators::{BasisKey, Laplacian};
+use crate::spectral::laplacian::{BasisKey, Laplacian};
 
 /// Errors of the eigensolver.
 #[derive(Debug, Error, Clone, PartialEq)]

@@ -1,0 +1,377 @@
+//! Evaluation of point maps (ALGORITHMS §8): geodesic error against a ground truth (Princeton
+//! protocol, Kim et al. 2011), cumulative curves, AUC, coverage, symmetry-aware scoring and
+//! cycle consistency of the two CFM point maps; a parser for the ground-truth files of the
+//! development data; and an edge-graph Dijkstra as a fallback distance.
+//!
+//! Directions: a point map `π_YX` has one X vertex per Y vertex and is evaluated on X:
+//! `e(y) = d_X(π_YX(y), π*_YX(y)) / scale`, with `scale = sqrt(area_X)` (Princeton) or
+//! `diam_X` (the paper's variant). Ground-truth files go **from B to A**: with A = X (source)
+//! and B = Y (target) a row `(b, a)` says Y vertex `b` matches X vertex `a`.
+//!
+//! Distances come from the caller as `dist_from(a) -> Vec<f64>`: all n_X distances from X
+//! vertex `a` (heat method, precomputed rows, or [`dijkstra`]). Functions call it once per
+//! distinct source vertex they need.
+
+pub mod orientation;
+
+use crate::mesh::TriMesh;
+
+/// Errors of ground-truth parsing and evaluation. Line numbers are 1-based.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum EvalError {
+    /// The ground-truth text holds no rows.
+    #[error("ground truth is empty")]
+    EmptyTruth,
+    /// A token is not a non-negative integer.
+    #[error("line {line}: bad token {token:?}")]
+    BadToken {
+        /// Line (1-based).
+        line: usize,
+        /// The offending token.
+        token: String,
+    },
+    /// A line has the wrong number of tokens for the format (dense: 1, pairs: 2).
+    #[error("line {line}: {count} tokens, expected {expected}")]
+    TokenCount {
+        /// Line (1-based).
+        line: usize,
+        /// Tokens found.
+        count: usize,
+        /// Tokens expected (the format is set by the first line).
+        expected: usize,
+    },
+    /// An index is not below the vertex count of its shape.
+    #[error("line {line}: index {index} out of range for shape {shape} ({limit} vertices)")]
+    IndexOutOfRange {
+        /// Line (1-based).
+        line: usize,
+        /// The index.
+        index: usize,
+        /// "A" (source, X) or "B" (target, Y).
+        shape: &'static str,
+        /// Vertex count of that shape.
+        limit: usize,
+    },
+    /// A dense file does not have exactly one line per B vertex.
+    #[error("dense ground truth has {lines} lines, expected {expected} (one per B vertex)")]
+    DenseLength {
+        /// Lines found.
+        lines: usize,
+        /// |V_B|.
+        expected: usize,
+    },
+    /// A ground-truth row refers to a query vertex the point map does not have.
+    #[error("ground truth row {row}: query vertex {vertex} but the map has {len} entries")]
+    QueryOutOfRange {
+        /// Row of the ground truth (0-based).
+        row: usize,
+        /// The query vertex.
+        vertex: usize,
+        /// Length of the point map.
+        len: usize,
+    },
+    /// A distance row is shorter than a vertex index requires.
+    #[error("distance row from vertex {source_vertex} has {len} entries, vertex {vertex} needed")]
+    DistanceRowTooShort {
+        /// Source vertex of the row.
+        source_vertex: usize,
+        /// Its length.
+        len: usize,
+        /// The vertex looked up.
+        vertex: usize,
+    },
+    /// The two point maps of a cycle do not compose (an index is out of range).
+    #[error("maps do not compose: {detail}")]
+    Compose {
+        /// Which index failed.
+        detail: String,
+    },
+}
+
+/// Parses a ground-truth file of the development data (`/work/shared/data/README.md`).
+///
+/// * `dense`: exactly `n_b` lines, one integer each; line i holds the A vertex of B vertex i.
+/// * `pairs`: lines `b a`, B vertex `b` matches A vertex `a`; blank lines are skipped.
+///
+/// The format is taken from the first non-blank line (1 token: dense, 2: pairs). Indices are
+/// 0-based; whitespace may be spaces or tabs, trailing blank lines are allowed.
+/// Returns rows `(b, a)` (B = target Y, A = source X), in file order.
+pub fn parse_truth(text: &str, n_b: usize, n_a: usize) -> Result<Vec<(usize, usize)>, EvalError> {
+    let mut lines: Vec<(usize, Vec<&str>)> = text
+        .lines()
+        .enumerate()
+        .map(|(i, l)| (i + 1, l.split_whitespace().collect::<Vec<_>>()))
+        .collect();
+    while lines.last().is_some_and(|(_, t)| t.is_empty()) {
+        lines.pop();
+    }
+    let Some(first) = lines.iter().find(|(_, t)| !t.is_empty()) else {
+        return Err(EvalError::EmptyTruth);
+    };
+    let expected = match first.1.len() {
+        1 => 1,
+        2 => 2,
+        count => return Err(EvalError::TokenCount { line: first.0, count, expected: 2 }),
+    };
+    let num = |line: usize, tok: &str| -> Result<usize, EvalError> {
+        tok.parse::<usize>().map_err(|_| EvalError::BadToken { line, token: tok.to_string() })
+    };
+    let check = |line: usize, index: usize, shape: &'static str, limit: usize| {
+        if index < limit {
+            Ok(index)
+        } else {
+            Err(EvalError::IndexOutOfRange { line, index, shape, limit })
+        }
+    };
+    let mut out = Vec::with_capacity(lines.len());
+    if expected == 1 {
+        for (b, (line, toks)) in lines.iter().enumerate() {
+            if toks.len() != 1 {
+                return Err(EvalError::TokenCount { line: *line, count: toks.len(), expected: 1 });
+            }
+            let a = check(*line, num(*line, toks[0])?, "A", n_a)?;
+            if b >= n_b {
+                return Err(EvalError::DenseLength { lines: lines.len(), expected: n_b });
+            }
+            out.push((b, a));
+        }
+        if out.len() != n_b {
+            return Err(EvalError::DenseLength { lines: out.len(), expected: n_b });
+        }
+    } else {
+        for (line, toks) in &lines {
+            if toks.is_empty() {
+                continue;
+            }
+            if toks.len() != 2 {
+                return Err(EvalError::TokenCount { line: *line, count: toks.len(), expected: 2 });
+            }
+            let b = check(*line, num(*line, toks[0])?, "B", n_b)?;
+            let a = check(*line, num(*line, toks[1])?, "A", n_a)?;
+            out.push((b, a));
+        }
+    }
+    Ok(out)
+}
+
+/// The dense ground truth of a full point map: rows `(y, π(y))` for every y.
+pub fn truth_from_map(pi_yx: &[u32]) -> Vec<(usize, usize)> {
+    pi_yx.iter().enumerate().map(|(y, &x)| (y, x as usize)).collect()
+}
+
+/// Distance from `dist_from(src)` to `v`, checked.
+fn lookup(row: &[f64], src: usize, v: usize) -> Result<f64, EvalError> {
+    row.get(v).copied().ok_or(EvalError::DistanceRowTooShort {
+        source_vertex: src,
+        len: row.len(),
+        vertex: v,
+    })
+}
+
+/// Per-row geodesic errors of a point map: for every ground-truth row `(y, a)`,
+/// `e = d_X(π_YX(y), a) / scale`.
+///
+/// * `pi_yx`: n_Y indices into X; `truth`: rows `(y, a)` (Y vertex, true X vertex), e.g. from
+///   [`parse_truth`]; `dist_from(a)`: n_X distances on X from vertex `a` (called once per
+///   distinct `a`); `scale`: `sqrt(area_X)` for the Princeton protocol.
+/// * Returns one error per truth row, in truth order.
+pub fn geodesic_errors(
+    pi_yx: &[u32],
+    truth: &[(usize, usize)],
+    dist_from: &dyn Fn(usize) -> Vec<f64>,
+    scale: f64,
+) -> Result<Vec<f64>, EvalError> {
+    for (row, &(y, _)) in truth.iter().enumerate() {
+        if y >= pi_yx.len() {
+            return Err(EvalError::QueryOutOfRange { row, vertex: y, len: pi_yx.len() });
+        }
+    }
+    let mut order: Vec<usize> = (0..truth.len()).collect();
+    order.sort_by_key(|&r| truth[r].1);
+    let mut out = vec![0.0; truth.len()];
+    let mut i = 0;
+    while i < order.len() {
+        let a = truth[order[i]].1;
+        let row = dist_from(a);
+        while i < order.len() && truth[order[i]].1 == a {
+            let r = order[i];
+            out[r] = lookup(&row, a, pi_yx[truth[r].0] as usize)? / scale;
+            i += 1;
+        }
+    }
+    Ok(out)
+}
+
+/// Whole-map symmetry-aware scoring (Kim et al. 2011, §8.3): given the errors against the
+/// ground truth and against its symmetric image `s_X ∘ π*`, keeps the set with the lower mean
+/// (never a per-point minimum). Returns `(flipped, errors)`, `flipped` true when the symmetric
+/// ground truth was chosen.
+pub fn best_of_symmetric(direct: Vec<f64>, symmetric: Vec<f64>) -> (bool, Vec<f64>) {
+    if mean(&symmetric) < mean(&direct) { (true, symmetric) } else { (false, direct) }
+}
+
+fn mean(v: &[f64]) -> f64 {
+    if v.is_empty() { 0.0 } else { v.iter().sum::<f64>() / v.len() as f64 }
+}
+
+/// Thresholds of the cumulative error curve: `steps` equally spaced values in `[0, t_max]`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CurveOptions {
+    /// Largest threshold (default 0.25, in units of the normalisation).
+    pub t_max: f64,
+    /// Number of thresholds, including 0 and `t_max` (default 101; ≥ 2).
+    pub steps: usize,
+}
+
+impl Default for CurveOptions {
+    fn default() -> Self {
+        Self { t_max: 0.25, steps: 101 }
+    }
+}
+
+/// Summary of a set of errors.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ErrorSummary {
+    /// Number of errors.
+    pub n: usize,
+    /// Mean error (NaN if an error is NaN; 0 when empty).
+    pub mean: f64,
+    /// Thresholds `r_i = t_max · i / (steps − 1)`.
+    pub thresholds: Vec<f64>,
+    /// `P(r_i)`: fraction of errors `≤ r_i` (NaN errors never count).
+    pub curve: Vec<f64>,
+    /// Area under the curve normalised to [0, 1]: the mean of `curve` over the thresholds
+    /// (ALGORITHMS §8.1). 1 for a perfect map.
+    pub auc: f64,
+}
+
+/// Cumulative curve, mean and AUC of `errors` (ALGORITHMS §8.1).
+pub fn summarize(errors: &[f64], opts: &CurveOptions) -> ErrorSummary {
+    let steps = opts.steps.max(2);
+    let mut sorted: Vec<f64> = errors.iter().copied().filter(|e| !e.is_nan()).collect();
+    sorted.sort_by(f64::total_cmp);
+    let n = errors.len();
+    let thresholds: Vec<f64> =
+        (0..steps).map(|i| opts.t_max * i as f64 / (steps - 1) as f64).collect();
+    let curve: Vec<f64> = thresholds
+        .iter()
+        .map(|&r| if n == 0 { 0.0 } else { sorted.partition_point(|&e| e <= r) as f64 / n as f64 })
+        .collect();
+    let auc = curve.iter().sum::<f64>() / steps as f64;
+    ErrorSummary { n, mean: mean(errors), thresholds, curve, auc }
+}
+
+/// Fraction of X vertices hit by `pi_yx` (entries ≥ n_x are ignored).
+pub fn coverage_vertices(pi_yx: &[u32], n_x: usize) -> f64 {
+    if n_x == 0 {
+        return 0.0;
+    }
+    let mut hit = vec![false; n_x];
+    for &x in pi_yx {
+        if let Some(h) = hit.get_mut(x as usize) {
+            *h = true;
+        }
+    }
+    hit.iter().filter(|&&h| h).count() as f64 / n_x as f64
+}
+
+/// Area coverage (ALGORITHMS §8.3, pyFM `coverage`): `Σ_{x ∈ image(π_YX)} a_x / Σ_x a_x`, with
+/// `mass_x` the n_X lumped masses of X (entries of `pi_yx` ≥ n_X are ignored).
+pub fn coverage_area(pi_yx: &[u32], mass_x: &[f64]) -> f64 {
+    let total: f64 = mass_x.iter().sum();
+    if total <= 0.0 {
+        return 0.0;
+    }
+    let mut hit = vec![false; mass_x.len()];
+    for &x in pi_yx {
+        if let Some(h) = hit.get_mut(x as usize) {
+            *h = true;
+        }
+    }
+    hit.iter().zip(mass_x).filter(|(h, _)| **h).map(|(_, a)| a).sum::<f64>() / total
+}
+
+/// The round trip `x ↦ π_YX(π_XY(x))` for every X vertex (n_X entries), checked.
+fn round_trip(pi_xy: &[u32], pi_yx: &[u32]) -> Result<Vec<usize>, EvalError> {
+    pi_xy
+        .iter()
+        .enumerate()
+        .map(|(x, &y)| {
+            pi_yx.get(y as usize).map(|&b| b as usize).ok_or_else(|| EvalError::Compose {
+                detail: format!("pi_xy[{x}] = {y}, pi_yx has {} entries", pi_yx.len()),
+            })
+        })
+        .collect()
+}
+
+/// Cycle consistency of the two CFM point maps: fraction of X vertices with
+/// `π_YX(π_XY(x)) = x`. `pi_xy`: n_X indices into Y; `pi_yx`: n_Y indices into X.
+pub fn cycle_exact_fraction(pi_xy: &[u32], pi_yx: &[u32]) -> Result<f64, EvalError> {
+    let rt = round_trip(pi_xy, pi_yx)?;
+    if rt.is_empty() {
+        return Ok(1.0);
+    }
+    Ok(rt.iter().enumerate().filter(|(x, b)| x == *b).count() as f64 / rt.len() as f64)
+}
+
+/// Fraction of X vertices whose round trip `π_YX(π_XY(x))` is `x` or one of its mesh
+/// neighbours (the "within one ring" diagnostic of ALGORITHMS §7.1). `mesh_x` is X.
+pub fn cycle_one_ring_fraction(
+    pi_xy: &[u32],
+    pi_yx: &[u32],
+    mesh_x: &TriMesh,
+) -> Result<f64, EvalError> {
+    let rt = round_trip(pi_xy, pi_yx)?;
+    if rt.is_empty() {
+        return Ok(1.0);
+    }
+    let mut edges: Vec<(usize, usize)> = Vec::new();
+    for [a, b] in mesh_x.edges() {
+        edges.push((a as usize, b as usize));
+        edges.push((b as usize, a as usize));
+    }
+    edges.sort_unstable();
+    let ok = rt
+        .iter()
+        .enumerate()
+        .filter(|&(x, &b)| x == b || edges.binary_search(&(x, b)).is_ok())
+        .count();
+    Ok(ok as f64 / rt.len() as f64)
+}
+
+/// Geodesic error of the round trip, per X vertex: `d_X(x, π_YX(π_XY(x))) / scale`.
+/// Calls `dist_from(x)` for every x whose round trip is not exact (n_X calls at worst).
+pub fn cycle_errors(
+    pi_xy: &[u32],
+    pi_yx: &[u32],
+    dist_from: &dyn Fn(usize) -> Vec<f64>,
+    scale: f64,
+) -> Result<Vec<f64>, EvalError> {
+    let rt = round_trip(pi_xy, pi_yx)?;
+    rt.iter()
+        .enumerate()
+        .map(|(x, &b)| if x == b { Ok(0.0) } else { Ok(lookup(&dist_from(x), x, b)? / scale) })
+        .collect()
+}
+
+/// Geodesic diameter by double sweep (ALGORITHMS §8.2): from vertex 0 find the farthest a,
+/// from a the farthest b, then from b once more; returns the largest distance seen (a lower
+/// bound, exact on most shapes). `n` is the vertex count; 0 when n = 0.
+pub fn diameter_double_sweep(n: usize, dist_from: &dyn Fn(usize) -> Vec<f64>) -> f64 {
+    if n == 0 {
+        return 0.0;
+    }
+    let mut src = 0;
+    let mut best = 0.0f64;
+    for _ in 0..3 {
+        let row = dist_from(src);
+        let (far, d) = row
+            .iter()
+            .enumerate()
+            .filter(|(_, d)| d.is_finite())
+            .fold((src, 0.0f64), |acc, (i, &d)| if d > acc.1 { (i, d) } else { acc });
+        best = best.max(d);
+        src = far;
+    }
+    best
+}

@@ -1,0 +1,361 @@
+//! Descriptor fields and projections (ALGORITHMS §3): shapes, normalisation, projection,
+//! scale and permutation invariance, blobs, validation errors, farthest point sampling.
+
+use cfm::descriptors::{
+    self, DescriptorError, HksOptions, WksOptions, drop_zero_columns, farthest_point_sampling,
+    gaussian_blobs, geodesic_blobs, hks, hks_times, landmark_hks, landmark_wks, normalize_columns,
+    project, unit_area, validate_field, validate_landmarks, wks, wks_grid,
+};
+use cfm::geodesic::{HeatGeodesics, HeatOptions, dijkstra_edge_graph};
+use cfm::mesh::synthetic::{self, RawMesh};
+use cfm::mesh::{MeshOptions, TriMesh};
+use cfm::spectral::laplacian::{Laplacian, LaplacianOptions};
+use cfm::spectral::{EigenOptions, SolverKind, SpectralBasis, eigenbasis};
+use faer::Mat;
+
+fn bumpy_sphere() -> RawMesh {
+    let (mut v, f) = synthetic::icosphere(3); // 642 vertices
+    let mut rng = cfm::util::rng::SplitMix64::new(3);
+    for p in &mut v {
+        let r = 1.0 + 0.08 * rng.next_signed();
+        *p = p.map(|x| x * r);
+    }
+    (v, f)
+}
+
+fn mesh(raw: &RawMesh) -> TriMesh {
+    TriMesh::try_new(raw.0.clone(), raw.1.clone(), &MeshOptions::default()).unwrap()
+}
+
+fn basis(raw: &RawMesh, k: usize) -> SpectralBasis {
+    let lap = Laplacian::new(&mesh(raw), &LaplacianOptions::default()).unwrap();
+    eigenbasis(&lap, &EigenOptions { k, solver: SolverKind::Dense, ..Default::default() }).unwrap()
+}
+
+fn max_abs(m: &Mat<f64>) -> f64 {
+    m.col_iter()
+        .flat_map(|c| c.iter().copied().collect::<Vec<_>>())
+        .fold(0.0, |a, x| a.max(x.abs()))
+}
+
+fn max_rel_diff(a: &Mat<f64>, b: &Mat<f64>) -> f64 {
+    assert_eq!((a.nrows(), a.ncols()), (b.nrows(), b.ncols()));
+    let scale = max_abs(a).max(1e-300);
+    let mut w = 0.0f64;
+    for c in 0..a.ncols() {
+        for r in 0..a.nrows() {
+            w = w.max((a[(r, c)] - b[(r, c)]).abs());
+        }
+    }
+    w / scale
+}
+
+#[test]
+fn shapes_and_grids() {
+    let b = basis(&bumpy_sphere(), 30);
+    let n = b.eigenvectors.nrows();
+    let h = hks(&b, &HksOptions::default()).unwrap();
+    assert_eq!((h.nrows(), h.ncols()), (n, 100));
+    let w = wks(&b, &WksOptions::default()).unwrap();
+    assert_eq!((w.nrows(), w.ncols()), (n, 100));
+    let lms = [0, 10, 100];
+    let lh = landmark_hks(&b, &lms, &HksOptions::landmarks()).unwrap();
+    assert_eq!((lh.nrows(), lh.ncols()), (n, 3 * descriptors::LANDMARK_NUM_SCALES));
+    let lw = landmark_wks(&b, &lms, &WksOptions::landmarks()).unwrap();
+    assert_eq!((lw.nrows(), lw.ncols()), (n, 30));
+    let h10 = hks(&b, &HksOptions { k: Some(10), num_t: 7, ..Default::default() }).unwrap();
+    assert_eq!(h10.ncols(), 7);
+
+    // Grids on the unit-area spectrum.
+    let u = unit_area(&b);
+    let c = 4.0 * std::f64::consts::LN_10;
+    let t = hks_times(&b, &HksOptions::default()).unwrap();
+    assert_eq!(t.len(), 100);
+    assert!((t[0] - c / u.eigenvalues[29]).abs() <= 1e-12 * t[0]);
+    assert!((t[99] - c / u.eigenvalues[1]).abs() <= 1e-12 * t[99]);
+    let g = wks_grid(&b, &WksOptions::default()).unwrap();
+    let (lo, hi) = (u.eigenvalues[1].ln(), u.eigenvalues[29].ln());
+    let sigma = 7.0 * (hi - lo) / 100.0;
+    assert!((g.sigma - sigma).abs() < 1e-12);
+    assert!((g.energies[0] - (lo + 2.0 * sigma)).abs() < 1e-12);
+    assert!((g.energies[99] - (hi - 2.0 * sigma)).abs() < 1e-12);
+
+    // HKS/WKS against the formulas, naively, at a few vertices.
+    for x in [0, 5, 333] {
+        for s in [0, 50, 99] {
+            let (mut num, mut den) = (0.0, 0.0);
+            for i in 0..30 {
+                let e = (-t[s] * u.eigenvalues[i]).exp();
+                num += e * u.eigenvectors[(x, i)].powi(2);
+                den += e;
+            }
+            assert!((h[(x, s)] - num / den).abs() <= 1e-12 * (num / den));
+            let (mut num, mut den) = (0.0, 0.0);
+            for i in 1..30 {
+                let e = (-(g.energies[s] - u.eigenvalues[i].ln()).powi(2)
+                    / (2.0 * g.sigma * g.sigma))
+                    .exp();
+                num += e * u.eigenvectors[(x, i)].powi(2);
+                den += e;
+            }
+            assert!((w[(x, s)] - num / den).abs() <= 1e-12 * (num / den));
+        }
+        // Landmark HKS column for landmark 1 at time index 3.
+        let tl = hks_times(&b, &HksOptions::landmarks()).unwrap();
+        let (mut num, mut den) = (0.0, 0.0);
+        for i in 0..30 {
+            let e = (-tl[3] * u.eigenvalues[i]).exp();
+            num += e * u.eigenvectors[(lms[1], i)] * u.eigenvectors[(x, i)];
+            den += e;
+        }
+        let got = lh[(x, descriptors::LANDMARK_NUM_SCALES + 3)];
+        assert!((got - num / den).abs() <= 1e-12 * (num / den).abs().max(1.0));
+    }
+}
+
+#[test]
+fn unit_area_helper() {
+    let b = basis(&bumpy_sphere(), 12);
+    // A synthetic 10× scaled basis: λ/100, Φ/10, D·100.
+    let mut s = b.clone();
+    s.eigenvalues.iter_mut().for_each(|l| *l /= 100.0);
+    s.eigenvectors = Mat::from_fn(b.eigenvectors.nrows(), 12, |i, j| b.eigenvectors[(i, j)] / 10.0);
+    s.mass.iter_mut().for_each(|m| *m *= 100.0);
+    let (u, us) = (unit_area(&b), unit_area(&s));
+    assert!((us.area - 100.0 * u.area).abs() <= 1e-12 * us.area);
+    assert!((u.mass.iter().sum::<f64>() - 1.0).abs() < 1e-12);
+    for i in 0..12 {
+        assert!((u.eigenvalues[i] - us.eigenvalues[i]).abs() <= 1e-12 * u.eigenvalues[i].max(1.0));
+    }
+    assert!(max_rel_diff(&u.eigenvectors, &us.eigenvectors) < 1e-13);
+    // Unit-area eigenvectors are orthonormal in the unit-area mass.
+    for i in 0..12 {
+        for j in 0..12 {
+            let d: f64 = (0..u.n())
+                .map(|x| u.mass[x] * u.eigenvectors[(x, i)] * u.eigenvectors[(x, j)])
+                .sum();
+            assert!((d - if i == j { 1.0 } else { 0.0 }).abs() < 1e-10);
+        }
+    }
+}
+
+#[test]
+fn scale_invariance_of_spectral_descriptors() {
+    let raw = bumpy_sphere();
+    let scaled = synthetic::transform(&raw, [0.3, 1.0, -0.2], 1.1, 1000.0, [4.0, 5.0, 6.0]);
+    let (b, bs) = (basis(&raw, 30), basis(&scaled, 30));
+    let lms = [3, 77, 400];
+    let pairs = [
+        (hks(&b, &HksOptions::default()).unwrap(), hks(&bs, &HksOptions::default()).unwrap()),
+        (wks(&b, &WksOptions::default()).unwrap(), wks(&bs, &WksOptions::default()).unwrap()),
+        (
+            landmark_hks(&b, &lms, &HksOptions::landmarks()).unwrap(),
+            landmark_hks(&bs, &lms, &HksOptions::landmarks()).unwrap(),
+        ),
+        (
+            landmark_wks(&b, &lms, &WksOptions::landmarks()).unwrap(),
+            landmark_wks(&bs, &lms, &WksOptions::landmarks()).unwrap(),
+        ),
+    ];
+    for (i, (x, y)) in pairs.iter().enumerate() {
+        let d = max_rel_diff(x, y);
+        assert!(d < 1e-10, "descriptor {i}: relative difference {d:e}");
+    }
+}
+
+#[test]
+fn permutation_invariance() {
+    let raw = bumpy_sphere();
+    let (praw, perm) = synthetic::permute(&raw, 5);
+    let (b, bp) = (basis(&raw, 30), basis(&praw, 30));
+    let lms = [3, 77];
+    let plms: Vec<usize> = lms.iter().map(|&l| perm[l] as usize).collect();
+    let pairs = [
+        (hks(&b, &HksOptions::default()).unwrap(), hks(&bp, &HksOptions::default()).unwrap()),
+        (wks(&b, &WksOptions::default()).unwrap(), wks(&bp, &WksOptions::default()).unwrap()),
+        (
+            landmark_hks(&b, &lms, &HksOptions::landmarks()).unwrap(),
+            landmark_hks(&bp, &plms, &HksOptions::landmarks()).unwrap(),
+        ),
+        (
+            landmark_wks(&b, &lms, &WksOptions::landmarks()).unwrap(),
+            landmark_wks(&bp, &plms, &WksOptions::landmarks()).unwrap(),
+        ),
+    ];
+    for (i, (x, y)) in pairs.iter().enumerate() {
+        let back = Mat::from_fn(x.nrows(), x.ncols(), |r, c| y[(perm[r] as usize, c)]);
+        let d = max_rel_diff(x, &back);
+        assert!(d < 1e-10, "descriptor {i}: relative difference {d:e}");
+    }
+}
+
+#[test]
+fn normalisation_drop_and_projection() {
+    let raw = bumpy_sphere();
+    let b = basis(&raw, 20);
+    let n = b.eigenvectors.nrows();
+    let mut f = wks(&b, &WksOptions { num_e: 8, ..Default::default() }).unwrap();
+    // Add a zero column to F and a tiny one to G.
+    let mut f2 = Mat::<f64>::zeros(n, 10);
+    f2.as_mut().subcols_mut(0, 8).copy_from(&f);
+    let mut g2 = f2.clone();
+    for r in 0..n {
+        g2[(r, 8)] = 1e-20;
+        g2[(r, 9)] = 1.0;
+    }
+    let kc = drop_zero_columns(f2.as_ref(), &b.mass, g2.as_ref(), &b.mass).unwrap();
+    assert_eq!(kc.kept, (0..8).collect::<Vec<_>>());
+    assert_eq!((kc.f.ncols(), kc.g.ncols()), (8, 8));
+    assert!(max_rel_diff(&kc.f, &f) == 0.0);
+    assert!(matches!(
+        drop_zero_columns(f2.as_ref(), &b.mass, f.as_ref(), &b.mass),
+        Err(DescriptorError::ColumnMismatch { x: 10, y: 8 })
+    ));
+
+    let before = normalize_columns(f.as_mut(), &b.mass).unwrap();
+    assert!(before.iter().all(|&x| x > 0.0));
+    let after = descriptors::column_norms(f.as_ref(), &b.mass).unwrap();
+    for a in after {
+        assert!((a - 1.0).abs() < 1e-12, "norm {a}");
+    }
+    // Zero columns stay zero (no NaN).
+    let mut z = Mat::<f64>::zeros(n, 2);
+    normalize_columns(z.as_mut(), &b.mass).unwrap();
+    assert!(z.col_iter().all(|c| c.iter().all(|&x| x == 0.0)));
+
+    let a = project(b.eigenvectors.as_ref(), &b.mass, f.as_ref()).unwrap();
+    assert_eq!((a.nrows(), a.ncols()), (20, 8));
+    for i in 0..20 {
+        for p in 0..8 {
+            let naive: f64 = (0..n).map(|x| b.eigenvectors[(x, i)] * b.mass[x] * f[(x, p)]).sum();
+            assert!((a[(i, p)] - naive).abs() < 1e-12);
+        }
+    }
+    // Projecting an eigenvector gives a unit vector.
+    let e3 = b.eigenvectors.as_ref().subcols(3, 1).to_owned();
+    let a3 = project(b.eigenvectors.as_ref(), &b.mass, e3.as_ref()).unwrap();
+    for i in 0..20 {
+        assert!((a3[(i, 0)] - if i == 3 { 1.0 } else { 0.0 }).abs() < 1e-10);
+    }
+    assert!(matches!(
+        project(b.eigenvectors.as_ref(), &b.mass[1..], f.as_ref()),
+        Err(DescriptorError::WrongRows { .. })
+    ));
+}
+
+#[test]
+fn blobs() {
+    let m = mesh(&bumpy_sphere());
+    let geo = HeatGeodesics::from_mesh(&m, &HeatOptions::default()).unwrap();
+    let lms = [0, 50, 600];
+    let bl = geodesic_blobs(&geo, &lms, descriptors::DEFAULT_BLOB_SIGMA).unwrap();
+    assert_eq!((bl.nrows(), bl.ncols()), (m.n_vertices(), 3));
+    for (l, &v) in lms.iter().enumerate() {
+        assert_eq!(bl[(v, l)], 1.0);
+        for x in 0..m.n_vertices() {
+            assert!(bl[(x, l)] >= 0.0 && bl[(x, l)] <= 1.0);
+        }
+    }
+    // Same blob on a 1000× scaled copy (distances are taken in unit-area units).
+    let raw = bumpy_sphere();
+    let ms = mesh(&synthetic::transform(&raw, [1.0, 0.0, 0.0], 0.0, 1000.0, [0.0; 3]));
+    let geos = HeatGeodesics::from_mesh(&ms, &HeatOptions::default()).unwrap();
+    let bls = geodesic_blobs(&geos, &lms, descriptors::DEFAULT_BLOB_SIGMA).unwrap();
+    assert!(max_rel_diff(&bl, &bls) < 1e-8);
+
+    let d = Mat::from_fn(3, 2, |r, c| [0.0, 0.1, f64::INFINITY][r] * (c + 1) as f64);
+    let g = gaussian_blobs(d.as_ref(), 0.1).unwrap();
+    assert_eq!(g[(0, 0)], 1.0);
+    assert!((g[(1, 0)] - (-0.5f64).exp()).abs() < 1e-15);
+    assert!((g[(1, 1)] - (-2.0f64).exp()).abs() < 1e-15);
+    assert_eq!(g[(2, 1)], 0.0);
+    let mut bad = d.clone();
+    bad[(1, 1)] = f64::NAN;
+    assert_eq!(
+        gaussian_blobs(bad.as_ref(), 0.1),
+        Err(DescriptorError::NonFinite { row: 1, col: 1 })
+    );
+    assert!(matches!(
+        gaussian_blobs(d.as_ref(), 0.0),
+        Err(DescriptorError::InvalidParameter { name: "sigma_b", .. })
+    ));
+}
+
+#[test]
+fn validation_errors() {
+    let f = Mat::<f64>::zeros(10, 3);
+    assert_eq!(validate_field(f.as_ref(), 10), Ok(()));
+    assert_eq!(
+        validate_field(f.as_ref(), 11),
+        Err(DescriptorError::WrongRows { expected: 11, got: 10 })
+    );
+    assert_eq!(validate_field(Mat::<f64>::zeros(10, 0).as_ref(), 10), Err(DescriptorError::Empty));
+    let mut g = f.clone();
+    g[(7, 2)] = f64::INFINITY;
+    g[(4, 1)] = f64::NAN;
+    assert_eq!(validate_field(g.as_ref(), 10), Err(DescriptorError::NonFinite { row: 4, col: 1 }));
+    assert_eq!(
+        validate_landmarks(&[1, 2, 10], 10),
+        Err(DescriptorError::LandmarkOutOfRange { index: 2, landmark: 10, n_vertices: 10 })
+    );
+    assert_eq!(validate_landmarks(&[], 10), Err(DescriptorError::Empty));
+
+    let b = basis(&bumpy_sphere(), 10);
+    let n = b.eigenvectors.nrows();
+    assert!(matches!(
+        landmark_hks(&b, &[n], &HksOptions::landmarks()),
+        Err(DescriptorError::LandmarkOutOfRange { index: 0, .. })
+    ));
+    assert!(matches!(
+        landmark_wks(&b, &[0, n + 5], &WksOptions::landmarks()),
+        Err(DescriptorError::LandmarkOutOfRange { index: 1, .. })
+    ));
+    assert!(matches!(
+        hks(&b, &HksOptions { k: Some(11), ..Default::default() }),
+        Err(DescriptorError::InvalidParameter { name: "k", .. })
+    ));
+    // Only the null eigenvalue: no time range.
+    assert!(matches!(
+        hks(&b, &HksOptions { k: Some(1), ..Default::default() }),
+        Err(DescriptorError::TooFewEigenvalues { .. })
+    ));
+    assert_eq!(
+        wks(&b, &WksOptions { num_e: 0, ..Default::default() }),
+        Err(DescriptorError::Empty)
+    );
+}
+
+#[test]
+fn farthest_point_sampling_spreads() {
+    let raw = synthetic::icosphere(3);
+    let m = mesh(&raw);
+    let geo = HeatGeodesics::from_mesh(&m, &HeatOptions::default()).unwrap();
+    let s = farthest_point_sampling(&geo, 12, 0).unwrap();
+    assert_eq!(s.len(), 12);
+    assert_eq!(s[0], 0);
+    let mut u = s.clone();
+    u.sort_unstable();
+    u.dedup();
+    assert_eq!(u.len(), 12, "samples must be distinct");
+    // The second sample is (nearly) antipodal to the first.
+    let (p, q) = (m.vertices()[s[0]], m.vertices()[s[1]]);
+    assert!(p[0] * q[0] + p[1] * q[1] + p[2] * q[2] < -0.98);
+    // With Dijkstra: the covering radius shrinks monotonically.
+    let sd = cfm::geometry::sampling::farthest_points(m.n_vertices(), 20, 5, |v| {
+        dijkstra_edge_graph(&m, v)
+    })
+    .unwrap();
+    assert_eq!(sd[0], 5);
+    assert!(matches!(
+        farthest_point_sampling(&geo, m.n_vertices() + 1, 0),
+        Err(DescriptorError::TooManySamples { .. })
+    ));
+    // Two components: the second sample lands in the other one.
+    let two = mesh(&synthetic::union(
+        &raw,
+        &synthetic::transform(&raw, [0.0, 0.0, 1.0], 0.0, 1.0, [4.0, 0.0, 0.0]),
+    ));
+    let g2 = HeatGeodesics::from_mesh(&two, &HeatOptions::default()).unwrap();
+    let s2 = farthest_point_sampling(&g2, 2, 0).unwrap();
+    assert!(s2[1] >= raw.0.len());
+}

@@ -1,0 +1,28 @@
+//! The integration tests, as one binary (one link): a module per area, shared helpers in
+//! [`support`].
+
+mod support;
+
+mod basis_store;
+mod cli_match;
+mod cli_spectrum;
+mod deploy;
+mod descriptors;
+mod eval;
+mod experiment;
+mod experiment_report;
+mod fmap;
+mod geodesic;
+mod mesh_bad_input;
+mod mesh_fuzz;
+mod mesh_parse;
+mod mesh_real;
+mod openapi;
+mod operators;
+mod orientation;
+mod pointmap;
+mod retry;
+mod service;
+mod shot;
+mod spectral;
+mod spectral_reference;

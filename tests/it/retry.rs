@@ -1,0 +1,234 @@
+//! The orientation retry of the default pipeline and its two parts: the reflective self-map of
+//! a shape (`pipeline::reflective_self_map`) and the refinement from a given correspondence
+//! (`pipeline::match_bases_from`), on a synthetic shape with exactly one mirror plane.
+
+use cfm::eval::orientation::map_orientation;
+use cfm::mesh::TriMesh;
+use cfm::mesh::synthetic::{self, RawMesh};
+use cfm::pipeline::{self, MatchError, MatchOptions, RetryStart};
+use cfm::spectral::SpectralBasis;
+
+fn trimesh(m: &RawMesh) -> TriMesh {
+    TriMesh::try_new(m.0.clone(), m.1.clone(), &Default::default()).unwrap()
+}
+
+/// An icosphere stretched and bent so that x → −x is its only mirror symmetry (the even
+/// terms in y and z break the other two planes).
+fn one_plane_shape() -> RawMesh {
+    let (v, f) = synthetic::icosphere(3);
+    let v = v.iter().map(|&[x, y, z]| [1.5 * x, y + 0.4 * y * y, 0.7 * z + 0.3 * z * z]).collect();
+    (v, f)
+}
+
+/// `partner[i]`: the vertex at the mirror image (x → −x) of vertex `i`.
+fn mirror_partner(m: &RawMesh) -> Vec<u32> {
+    m.0.iter()
+        .map(|&[x, y, z]| {
+            let d = |p: &[f64; 3]| (p[0] + x).powi(2) + (p[1] - y).powi(2) + (p[2] - z).powi(2);
+            (0..m.0.len()).min_by(|&a, &b| d(&m.0[a]).total_cmp(&d(&m.0[b]))).unwrap() as u32
+        })
+        .collect()
+}
+
+fn small_opts() -> MatchOptions {
+    MatchOptions { k: 30, k_init: 10, zoomout_samples: 400, ..Default::default() }
+}
+
+/// Fraction of entries of `map` equal to `truth`.
+fn exact(map: &[u32], truth: &[u32]) -> f64 {
+    map.iter().zip(truth).filter(|(a, b)| a == b).count() as f64 / truth.len() as f64
+}
+
+/// The target (a permuted, rotated, scaled copy) and the true target→source map.
+fn moved_copy(src: &RawMesh) -> (RawMesh, Vec<u32>) {
+    let moved = synthetic::transform(src, [0.3, 1.0, -0.4], 1.2, 2.0, [1.0, -3.0, 2.0]);
+    let (tgt, perm) = synthetic::permute(&moved, 11);
+    let mut t2s = vec![0u32; src.0.len()];
+    for (old, &new) in perm.iter().enumerate() {
+        t2s[new as usize] = old as u32;
+    }
+    (tgt, t2s)
+}
+
+/// The one-plane shape, its moved copy, the true target→source map and both bases at
+/// [`small_opts`]' k.
+struct Pair {
+    src: RawMesh,
+    x: TriMesh,
+    y: TriMesh,
+    truth: Vec<u32>,
+    bx: SpectralBasis,
+    by: SpectralBasis,
+}
+
+fn pair() -> Pair {
+    let src = one_plane_shape();
+    let (tgt, truth) = moved_copy(&src);
+    let (x, y) = (trimesh(&src), trimesh(&tgt));
+    let k = small_opts().k;
+    let bx = pipeline::basis(&x, k, "source", &|| false).unwrap();
+    let by = pipeline::basis(&y, k, "target", &|| false).unwrap();
+    Pair { src, x, y, truth, bx, by }
+}
+
+#[test]
+fn reflective_self_map_is_the_mirror_symmetry() {
+    let raw = one_plane_shape();
+    let partner = mirror_partner(&raw);
+    // The construction really is mirror-symmetric: the partner map is an involution.
+    assert!(
+        exact(
+            &partner.iter().map(|&p| partner[p as usize]).collect::<Vec<_>>(),
+            &(0..partner.len() as u32).collect::<Vec<_>>()
+        ) > 0.99
+    );
+    let x = trimesh(&raw);
+    let opts = small_opts();
+    let bx = pipeline::basis(&x, opts.k, "source", &|| false).unwrap();
+    let s = pipeline::reflective_self_map(&x, &bx, &opts, &|| false).unwrap();
+    assert_eq!(s.len(), raw.0.len());
+    let o = map_orientation(&x, &x, &s);
+    // Mean distance of each image from the true mirror partner, relative to the shape's size.
+    let diam = 3.0;
+    let err: f64 = s
+        .iter()
+        .zip(&partner)
+        .map(|(&a, &b)| {
+            let (p, q) = (raw.0[a as usize], raw.0[b as usize]);
+            ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2)).sqrt()
+        })
+        .sum::<f64>()
+        / (s.len() as f64 * diam);
+    println!("self-map: orientation {o:.3}, mean distance to the mirror partner {err:.4}");
+    assert!(o < -0.9, "orientation of the self-map {o}");
+    assert!(err < 0.02, "mean distance from the mirror partner {err}");
+    // Not the identity.
+    assert!(exact(&s, &(0..s.len() as u32).collect::<Vec<_>>()) < 0.1);
+}
+
+#[test]
+fn refinement_from_a_mirrored_start_is_repaired_by_the_self_map() {
+    let Pair { src, x, y, truth, bx, by } = pair();
+    let opts = small_opts();
+    let partner = mirror_partner(&src);
+    // From the truth, the refinement stays on the truth.
+    let r = pipeline::match_bases_from(&x, &y, &bx, &by, &truth, &opts, &|| false).unwrap();
+    assert!(exact(&r.target_to_source, &truth) > 0.95);
+    assert!(r.diagnostics.orientation > 0.95);
+    // The mirror map (truth then x → −x) is a fixed point too, and the score says so.
+    let mirrored: Vec<u32> = truth.iter().map(|&v| partner[v as usize]).collect();
+    let r = pipeline::match_bases_from(&x, &y, &bx, &by, &mirrored, &opts, &|| false).unwrap();
+    println!(
+        "from the mirror map: orientation {:.3}, exact {:.3}",
+        r.diagnostics.orientation,
+        exact(&r.target_to_source, &truth)
+    );
+    assert!(r.diagnostics.orientation < -0.9);
+    // Composed with the self-map found without ground truth, it refines back to the truth.
+    let s = pipeline::reflective_self_map(&x, &bx, &opts, &|| false).unwrap();
+    let repaired: Vec<u32> = r.target_to_source.iter().map(|&v| s[v as usize]).collect();
+    let r = pipeline::match_bases_from(&x, &y, &bx, &by, &repaired, &opts, &|| false).unwrap();
+    let e = exact(&r.target_to_source, &truth);
+    println!("repaired: orientation {:.3}, exact {e:.3}", r.diagnostics.orientation);
+    assert!(e > 0.95, "exact fraction after the repair {e}");
+    assert!(r.diagnostics.orientation > 0.95);
+}
+
+#[test]
+fn retry_keeps_the_best_oriented_candidate() {
+    let Pair { x, y, truth, bx, by, .. } = pair();
+    // The default threshold: a good map is not retried.
+    let opts = small_opts();
+    let first = pipeline::match_bases(&x, &y, &bx, &by, &opts, &|| false).unwrap();
+    println!(
+        "default: orientation {:.3}, exact {:.3}",
+        first.diagnostics.orientation,
+        exact(&first.target_to_source, &truth)
+    );
+    assert!(first.diagnostics.orientation >= opts.retry_below);
+    assert!(first.diagnostics.orientation_retry.is_empty());
+    // Off: the same map.
+    let off = MatchOptions { retry_below: -1.0, ..small_opts() };
+    let r = pipeline::match_bases(&x, &y, &bx, &by, &off, &|| false).unwrap();
+    assert_eq!(r.target_to_source, first.target_to_source);
+    assert!(r.diagnostics.orientation_retry.is_empty());
+    // A threshold above every score forces the retry: the first run and the half-band run
+    // are reported, exactly one is selected, it has the highest score, and it is returned.
+    let always = MatchOptions { retry_below: 2.0, ..small_opts() };
+    let r = pipeline::match_bases(&x, &y, &bx, &by, &always, &|| false).unwrap();
+    let c = &r.diagnostics.orientation_retry;
+    assert_eq!(c.len(), 2, "{c:?}");
+    assert_eq!((c[0].start, c[0].descr_k), (RetryStart::Descriptors, 30));
+    assert_eq!((c[1].start, c[1].descr_k), (RetryStart::HalfBand, 15));
+    assert_eq!(c[0].orientation, first.diagnostics.orientation);
+    assert_eq!(c.iter().filter(|c| c.selected).count(), 1);
+    let sel = c.iter().find(|c| c.selected).unwrap();
+    assert!(c.iter().all(|o| o.orientation <= sel.orientation));
+    assert_eq!(r.diagnostics.orientation, sel.orientation);
+    let direct = if sel.start == RetryStart::Descriptors {
+        first.target_to_source.clone()
+    } else {
+        let half = MatchOptions { descr_k: 15, retry_below: -1.0, ..small_opts() };
+        pipeline::match_bases(&x, &y, &bx, &by, &half, &|| false).unwrap().target_to_source
+    };
+    assert_eq!(r.target_to_source, direct);
+    assert!(r.seconds.iter().any(|(s, _)| *s == "orientation_retry"));
+    // SHOT alone does not depend on the eigenpairs: no half-band run, only the first reported.
+    let shot = MatchOptions { descriptors: pipeline::Descriptors::Shot, ..always };
+    let r = pipeline::match_bases(&x, &y, &bx, &by, &shot, &|| false).unwrap();
+    let c = &r.diagnostics.orientation_retry;
+    assert_eq!(c.len(), 1, "{c:?}");
+    assert!(c[0].selected && c[0].start == RetryStart::Descriptors);
+}
+
+#[test]
+fn bad_start_maps_are_named() {
+    let src = one_plane_shape();
+    let x = trimesh(&src);
+    let opts = small_opts();
+    let bx = pipeline::basis(&x, opts.k, "source", &|| false).unwrap();
+    let n = src.0.len();
+    let short = vec![0u32; n - 1];
+    let e = pipeline::match_bases_from(&x, &x, &bx, &bx, &short, &opts, &|| false).unwrap_err();
+    assert!(matches!(e, MatchError::StartMap(_)), "{e}");
+    assert!(e.to_string().contains(&format!("{} entries", n - 1)), "{e}");
+    let mut bad: Vec<u32> = (0..n as u32).collect();
+    bad[7] = n as u32;
+    let e = pipeline::match_bases_from(&x, &x, &bx, &bx, &bad, &opts, &|| false).unwrap_err();
+    assert!(e.to_string().contains("entry 7"), "{e}");
+    let e = pipeline::reflective_self_map(&x, &bx, &MatchOptions { k: 40, ..opts }, &|| false)
+        .unwrap_err();
+    assert!(matches!(e, MatchError::InvalidK { .. }), "{e}");
+}
+
+/// `perm[old] = new`: renumbers a mesh's vertices (faces rewritten to match).
+fn renumbered(m: &RawMesh, seed: u64) -> (RawMesh, Vec<u32>) {
+    synthetic::permute(m, seed)
+}
+
+#[test]
+fn default_maps_do_not_depend_on_the_vertex_order() {
+    // The same geometric pair, the target numbered two ways: the maps must agree exactly once
+    // the numbering is undone (the ZoomOut samples start at the vertex farthest from the
+    // centroid, not at vertex 0).
+    let src = synthetic::bumpy_torus(36, 14, 0.0, 0);
+    let moved = synthetic::transform(&src, [0.2, 1.0, 0.3], 0.7, 1.7, [0.5, 2.0, -1.0]);
+    let (y1, _) = renumbered(&moved, 21);
+    let (y2, perm) = renumbered(&y1, 22);
+    let opts = MatchOptions { k: 30, k_init: 10, zoomout_samples: 300, ..Default::default() };
+    let x = trimesh(&src);
+    let r1 = pipeline::match_shapes(&x, &trimesh(&y1), &opts).unwrap();
+    let r2 = pipeline::match_shapes(&x, &trimesh(&y2), &opts).unwrap();
+    for (old, &new) in perm.iter().enumerate() {
+        assert_eq!(r2.target_to_source[new as usize], r1.target_to_source[old], "target {old}");
+    }
+    for (a, b) in r1.source_to_target.iter().zip(&r2.source_to_target) {
+        assert_eq!(*b, perm[*a as usize]);
+    }
+    // The start itself: the same point whatever the numbering, motion and scale.
+    let p1 = cfm::geometry::sampling::farthest_from_centroid(&y1.0);
+    let p2 = cfm::geometry::sampling::farthest_from_centroid(&y2.0);
+    assert_eq!(perm[p1] as usize, p2);
+    let m = synthetic::transform(&y1, [1.0, 0.0, 0.0], 1.1, 0.01, [9.0, 9.0, 9.0]);
+    assert_eq!(cfm::geometry::sampling::farthest_from_centroid(&m.0), p1);
+}
