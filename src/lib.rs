@@ -47,6 +47,7 @@ pub mod mesh;
 pub mod pipeline;
 pub mod pointmap;
 pub mod refine;
+#[cfg(feature = "service")]
 pub mod service;
 pub mod spectral;
 pub mod util;

@@ -88,7 +88,7 @@ pub enum EvalError {
     },
 }
 
-/// Parses a ground-truth file of the development data (`/work/shared/data/README.md`).
+/// Parses a ground-truth file of the development data (the `gt_format` of its `pairs.tsv`).
 ///
 /// * `dense`: exactly `n_b` lines, one integer each; line i holds the A vertex of B vertex i.
 /// * `pairs`: lines `b a`, B vertex `b` matches A vertex `a`; blank lines are skipped.

@@ -3,5 +3,6 @@
 //! `cfm experiment report`), with their SVG plots ([`plots`]).
 
 pub mod fig3;
+#[cfg(feature = "plots")]
 pub mod plots;
 pub mod shot_figs;
