@@ -6,14 +6,14 @@
 #
 #   CFM_BIN       cfm binary (default: target/release/cfm, relative to the repo root)
 #   --repeat N    timed eigsh calls per case on the scipy side (best is reported; default 1)
-#   --big MESH    also run MESH at k=100 (e.g. /tmp/big_sphere.off from make_big_mesh.py)
+#   --big MESH    also run MESH at k=100 (e.g. OUT_DIR/big_sphere.off from make_big_mesh.py)
 #   --json OUT    also write all raw results (both sides, every case) as JSON
 #   --scipy-only  do not run cfm (table shows scipy only; exit 0)
 #
 # Environment:
-#   CFM_BENCH_VENV  venv made by bench/setup_venv.sh (default /tmp/cfm-bench-venv; created if absent)
+#   CFM_BENCH_VENV  venv made by bench/setup_venv.sh (default: VENV below; created if absent)
 #   CFM_BENCH_DATA  data folder with faust/ and tosca/ (default ../shared/data next to the
-#                   repo if present, else /work/shared/data)
+#                   repo if present, else the fallback DATA below)
 #
 # Cases: faust/tr_reg_000.off k=100, faust/tr_reg_000.off k=200, tosca/horse0.off k=100.
 # For each case it runs `CFM_BIN spectrum MESH --k K --threads 1` (JSON on stdout with

@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Reproduces bench/FIG3.md: the paper's Fig. 3 sweep and the attempts to make CFM pay off.
-# Needs the development data (DATA, default ../shared/data); results go to /tmp/fig3-*.
+# Needs the development data (DATA, default ../shared/data); results go to the --out folders
+# below, outside the repository.
 set -euo pipefail
 DATA=${DATA:-$(dirname "$0")/../../shared/data}
 cargo build --release --locked

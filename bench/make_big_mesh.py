@@ -4,7 +4,7 @@
 Two modes:
 
   Bumpy geodesic sphere (default):
-      make_big_mesh.py --target-vertices 100000 --out /tmp/big_sphere.off
+      make_big_mesh.py --target-vertices 100000 --out OUT_DIR/big_sphere.off
     An icosahedron whose faces are each split into nu^2 triangles (class-I geodesic
     subdivision, V = 10 nu^2 + 2, F = 20 nu^2, nu the smallest with V >= target),
     projected on the unit sphere and displaced radially to
@@ -12,7 +12,7 @@ Two modes:
     (theta polar angle, phi azimuth) so the surface is smooth but not symmetric.
 
   Midpoint subdivision of an existing mesh:
-      make_big_mesh.py --from MESH.off --levels 1 --out /tmp/horse_sub1.off
+      make_big_mesh.py --from MESH.off --levels 1 --out OUT_DIR/horse_sub1.off
     Each triangle -> 4, new vertices at the edge midpoints (geometry unchanged,
     V' = V + E per level).
 

@@ -1,14 +1,14 @@
 #!/usr/bin/env bash
 # Create the Python virtual environment used by the scipy side of the benchmark.
-# The venv lives OUTSIDE the repository (default /tmp/cfm-bench-venv, override
-# with CFM_BENCH_VENV). Idempotent: if the venv already has the pinned versions,
+# The venv lives OUTSIDE the repository (default: VENV below, under the system temporary
+# directory; override with CFM_BENCH_VENV). Idempotent: if the venv already has the pinned versions,
 # nothing is installed.
 set -euo pipefail
 
 VENV="${CFM_BENCH_VENV:-/tmp/cfm-bench-venv}"
 PYTHON="${PYTHON:-python3}"
 
-# Pinned versions (scipy 1.17.x produced /work/shared/data/reference/spectra_k200.json).
+# Pinned versions (scipy 1.17.x produced the data folder's reference/spectra_k200.json).
 NUMPY_VERSION="2.4.6"
 SCIPY_VERSION="1.17.1"
 THREADPOOLCTL_VERSION="3.8.0"

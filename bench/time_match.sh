@@ -3,7 +3,7 @@
 # configuration, one BLAS thread) on the permuted pairs of bench/permute_pair.py.
 #
 #   bench/time_match.sh [CFM_BINARY] [ROUNDS]     (env: OUT = folder of the permuted pairs,
-#                                                   default /tmp/pipe-bench; CFM_BENCH_VENV)
+#                                                   default D below; CFM_BENCH_VENV)
 #
 # Each round: FAUST twice, pyFM on FAUST, cat/lion with and without the orientation retry,
 # pyFM on cat/lion, and faust_012_001k (held-out, from bench/make_heldout.py) when present.
