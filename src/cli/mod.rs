@@ -1,6 +1,7 @@
 //! Command-line interface: argument parsing and one module per subcommand.
 
 mod bench;
+mod demo;
 mod experiment;
 mod healthcheck;
 mod matching;
@@ -20,6 +21,9 @@ pub struct Cli {
 
 #[derive(Debug, Subcommand)]
 enum Command {
+    /// First run without data: matches two generated shapes with a known correspondence,
+    /// prints the error and writes the meshes and the truth (default folder `cfm-demo/`).
+    Demo(demo::Args),
     /// Laplace–Beltrami eigenbasis of a mesh: prints one JSON object.
     Spectrum(spectrum::Args),
     /// Dense correspondence between two meshes: prints one JSON object.
@@ -39,6 +43,7 @@ enum Command {
 /// Runs the parsed command.
 pub fn run(cli: Cli) -> Result<(), String> {
     match cli.command {
+        Command::Demo(a) => demo::run(a),
         Command::Spectrum(a) => spectrum::run(a),
         Command::Match(a) => matching::run_match(a),
         Command::Eval(a) => matching::run_eval(a),

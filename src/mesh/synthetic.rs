@@ -227,3 +227,135 @@ pub fn permute(m: &RawMesh, seed: u64) -> (RawMesh, Vec<u32>) {
     let f = m.1.iter().map(|t| t.map(|i| perm[i as usize])).collect();
     ((v, f), perm)
 }
+
+/// A pair of shapes with a known dense correspondence: [`demo_pair`].
+#[derive(Debug, Clone)]
+pub struct DemoPair {
+    /// The source shape X.
+    pub source: RawMesh,
+    /// The target shape Y: the same shape on another triangulation, with one limb bent, and
+    /// its vertices in random order.
+    pub target: RawMesh,
+    /// For each target vertex `y`, the source vertex `truth[y]` nearest to it on the undeformed
+    /// shape (the `cfm eval` ground truth `y truth[y]`).
+    pub truth: Vec<u32>,
+    /// The target's vertices before the bend (same order as `target`): points of the smooth
+    /// undeformed shape, i.e. the exact continuous correspondence of each target vertex on X.
+    pub target_rest: Vec<[f64; 3]>,
+}
+
+/// Centre direction, height and angular width (radians) of the bumps of [`demo_shape_point`]:
+/// four protrusions of different sizes, the first a limb. The centres are in general position
+/// (no three on a great circle, all pairwise angles different), so the shape has no intrinsic
+/// symmetry and its Laplacian no repeated eigenvalues.
+const DEMO_BUMPS: [([f64; 3], f64, f64); 4] = [
+    ([1.0, 0.15, 0.1], 1.1, 0.32),
+    ([-0.3, 1.0, 0.35], 0.7, 0.3),
+    ([-0.45, -0.5, 1.0], 0.5, 0.42),
+    ([-0.2, -0.7, -1.0], 0.3, 0.28),
+];
+
+/// The point of the undeformed demo shape in the unit direction `d`: a star-shaped surface
+/// `r(d)·d` over an ellipsoid of semi-axes 1.25, 1, 0.8 with the Gaussian bumps of
+/// [`DEMO_BUMPS`] (height relative to the body, angular width).
+fn demo_shape_point(d: [f64; 3]) -> [f64; 3] {
+    let body = 1.0 / ((d[0] / 1.25).powi(2) + d[1].powi(2) + (d[2] / 0.8).powi(2)).sqrt();
+    let mut r = 1.0;
+    for (c, h, w) in DEMO_BUMPS {
+        let c = normalize(c);
+        let cos = (d[0] * c[0] + d[1] * c[1] + d[2] * c[2]).clamp(-1.0, 1.0);
+        let theta = cos.acos();
+        r += h * (-0.5 * (theta / w).powi(2)).exp();
+    }
+    let s = body * r;
+    [s * d[0], s * d[1], s * d[2]]
+}
+
+/// The near-isometric deformation of the demo target: the limb (first bump) turns by 40°
+/// about an axis across its base, through a joint of width 0.35 (rigid beyond it), as an arm
+/// bends at the shoulder.
+fn demo_bend(p: [f64; 3]) -> [f64; 3] {
+    let c = normalize(DEMO_BUMPS[0].0);
+    let axis = normalize(cross(c, [0.0, 0.0, 1.0]));
+    let (s0, width, angle) = (1.4, 1.0, 40f64.to_radians());
+    let s = p[0] * c[0] + p[1] * c[1] + p[2] * c[2];
+    let t = ((s - s0) / width).clamp(0.0, 1.0);
+    let a = angle * t * t * (3.0 - 2.0 * t);
+    if a == 0.0 {
+        return p;
+    }
+    // Rotation by `a` about `axis` through the pivot s0·c (Rodrigues).
+    let q = [p[0] - s0 * c[0], p[1] - s0 * c[1], p[2] - s0 * c[2]];
+    let (sn, cs) = a.sin_cos();
+    let kxq = cross(axis, q);
+    let kq = axis[0] * q[0] + axis[1] * q[1] + axis[2] * q[2];
+    std::array::from_fn(|i| s0 * c[i] + q[i] * cs + kxq[i] * sn + axis[i] * kq * (1.0 - cs))
+}
+
+fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+    [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+}
+
+/// A uniformly random rotation matrix (from a uniformly random unit quaternion, Shoemake).
+fn random_rotation(rng: &mut SplitMix64) -> [[f64; 3]; 3] {
+    let u = [0, 1, 2].map(|_| 0.5 * (rng.next_signed() + 1.0));
+    let tau = std::f64::consts::TAU;
+    let (a, b) = ((1.0 - u[0]).sqrt(), u[0].sqrt());
+    let (w, x, y, z) = (
+        a * (tau * u[1]).sin(),
+        a * (tau * u[1]).cos(),
+        b * (tau * u[2]).sin(),
+        b * (tau * u[2]).cos(),
+    );
+    [
+        [1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - w * z), 2.0 * (x * z + w * y)],
+        [2.0 * (x * y + w * z), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - w * x)],
+        [2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y)],
+    ]
+}
+
+fn rotate(r: &[[f64; 3]; 3], p: [f64; 3]) -> [f64; 3] {
+    std::array::from_fn(|i| r[i][0] * p[0] + r[i][1] * p[1] + r[i][2] * p[2])
+}
+
+/// Two shapes with a known correspondence that is not the identity, for demos and end-to-end
+/// tests (`cfm demo`).
+///
+/// Both are the same asymmetric star-shaped surface (an ellipsoid with four Gaussian bumps of
+/// different sizes, one of them a limb) sampled on an [`icosphere`] of `levels` subdivisions
+/// (level 4: 2562 vertices): the source on the icosphere under one random rotation, the target
+/// under another, so the two triangulations are unrelated. The target's limb is then bent by
+/// 40° at its base (nearly isometric: the surface only stretches in the joint) and its vertices
+/// are renumbered by [`permute`]. `seed` draws the two rotations and the permutation; the shape
+/// does not depend on it.
+///
+/// The truth maps each target vertex to the source vertex whose direction on the undeformed
+/// shape is nearest to its own, i.e. within about one edge length of the exact correspondence
+/// ([`DemoPair::target_rest`]).
+pub fn demo_pair(levels: u32, seed: u64) -> DemoPair {
+    let (sphere, faces) = icosphere(levels);
+    let mut rng = SplitMix64::new(seed);
+    let (rx, ry) = (random_rotation(&mut rng), random_rotation(&mut rng));
+    let dir_x: Vec<[f64; 3]> = sphere.iter().map(|&p| rotate(&rx, p)).collect();
+    let dir_y: Vec<[f64; 3]> = sphere.iter().map(|&p| rotate(&ry, p)).collect();
+    // A rotation preserves the orientation of the faces, so they stay outward.
+    let source: RawMesh = (dir_x.iter().map(|&d| demo_shape_point(d)).collect(), faces.clone());
+    let rest: Vec<[f64; 3]> = dir_y.iter().map(|&d| demo_shape_point(d)).collect();
+    let bent: RawMesh = (rest.iter().map(|&p| demo_bend(p)).collect(), faces);
+    // Nearest direction = largest dot product (a plain scan: the mesh layer has no k-d tree).
+    let truth_unpermuted: Vec<u32> = dir_y
+        .iter()
+        .map(|d| {
+            let dot = |i: usize| dir_x[i][0] * d[0] + dir_x[i][1] * d[1] + dir_x[i][2] * d[2];
+            (0..dir_x.len()).max_by(|&a, &b| dot(a).total_cmp(&dot(b))).unwrap_or(0) as u32
+        })
+        .collect();
+    let (target, perm) = permute(&bent, rng.next_u64());
+    let n = perm.len();
+    let (mut truth, mut target_rest) = (vec![0u32; n], vec![[0.0; 3]; n]);
+    for (old, &new) in perm.iter().enumerate() {
+        truth[new as usize] = truth_unpermuted[old];
+        target_rest[new as usize] = rest[old];
+    }
+    DemoPair { source, target, truth, target_rest }
+}

@@ -6,6 +6,7 @@ mod support;
 mod basis_store;
 mod cli_match;
 mod cli_spectrum;
+mod demo;
 mod deploy;
 mod descriptors;
 mod eval;
