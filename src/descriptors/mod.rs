@@ -6,11 +6,15 @@
 //! * Coefficients `A = ΦᵀDF` are `k×q` ([`project`]); column `p` of `A` is the coefficient
 //!   vector of function `p` (paper: `A_paper = Aᵀ`).
 //! * **Scale.** Everything scale-dependent is computed on the unit-area copy of the shape
-//!   ([`unit_area`]): scaling a mesh by `s = 1/sqrt(A)` multiplies `D` by `1/A`, the eigenvalues
+//!   ([`UnitAreaBasis`]): scaling a mesh by `s = 1/sqrt(A)` multiplies `D` by `1/A`, the eigenvalues
 //!   by `A` and the D-orthonormal eigenvectors by `sqrt(A)`. HKS/WKS/landmark kernels and
 //!   Gaussian blobs are therefore identical for a mesh and any scaled copy of it; heat times
 //!   `t`, log-energies `e`, σ_W and σ_b are in unit-area units. The zero-column threshold of
 //!   [`drop_zero_columns`] and [`normalize_columns`] is also applied to unit-area norms.
+//! * **The recipe.** [`coefficients`] turns the fields of two shapes into the coefficients
+//!   A, B of a functional-map problem: D-normalised in the unit-area mass, zero columns dropped
+//!   on both shapes, projected on the first k unit-area eigenvectors. Every caller (pipeline,
+//!   service, experiments) goes through it.
 //! * Spectral descriptors depend on the eigenvectors only through sign- and
 //!   rotation-invariant combinations (`φ_i(x)²`, `φ_i(l)φ_i(x)`, summed with weights depending
 //!   on λ_i only), so they are well defined for repeated eigenvalues **provided the basis
@@ -25,7 +29,10 @@
 
 #![allow(non_snake_case)]
 
+mod coefficients;
 pub mod shot;
+
+pub use coefficients::{Coefficients, coefficients};
 
 use faer::linalg::matmul::matmul;
 use faer::{Accum, Mat, MatMut, MatRef, Par};
@@ -33,7 +40,7 @@ use thiserror::Error;
 
 use crate::geodesic::{GeodesicError, HeatGeodesics};
 use crate::geometry::v3::{cross, dot};
-use crate::spectral::SpectralBasis;
+use crate::spectral::{SpectralBasis, UnitAreaBasis};
 
 /// Eigenvalues at or below this (on the unit-area spectrum) count as zero (pyFM's WKS
 /// threshold, used here for the HKS time range too).
@@ -118,46 +125,6 @@ pub enum DescriptorError {
     Geodesic(#[from] GeodesicError),
 }
 
-/// The spectrum of the unit-area copy of a shape (see the module docs).
-#[derive(Debug, Clone)]
-pub struct UnitAreaSpectrum {
-    /// Total area `A = Σ D_ii` of the original shape (mesh units²).
-    pub area: f64,
-    /// `λ_i · A`, ascending, k entries.
-    pub eigenvalues: Vec<f64>,
-    /// `Φ · sqrt(A)`, n×k, orthonormal in the unit-area mass.
-    pub eigenvectors: Mat<f64>,
-    /// `D / A`, n entries, summing to 1.
-    pub mass: Vec<f64>,
-}
-
-impl UnitAreaSpectrum {
-    /// Number of eigenpairs.
-    pub fn k(&self) -> usize {
-        self.eigenvalues.len()
-    }
-    /// |V|.
-    pub fn n(&self) -> usize {
-        self.eigenvectors.nrows()
-    }
-}
-
-/// The unit-area copy of a basis: `λ·A`, `Φ·sqrt(A)`, `D/A` with `A = Σ D_ii`.
-pub fn unit_area(basis: &SpectralBasis) -> UnitAreaSpectrum {
-    let area: f64 = basis.mass.iter().sum();
-    let r = area.sqrt();
-    UnitAreaSpectrum {
-        area,
-        eigenvalues: basis.eigenvalues.iter().map(|l| l * area).collect(),
-        eigenvectors: Mat::from_fn(
-            basis.eigenvectors.nrows(),
-            basis.eigenvectors.ncols(),
-            |i, j| basis.eigenvectors[(i, j)] * r,
-        ),
-        mass: basis.mass.iter().map(|m| m / area).collect(),
-    }
-}
-
 /// Options of [`hks`] and [`landmark_hks`].
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct HksOptions {
@@ -217,7 +184,7 @@ pub struct WksGrid {
     pub sigma: f64,
 }
 
-fn used_k(u: &UnitAreaSpectrum, k: Option<usize>) -> Result<usize, DescriptorError> {
+fn used_k(u: &UnitAreaBasis, k: Option<usize>) -> Result<usize, DescriptorError> {
     match k {
         None => Ok(u.k()),
         Some(0) => Err(DescriptorError::Empty),
@@ -230,7 +197,7 @@ fn used_k(u: &UnitAreaSpectrum, k: Option<usize>) -> Result<usize, DescriptorErr
 
 /// (first eigenvalue above [`ZERO_EIGENVALUE`], largest used eigenvalue) of the unit-area
 /// spectrum truncated to `k`; errors unless they exist and differ.
-fn positive_range(u: &UnitAreaSpectrum, k: usize) -> Result<(f64, f64), DescriptorError> {
+fn positive_range(u: &UnitAreaBasis, k: usize) -> Result<(f64, f64), DescriptorError> {
     let pos: Vec<f64> =
         u.eigenvalues[..k].iter().copied().filter(|&l| l > ZERO_EIGENVALUE).collect();
     match (pos.first(), pos.last()) {
@@ -254,11 +221,11 @@ fn linspace(a: f64, b: f64, n: usize) -> Vec<f64> {
 /// The HKS times (unit-area units): `num_t` values log-spaced from `4 ln10 / λ_{k−1}` to
 /// `4 ln10 / λ_1` (λ_1 = first eigenvalue above [`ZERO_EIGENVALUE`]), ascending.
 pub fn hks_times(basis: &SpectralBasis, opts: &HksOptions) -> Result<Vec<f64>, DescriptorError> {
-    let u = unit_area(basis);
+    let u = UnitAreaBasis::new(basis);
     times_of(&u, opts)
 }
 
-fn times_of(u: &UnitAreaSpectrum, opts: &HksOptions) -> Result<Vec<f64>, DescriptorError> {
+fn times_of(u: &UnitAreaBasis, opts: &HksOptions) -> Result<Vec<f64>, DescriptorError> {
     if opts.num_t == 0 {
         return Err(DescriptorError::Empty);
     }
@@ -272,10 +239,10 @@ fn times_of(u: &UnitAreaSpectrum, opts: &HksOptions) -> Result<Vec<f64>, Descrip
 /// `λ > 1e−5`), `σ = sigma_factor (e_max − e_min)/num_e`, then `e_min += 2σ`, `e_max −= 2σ`,
 /// `num_e` energies by linspace.
 pub fn wks_grid(basis: &SpectralBasis, opts: &WksOptions) -> Result<WksGrid, DescriptorError> {
-    grid_of(&unit_area(basis), opts)
+    grid_of(&UnitAreaBasis::new(basis), opts)
 }
 
-fn grid_of(u: &UnitAreaSpectrum, opts: &WksOptions) -> Result<WksGrid, DescriptorError> {
+fn grid_of(u: &UnitAreaBasis, opts: &WksOptions) -> Result<WksGrid, DescriptorError> {
     if opts.num_e == 0 {
         return Err(DescriptorError::Empty);
     }
@@ -295,7 +262,7 @@ fn grid_of(u: &UnitAreaSpectrum, opts: &WksOptions) -> Result<WksGrid, Descripto
 }
 
 /// Scale weights `W[s][i]` (already divided by the scaling when `scaled`), q×k.
-fn heat_weights(u: &UnitAreaSpectrum, k: usize, times: &[f64], scaled: bool) -> Vec<Vec<f64>> {
+fn heat_weights(u: &UnitAreaBasis, k: usize, times: &[f64], scaled: bool) -> Vec<Vec<f64>> {
     times
         .iter()
         .map(|&t| {
@@ -306,7 +273,7 @@ fn heat_weights(u: &UnitAreaSpectrum, k: usize, times: &[f64], scaled: bool) -> 
         .collect()
 }
 
-fn wave_weights(u: &UnitAreaSpectrum, k: usize, grid: &WksGrid, scaled: bool) -> Vec<Vec<f64>> {
+fn wave_weights(u: &UnitAreaBasis, k: usize, grid: &WksGrid, scaled: bool) -> Vec<Vec<f64>> {
     let s2 = 2.0 * grid.sigma * grid.sigma;
     grid.energies
         .iter()
@@ -324,7 +291,7 @@ fn wave_weights(u: &UnitAreaSpectrum, k: usize, grid: &WksGrid, scaled: bool) ->
 }
 
 /// `out[x, s] = Σ_i W[s][i] φ_i(x)²` (n×q).
-fn diagonal_kernel(u: &UnitAreaSpectrum, k: usize, w: &[Vec<f64>]) -> Mat<f64> {
+fn diagonal_kernel(u: &UnitAreaBasis, k: usize, w: &[Vec<f64>]) -> Mat<f64> {
     let phi = u.eigenvectors.as_ref().subcols(0, k);
     let sq = Mat::<f64>::from_fn(u.n(), k, |x, i| phi[(x, i)] * phi[(x, i)]);
     let wt = Mat::<f64>::from_fn(k, w.len(), |i, s| w[s][i]);
@@ -334,7 +301,7 @@ fn diagonal_kernel(u: &UnitAreaSpectrum, k: usize, w: &[Vec<f64>]) -> Mat<f64> {
 }
 
 /// `out[x, l·q + s] = Σ_i W[s][i] φ_i(l) φ_i(x)` (n×(L·q)).
-fn landmark_kernel(u: &UnitAreaSpectrum, k: usize, w: &[Vec<f64>], lms: &[usize]) -> Mat<f64> {
+fn landmark_kernel(u: &UnitAreaBasis, k: usize, w: &[Vec<f64>], lms: &[usize]) -> Mat<f64> {
     let phi = u.eigenvectors.as_ref().subcols(0, k);
     let q = w.len();
     let m = Mat::<f64>::from_fn(k, lms.len() * q, |i, c| {
@@ -350,7 +317,7 @@ fn landmark_kernel(u: &UnitAreaSpectrum, k: usize, w: &[Vec<f64>], lms: &[usize]
 /// `Σ_{i<k} exp(−t_s λ_i) φ_i(x)²` at the times of [`hks_times`] (ascending), divided by
 /// `Σ_i exp(−t_s λ_i)` when `scaled`.
 pub fn hks(basis: &SpectralBasis, opts: &HksOptions) -> Result<Mat<f64>, DescriptorError> {
-    let u = unit_area(basis);
+    let u = UnitAreaBasis::new(basis);
     let times = times_of(&u, opts)?;
     hks_at(&u, &times, opts)
 }
@@ -361,7 +328,7 @@ pub fn hks_with_times(
     times: &[f64],
     opts: &HksOptions,
 ) -> Result<Mat<f64>, DescriptorError> {
-    hks_at(&unit_area(basis), times, opts)
+    hks_at(&UnitAreaBasis::new(basis), times, opts)
 }
 
 fn check_times(times: &[f64]) -> Result<(), DescriptorError> {
@@ -377,7 +344,7 @@ fn check_times(times: &[f64]) -> Result<(), DescriptorError> {
 }
 
 fn hks_at(
-    u: &UnitAreaSpectrum,
+    u: &UnitAreaBasis,
     times: &[f64],
     opts: &HksOptions,
 ) -> Result<Mat<f64>, DescriptorError> {
@@ -390,7 +357,7 @@ fn hks_at(
 /// `Σ_{i<k, λ_i>1e−5} exp(−(e_s − ln λ_i)²/(2σ²)) φ_i(x)²` on the grid of [`wks_grid`],
 /// divided by the sum of the weights when `scaled`.
 pub fn wks(basis: &SpectralBasis, opts: &WksOptions) -> Result<Mat<f64>, DescriptorError> {
-    let u = unit_area(basis);
+    let u = UnitAreaBasis::new(basis);
     let grid = grid_of(&u, opts)?;
     let k = used_k(&u, opts.k)?;
     Ok(diagonal_kernel(&u, k, &wave_weights(&u, k, &grid, opts.scaled)))
@@ -418,7 +385,7 @@ pub fn landmark_hks(
     landmarks: &[usize],
     opts: &HksOptions,
 ) -> Result<Mat<f64>, DescriptorError> {
-    let u = unit_area(basis);
+    let u = UnitAreaBasis::new(basis);
     validate_landmarks(landmarks, u.n())?;
     let times = times_of(&u, opts)?;
     let k = used_k(&u, opts.k)?;
@@ -433,7 +400,7 @@ pub fn landmark_wks(
     landmarks: &[usize],
     opts: &WksOptions,
 ) -> Result<Mat<f64>, DescriptorError> {
-    let u = unit_area(basis);
+    let u = UnitAreaBasis::new(basis);
     validate_landmarks(landmarks, u.n())?;
     let grid = grid_of(&u, opts)?;
     let k = used_k(&u, opts.k)?;

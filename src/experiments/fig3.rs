@@ -8,7 +8,7 @@
 //!    truth rows `(b, a)` become `(perm[b], a)`, so nothing can profit from shared numbering.
 //! 2. **Bases.** Default cotangent Laplacian and lumped mass per shape, `k_max` eigenpairs
 //!    (the largest k of the sweep, the constant φ0 included); every k uses the first k pairs.
-//!    All bases are used in their unit-area form ([`crate::descriptors::unit_area`]).
+//!    All bases are used in their unit-area form ([`crate::spectral::UnitAreaBasis`]).
 //! 3. **Landmarks.** `q` (default 50) farthest-point samples on X, seeded at vertex 0, among the
 //!    X vertices that appear in the ground truth (every vertex for the dense pairs); each
 //!    landmark's image on Y is the first ground-truth row that names it. Sampling is Euclidean
@@ -35,7 +35,7 @@ use faer::{Mat, MatRef};
 use serde::Serialize;
 use thiserror::Error;
 
-use crate::descriptors::{self, DescriptorError, UnitAreaSpectrum};
+use crate::descriptors::{self, DescriptorError};
 use crate::eval::{self, CurveOptions, EvalError};
 use crate::fmap::coupled::{self, CfmInit, CfmOptimizer, CfmOptions, CfmResult};
 use crate::fmap::fmn::{self, FmnOptions};
@@ -47,7 +47,7 @@ use crate::mesh::{self, MeshError, MeshOptions, TriMesh};
 use crate::pointmap;
 use crate::refine::{self, IcpOptions, RefineError};
 use crate::spectral::laplacian::{Laplacian, LaplacianOptions, OperatorError};
-use crate::spectral::{self, EigenOptions, SpectralError};
+use crate::spectral::{self, EigenOptions, SpectralError, UnitAreaBasis};
 
 /// Errors of the experiment, naming the file, pair or option at fault.
 #[derive(Debug, Error)]
@@ -251,9 +251,9 @@ pub struct PreparedPair {
     /// Ground-truth rows `(y, x)` in Y's (renumbered) indices.
     pub truth: Vec<(usize, usize)>,
     /// Unit-area basis of X (`k_max` pairs).
-    pub basis_x: UnitAreaSpectrum,
+    pub basis_x: UnitAreaBasis,
     /// Unit-area basis of Y.
-    pub basis_y: UnitAreaSpectrum,
+    pub basis_y: UnitAreaBasis,
     /// Heat-method geodesics on X (blobs and evaluation).
     pub geo_x: HeatGeodesics,
     /// Heat-method geodesics on Y (blobs).
@@ -302,7 +302,7 @@ pub fn prepare_pair(
             spectral::eigenbasis(&lap, &EigenOptions { k: opts.k_max, ..Default::default() })
                 .map_err(|source| ExperimentError::Spectral { which, source })?;
         let geo = HeatGeodesics::new(mesh, &lap, &HeatOptions::default())?;
-        Ok::<_, ExperimentError>((descriptors::unit_area(&basis), geo))
+        Ok::<_, ExperimentError>((UnitAreaBasis::new(&basis), geo))
     };
     let (basis_x, geo_x) = prep(&mesh_x, "X")?;
     let (basis_y, geo_y) = prep(&mesh_y, "Y")?;
@@ -648,12 +648,11 @@ pub fn run_fig3(
     let (phi, psi) = (pair.basis_x.eigenvectors.as_ref(), pair.basis_y.eigenvectors.as_ref());
     let mut cells: Vec<(Fig3Record, Vec<u32>)> = Vec::new();
     for &sigma in &opts.sigmas {
-        let mut f = descriptors::geodesic_blobs(&pair.geo_x, &lx, sigma)?;
-        let mut g = descriptors::geodesic_blobs(&pair.geo_y, &ly, sigma)?;
-        descriptors::normalize_columns(f.as_mut(), &pair.basis_x.mass)?;
-        descriptors::normalize_columns(g.as_mut(), &pair.basis_y.mass)?;
-        let a_full = descriptors::project(phi.subcols(0, kmax), &pair.basis_x.mass, f.as_ref())?;
-        let b_full = descriptors::project(psi.subcols(0, kmax), &pair.basis_y.mass, g.as_ref())?;
+        let f = descriptors::geodesic_blobs(&pair.geo_x, &lx, sigma)?;
+        let g = descriptors::geodesic_blobs(&pair.geo_y, &ly, sigma)?;
+        // A blob is 1 at its landmark, so no column is dropped: column p stays landmark p.
+        let coef = descriptors::coefficients(&pair.basis_x, &pair.basis_y, f, g, kmax)?;
+        let (a_full, b_full) = (coef.a, coef.b);
         for &k in &opts.k_values {
             let a = a_full.as_ref().subrows(0, k);
             let b = b_full.as_ref().subrows(0, k);

@@ -7,10 +7,10 @@
 //! 2. **Setting.** Humans (pair ids starting with `faust`): q = 320 SHOT columns (nb = 9),
 //!    k = 30; animals (every other pair): q = 352 (nb = 10), k = 100 — the paper's Figs. 5–6.
 //!    SHOT radius 0.05·√area ([`crate::descriptors::shot::ShotOptions`] default), so it is scale-invariant.
-//! 3. **Data.** SHOT on both meshes, every column D-normalised on its own shape in the
-//!    unit-area mass, columns that vanish on either shape dropped
-//!    ([`crate::descriptors::drop_zero_columns`]), projected on the first k unit-area
-//!    eigenvectors: `A`, `B` (k×q').
+//! 3. **Data.** SHOT on both meshes, turned into coefficients `A`, `B` (k×q') by
+//!    [`crate::descriptors::coefficients`]: every column D-normalised on its own shape in the
+//!    unit-area mass, columns that vanish on either shape dropped, projected on the first k
+//!    unit-area eigenvectors.
 //! 4. **Maps.** FM, FMN, CFM (and any other [`Method`]) exactly as one cell of Fig. 3
 //!    ([`crate::experiments::fig3::method_maps`]); π_YX = R1 from C1, π_XY = R2 from C2.
 //! 5. **References.** The default automatic pipeline ([`pipeline::match_bases`]: WKS, oriented
@@ -35,7 +35,7 @@ use crate::mesh::{self, MeshOptions, TriMesh};
 use crate::pipeline::{self, Descriptors, MatchOptions};
 use crate::pointmap;
 use crate::spectral::laplacian::{Laplacian, LaplacianOptions};
-use crate::spectral::{self, EigenOptions, SpectralBasis};
+use crate::spectral::{self, EigenOptions, SpectralBasis, UnitAreaBasis};
 
 /// The SHOT setting of one pair (module docs, step 2).
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -252,19 +252,15 @@ pub fn run_shot(
         what: "shot",
         detail: format!("{} {which}: {e}", pair.id),
     };
-    let mut f = shot::shot(&pair.mesh_x, &so).map_err(|e| shot_err("X", e))?;
-    let mut g = shot::shot(&pair.mesh_y, &so).map_err(|e| shot_err("Y", e))?;
+    let f = shot::shot(&pair.mesh_x, &so).map_err(|e| shot_err("X", e))?;
+    let g = shot::shot(&pair.mesh_y, &so).map_err(|e| shot_err("Y", e))?;
     let seconds_shot = t.elapsed().as_secs_f64();
-    let ux = descriptors::unit_area(&pair.basis_x);
-    let uy = descriptors::unit_area(&pair.basis_y);
-    descriptors::normalize_columns(f.as_mut(), &ux.mass)?;
-    descriptors::normalize_columns(g.as_mut(), &uy.mass)?;
-    let kept = descriptors::drop_zero_columns(f.as_ref(), &ux.mass, g.as_ref(), &uy.mass)?;
+    let ux = UnitAreaBasis::new(&pair.basis_x);
+    let uy = UnitAreaBasis::new(&pair.basis_y);
     let k = setting.k;
-    let phi = ux.eigenvectors.as_ref().subcols(0, k);
-    let psi = uy.eigenvectors.as_ref().subcols(0, k);
-    let a = descriptors::project(phi, &ux.mass, kept.f.as_ref())?;
-    let b = descriptors::project(psi, &uy.mass, kept.g.as_ref())?;
+    let kept = descriptors::coefficients(&ux, &uy, f, g, k)?;
+    let (phi, psi) = (ux.phi(k), uy.phi(k));
+    let (a, b) = (kept.a, kept.b);
 
     let mut cells: Vec<(MapRecord, Vec<u32>)> = Vec::new();
     for &m in &opts.methods {

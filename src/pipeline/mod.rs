@@ -57,11 +57,11 @@ use crate::descriptors::shot::{self, ShotError, ShotOptions};
 use crate::descriptors::{self, DescriptorError, HksOptions, WksOptions};
 use crate::fmap::fm::{LapMask, PyFmOptions, PyFmProblem};
 use crate::fmap::{self, FmapError};
-use crate::mesh::TriMesh;
+use crate::mesh::{MeshId, TriMesh};
 use crate::pointmap;
 use crate::refine::{self, IcpOptions, RefineError, ZoomOutOptions};
-use crate::spectral::laplacian::{Laplacian, LaplacianOptions, OperatorError};
-use crate::spectral::{self, EigenOptions, SpectralBasis, SpectralError};
+use crate::spectral::laplacian::{BasisKey, Laplacian, LaplacianOptions, OperatorError};
+use crate::spectral::{self, EigenOptions, SpectralBasis, SpectralError, UnitAreaBasis};
 
 /// How the initial functional maps are computed.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
@@ -458,9 +458,18 @@ pub struct MatchResult {
     pub seconds: Vec<(&'static str, f64)>,
 }
 
+/// The cache key of the basis [`basis`] computes for the mesh of content hash `mesh`
+/// ([`TriMesh::content_hash`]): the default Laplacian options (lumped mass, no mollification).
+/// A cache of pipeline bases keys them by this and nothing else.
+pub fn basis_key(mesh: MeshId) -> BasisKey {
+    let o = LaplacianOptions::default();
+    BasisKey { mesh, mass: o.mass, mollify: o.mollify }
+}
+
 /// The eigenbasis the pipeline uses for `mesh`: default Laplacian options (cotangent S, lumped
-/// mass), `k` pairs. `which` ("source" or "target") names the shape in errors. This is the
-/// value a cache may keep and hand to [`match_bases`].
+/// mass), `k` pairs, under the key [`basis_key`]`(mesh.content_hash())`. `which` ("source" or
+/// "target") names the shape in errors. This is the value a cache may keep and hand to
+/// [`match_bases`].
 pub fn basis(
     mesh: &TriMesh,
     k: usize,
@@ -694,9 +703,10 @@ pub fn reflective_self_map(
         basis
     };
     let source = mesh;
-    let (phi_u, mass_x) = unit_area_basis(bx);
+    let u = UnitAreaBasis::new(bx);
+    let mass_x = &u.mass;
     let ki = opts.k_init;
-    let phi_i = phi_u.as_ref().subcols(0, ki);
+    let phi_i = u.phi(ki);
     let band;
     let bd = if opts.descr_k > 0 && opts.descr_k < bx.k() {
         band = bx.truncated(opts.descr_k);
@@ -704,27 +714,26 @@ pub fn reflective_self_map(
     } else {
         bx
     };
-    let mut f = spectral_signature(bd, opts)?.ok_or(MatchError::NoLandmarks)?;
-    descriptors::normalize_columns(f.as_mut(), &mass_x)?;
-    let kept = descriptors::drop_zero_columns(f.as_ref(), &mass_x, f.as_ref(), &mass_x)?;
-    let a = descriptors::project(phi_i, &mass_x, kept.f.as_ref())?;
-    let ux: Vec<f64> = bx.eigenvalues[..ki].iter().map(|l| l * area(bx)).collect();
+    let f = spectral_signature(bd, opts)?.ok_or(MatchError::NoLandmarks)?;
+    let coef = descriptors::coefficients(&u, &u, f.clone(), f, ki)?;
+    let a = coef.a;
+    let ux = &u.eigenvalues[..ki];
     let po = PyFmOptions { c00: 1.0, w_orient: opts.pyfm.w_orient.max(1.0), ..opts.pyfm.clone() };
-    let (dops, rops) = fm_operators(source, phi_i, &mass_x, kept.f.as_ref(), po.w_orient)?;
+    let (dops, rops) = fm_operators(source, phi_i, mass_x, coef.f.as_ref(), po.w_orient)?;
     let reversed: Vec<Mat<f64>> =
         rops.iter().map(|m| Mat::from_fn(m.nrows(), m.ncols(), |i, j| -m[(i, j)])).collect();
     let p = PyFmProblem {
         a: a.as_ref(),
         b: a.as_ref(),
-        evals_x: &ux,
-        evals_y: &ux,
+        evals_x: ux,
+        evals_y: ux,
         descr_ops_x: &dops,
         descr_ops_y: &dops,
         orient_ops_x: &rops,
         orient_ops_y: &reversed,
     };
     let c_init = fmap::fm::fm_pyfm(p, &po, cancel)?.c;
-    let phi = phi_u.as_ref();
+    let phi = u.eigenvectors.as_ref();
     let ns = opts.zoomout_samples.max(opts.k);
     let sx = samples(source.vertices(), ns);
     let zo = ZoomOutOptions { k_final: opts.k, step: opts.zoomout_step.max(1) };
@@ -792,11 +801,12 @@ fn run_once(
     // the same on Y, so that C1 is orthogonal for an isometry whatever the two shapes' units,
     // and the spectral embeddings of both shapes have the same scale for nearest neighbours.
     let t = Instant::now();
-    let (phi_u, mass_x) = unit_area_basis(bx);
-    let (psi_u, mass_y) = unit_area_basis(by);
+    let (ux, uy) = (UnitAreaBasis::new(bx), UnitAreaBasis::new(by));
+    let (phi_u, mass_x) = (&ux.eigenvectors, &ux.mass);
+    let (psi_u, mass_y) = (&uy.eigenvectors, &uy.mass);
     let ki = opts.k_init;
-    let phi_i = phi_u.as_ref().subcols(0, ki);
-    let psi_i = psi_u.as_ref().subcols(0, ki);
+    let phi_i = ux.phi(ki);
+    let psi_i = uy.phi(ki);
     let InitialMaps { c1, c2, iterations, objective, descriptors: n_descriptors } = match start {
         // A given target→source map: its functional map at size k_init (C2 = C1ᵀ, only the
         // single-direction path takes this start).
@@ -806,16 +816,7 @@ fn run_once(
             seconds.push(("initial_maps", t.elapsed().as_secs_f64()));
             InitialMaps { c1, c2, iterations: 0, objective: f64::NAN, descriptors: 0 }
         }
-        None => initial_maps(
-            source,
-            target,
-            bx,
-            by,
-            Unit { phi: phi_i, psi: psi_i, mass_x: &mass_x, mass_y: &mass_y },
-            opts,
-            &mut seconds,
-            cancel,
-        )?,
+        None => initial_maps(source, target, bx, by, (&ux, &uy), opts, &mut seconds, cancel)?,
     };
     let coupling_initial = fmap::coupling_residual(c1.as_ref(), c2.as_ref());
 
@@ -1032,15 +1033,6 @@ fn run_once(
     Ok(MatchResult { target_to_source: t2s, source_to_target: s2t, c1, c2, diagnostics, seconds })
 }
 
-/// The unit-area bases at size k_init and the unit-area masses, as the initial maps use them.
-#[derive(Clone, Copy)]
-struct Unit<'a> {
-    phi: MatRef<'a, f64>,
-    psi: MatRef<'a, f64>,
-    mass_x: &'a [f64],
-    mass_y: &'a [f64],
-}
-
 /// The initial maps of [`match_bases`] and their solver figures.
 struct InitialMaps {
     c1: Mat<f64>,
@@ -1058,27 +1050,23 @@ fn initial_maps(
     target: &TriMesh,
     bx: &SpectralBasis,
     by: &SpectralBasis,
-    unit: Unit<'_>,
+    (unit_x, unit_y): (&UnitAreaBasis, &UnitAreaBasis),
     opts: &MatchOptions,
     seconds: &mut Vec<(&'static str, f64)>,
     cancel: &dyn Fn() -> bool,
 ) -> Result<InitialMaps, MatchError> {
-    let Unit { phi: phi_i, psi: psi_i, mass_x, mass_y } = unit;
-    let t = Instant::now();
-    let (mut f, mut g) = descriptor_fields(source, target, bx, by, opts)?;
-    // D-normalised per shape in the unit-area mass (the mass the projection uses), so that
-    // the coefficients of both shapes have the same scale whatever the meshes' units.
-    descriptors::normalize_columns(f.as_mut(), mass_x)?;
-    descriptors::normalize_columns(g.as_mut(), mass_y)?;
-    let kept = descriptors::drop_zero_columns(f.as_ref(), mass_x, g.as_ref(), mass_y)?;
     let ki = opts.k_init;
-    let a = descriptors::project(phi_i, mass_x, kept.f.as_ref())?;
-    let b = descriptors::project(psi_i, mass_y, kept.g.as_ref())?;
+    let (phi_i, psi_i) = (unit_x.phi(ki), unit_y.phi(ki));
+    let (mass_x, mass_y) = (&unit_x.mass[..], &unit_y.mass[..]);
+    let t = Instant::now();
+    let (f, g) = descriptor_fields(source, target, bx, by, opts)?;
+    let kept = descriptors::coefficients(unit_x, unit_y, f, g, ki)?;
+    let (a, b) = (&kept.a, &kept.b);
     seconds.push(("descriptors", t.elapsed().as_secs_f64()));
 
     let t = Instant::now();
-    let ux: Vec<f64> = bx.eigenvalues[..ki].iter().map(|l| l * area(bx)).collect();
-    let uy: Vec<f64> = by.eigenvalues[..ki].iter().map(|l| l * area(by)).collect();
+    let ux = &unit_x.eigenvalues[..ki];
+    let uy = &unit_y.eigenvalues[..ki];
     let c00 = (phi_i[(0, 0)] * psi_i[(0, 0)]).signum();
     let oriented_fm =
         |cancel: &dyn Fn() -> bool| -> Result<(Mat<f64>, Mat<f64>, usize), MatchError> {
@@ -1094,8 +1082,8 @@ fn initial_maps(
             let p1 = PyFmProblem {
                 a: a.as_ref(),
                 b: b.as_ref(),
-                evals_x: &ux,
-                evals_y: &uy,
+                evals_x: ux,
+                evals_y: uy,
                 descr_ops_x: &dox,
                 descr_ops_y: &doy,
                 orient_ops_x: &rox,
@@ -1109,8 +1097,8 @@ fn initial_maps(
             let p2 = PyFmProblem {
                 a: b.as_ref(),
                 b: a.as_ref(),
-                evals_x: &uy,
-                evals_y: &ux,
+                evals_x: uy,
+                evals_y: ux,
                 descr_ops_x: &doy,
                 descr_ops_y: &dox,
                 orient_ops_x: &roy,
@@ -1128,8 +1116,8 @@ fn initial_maps(
             (c1, c2, it, f64::NAN)
         }
         Method::FmReg => {
-            let m1 = fmap::funnel::laplacian_mask(&ux, &uy)?;
-            let m2 = fmap::funnel::laplacian_mask(&uy, &ux)?;
+            let m1 = fmap::funnel::laplacian_mask(ux, uy)?;
+            let m2 = fmap::funnel::laplacian_mask(uy, ux)?;
             let c1 = fmap::fm::fm_regularized(a.as_ref(), b.as_ref(), m1.as_ref(), opts.fm_mu)?;
             let c2 = fmap::fm::fm_regularized(b.as_ref(), a.as_ref(), m2.as_ref(), opts.fm_mu)?;
             (c1, c2, 0, f64::NAN)
@@ -1154,7 +1142,7 @@ fn initial_maps(
         }
     };
     seconds.push(("initial_maps", t.elapsed().as_secs_f64()));
-    Ok(InitialMaps { c1, c2, iterations, objective, descriptors: kept.kept.len() })
+    Ok(InitialMaps { c1, c2, iterations, objective, descriptors: kept.q() })
 }
 
 /// The descriptor fields F (n_X×q) and G (n_Y×q) chosen by `opts.descriptors`, every
@@ -1433,9 +1421,8 @@ pub fn spectral_energy_of(
     c1: MatRef<'_, f64>,
     pi_yx: &[u32],
 ) -> f64 {
-    let (phi, _) = unit_area_basis(bx);
-    let (psi, mass_y) = unit_area_basis(by);
-    spectral_energy(phi.as_ref(), psi.as_ref(), &mass_y, c1, pi_yx)
+    let (ux, uy) = (UnitAreaBasis::new(bx), UnitAreaBasis::new(by));
+    spectral_energy(ux.eigenvectors.as_ref(), uy.eigenvectors.as_ref(), &uy.mass, c1, pi_yx)
 }
 
 /// `Σ_y m_y ‖Ψ[y, :k_Y] − (Φ[:, :k_X] C1ᵀ)[π(y)]‖²` for `c1` k_Y×k_X (see
@@ -1502,21 +1489,6 @@ fn samples(points: &[[f64; 3]], count: usize) -> Vec<u32> {
         count,
         crate::geometry::sampling::farthest_from_centroid(points),
     )
-}
-
-/// Total area of the shape a basis belongs to (the sum of its mass).
-fn area(b: &SpectralBasis) -> f64 {
-    b.mass.iter().sum()
-}
-
-/// The eigenvectors and mass of the unit-area copy of the shape: `Φ·sqrt(A)` and `D/A`.
-fn unit_area_basis(b: &SpectralBasis) -> (Mat<f64>, Vec<f64>) {
-    let a = area(b);
-    let s = a.sqrt();
-    let phi = Mat::from_fn(b.eigenvectors.nrows(), b.eigenvectors.ncols(), |i, j| {
-        b.eigenvectors[(i, j)] * s
-    });
-    (phi, b.mass.iter().map(|m| m / a).collect())
 }
 
 fn hstack(a: &Mat<f64>, b: &Mat<f64>) -> Mat<f64> {

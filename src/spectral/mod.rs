@@ -42,6 +42,9 @@ mod lanczos;
 pub mod laplacian;
 mod simd;
 pub mod store;
+pub mod unit_area;
+
+pub use unit_area::UnitAreaBasis;
 
 use std::time::Instant;
 

@@ -4,13 +4,13 @@
 use cfm::descriptors::{
     self, DescriptorError, HksOptions, WksOptions, drop_zero_columns, farthest_point_sampling,
     gaussian_blobs, geodesic_blobs, hks, hks_times, landmark_hks, landmark_wks, normalize_columns,
-    project, unit_area, validate_field, validate_landmarks, wks, wks_grid,
+    project, validate_field, validate_landmarks, wks, wks_grid,
 };
 use cfm::geodesic::{HeatGeodesics, HeatOptions, dijkstra_edge_graph};
 use cfm::mesh::synthetic::{self, RawMesh};
 use cfm::mesh::{MeshOptions, TriMesh};
 use cfm::spectral::laplacian::{Laplacian, LaplacianOptions};
-use cfm::spectral::{EigenOptions, SolverKind, SpectralBasis, eigenbasis};
+use cfm::spectral::{EigenOptions, SolverKind, SpectralBasis, UnitAreaBasis, eigenbasis};
 use faer::Mat;
 
 fn bumpy_sphere() -> RawMesh {
@@ -67,7 +67,7 @@ fn shapes_and_grids() {
     assert_eq!(h10.ncols(), 7);
 
     // Grids on the unit-area spectrum.
-    let u = unit_area(&b);
+    let u = UnitAreaBasis::new(&b);
     let c = 4.0 * std::f64::consts::LN_10;
     let t = hks_times(&b, &HksOptions::default()).unwrap();
     assert_eq!(t.len(), 100);
@@ -121,7 +121,7 @@ fn unit_area_helper() {
     s.eigenvalues.iter_mut().for_each(|l| *l /= 100.0);
     s.eigenvectors = Mat::from_fn(b.eigenvectors.nrows(), 12, |i, j| b.eigenvectors[(i, j)] / 10.0);
     s.mass.iter_mut().for_each(|m| *m *= 100.0);
-    let (u, us) = (unit_area(&b), unit_area(&s));
+    let (u, us) = (UnitAreaBasis::new(&b), UnitAreaBasis::new(&s));
     assert!((us.area - 100.0 * u.area).abs() <= 1e-12 * us.area);
     assert!((u.mass.iter().sum::<f64>() - 1.0).abs() < 1e-12);
     for i in 0..12 {
@@ -241,6 +241,56 @@ fn normalisation_drop_and_projection() {
         project(b.eigenvectors.as_ref(), &b.mass[1..], f.as_ref()),
         Err(DescriptorError::WrongRows { .. })
     ));
+}
+
+/// The one coefficient recipe: unit-area normalisation, zero columns dropped on both shapes,
+/// projection; the same coefficients for a mesh and a scaled, rotated, translated copy.
+#[test]
+fn coefficient_recipe() {
+    let raw = bumpy_sphere();
+    let scaled = synthetic::transform(&raw, [0.3, 1.0, -0.2], 1.1, 1000.0, [4.0, 5.0, 6.0]);
+    let (b, bs) = (basis(&raw, 30), basis(&scaled, 30));
+    let (u, us) = (UnitAreaBasis::new(&b), UnitAreaBasis::new(&bs));
+    let n = u.n();
+    let wo = WksOptions { num_e: 8, ..Default::default() };
+    // Eight WKS columns, a zero column and a constant one.
+    let field = |w: Mat<f64>| {
+        Mat::from_fn(n, 10, |r, c| match c {
+            0..8 => w[(r, c)],
+            8 => 0.0,
+            _ => 2.5,
+        })
+    };
+    let (f, g) = (field(wks(&b, &wo).unwrap()), field(wks(&bs, &wo).unwrap()));
+    let c = descriptors::coefficients(&u, &us, f.clone(), g.clone(), 12).unwrap();
+    assert_eq!(c.kept, vec![0, 1, 2, 3, 4, 5, 6, 7, 9]);
+    assert_eq!(c.q(), 9);
+    assert_eq!((c.a.nrows(), c.a.ncols(), c.b.nrows(), c.b.ncols()), (12, 9, 12, 9));
+    assert_eq!((c.f.nrows(), c.f.ncols(), c.g.nrows(), c.g.ncols()), (n, 9, n, 9));
+    // Unit D-norms in the unit-area mass, and A is the projection of the kept fields.
+    for x in descriptors::column_norms(c.f.as_ref(), &u.mass).unwrap() {
+        assert!((x - 1.0).abs() < 1e-12, "norm {x}");
+    }
+    let a = project(u.phi(12), &u.mass, c.f.as_ref()).unwrap();
+    assert_eq!(max_rel_diff(&a, &c.a), 0.0);
+    // The constant column has coefficients (1, 0, …, 0).
+    assert!((c.a[(0, 8)] - 1.0).abs() < 1e-12);
+    assert!((1..12).all(|i| c.a[(i, 8)].abs() < 1e-9));
+    // Scale invariance: the scaled copy gives the same coefficients.
+    let d = max_rel_diff(&c.a, &c.b);
+    assert!(d < 1e-9, "A and B differ by {d:e}");
+
+    // Errors.
+    let k_err = |k| descriptors::coefficients(&u, &us, f.clone(), g.clone(), k).unwrap_err();
+    assert!(matches!(k_err(0), DescriptorError::InvalidParameter { name: "k", .. }));
+    assert!(matches!(k_err(31), DescriptorError::InvalidParameter { name: "k", .. }));
+    let zeros = Mat::<f64>::zeros(n, 3);
+    let e = descriptors::coefficients(&u, &us, zeros.clone(), zeros, 5).unwrap_err();
+    assert_eq!(e, DescriptorError::Empty);
+    let e = descriptors::coefficients(&u, &us, f.clone(), Mat::zeros(n, 4), 5).unwrap_err();
+    assert_eq!(e, DescriptorError::ColumnMismatch { x: 10, y: 4 });
+    let e = descriptors::coefficients(&u, &us, f, Mat::zeros(n - 1, 10), 5).unwrap_err();
+    assert_eq!(e, DescriptorError::WrongRows { expected: n, got: n - 1 });
 }
 
 #[test]

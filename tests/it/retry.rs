@@ -72,6 +72,13 @@ fn pair() -> Pair {
 }
 
 #[test]
+fn basis_key_is_the_key_of_the_pipeline_basis() {
+    let p = pair();
+    assert_eq!(p.bx.key, pipeline::basis_key(p.x.content_hash()));
+    assert_eq!(p.by.key, pipeline::basis_key(p.y.content_hash()));
+}
+
+#[test]
 fn reflective_self_map_is_the_mirror_symmetry() {
     let raw = one_plane_shape();
     let partner = mirror_partner(&raw);
