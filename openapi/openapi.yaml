@@ -268,14 +268,8 @@ components:
       - shot
       type: string
     MatchDiagnostics:
-      description: Pipeline diagnostics in `/match` answers (as `cfm match`).
+      description: Pipeline diagnostics of a match (non-finite values are `null`).
       properties:
-        candidate_energies:
-          description: Spectral energies of the candidate ZoomOut runs (empty unless two were run).
-          items:
-            format: double
-            type: number
-          type: array
         coupling_residual:
           description: '`‖C2 C1 − I‖_F` of the final maps.'
           format: double
@@ -326,16 +320,9 @@ components:
           type:
           - number
           - 'null'
-        zoomout_step_selected:
-          description: ZoomOut step of the kept candidate (null unless two were run).
-          minimum: 0
-          type:
-          - integer
-          - 'null'
       required:
       - iterations
       - descriptors
-      - candidate_energies
       - orientation_retry
       type: object
     MatchJsonRequest:
@@ -450,7 +437,7 @@ components:
       - icp
       type: string
     MatchResponse:
-      description: 'Answer of `POST /match`: the object `cfm match` prints.'
+      description: The object printed by `cfm match` and returned by `POST /match`.
       properties:
         c1:
           $ref: '#/components/schemas/Matrix'
@@ -470,8 +457,8 @@ components:
           minimum: 0
           type: integer
         method:
-          $ref: '#/components/schemas/MatchMethod'
-          description: Method used.
+          description: 'Initial-map method: `fm`, `fm-reg`, `cfm` or `fmn`.'
+          type: string
         n_source:
           description: Source vertices.
           minimum: 0
@@ -481,20 +468,20 @@ components:
           minimum: 0
           type: integer
         refine:
-          $ref: '#/components/schemas/MatchRefine'
-          description: Refinement used.
+          description: 'Refinement: `none`, `zoomout` or `icp`.'
+          type: string
         seconds:
           additionalProperties:
             format: double
             type: number
           description: |-
-            Seconds per stage (`read`, `eigenbases`, `descriptors`, `initial_maps`,
-            `refine_and_pointmaps`, `total`).
+            Seconds per stage: the caller's (`read`, `eigenbases`, `total`) and the pipeline's
+            (`descriptors`, `initial_maps`, `refine_and_pointmaps`, `orientation_retry`, …).
           propertyNames:
             type: string
           type: object
         source:
-          description: 'The source: its id, or the upload''s file name (else `source`).'
+          description: 'The source: a path, an upload''s file name (else `source`) or a mesh id.'
           type: string
         source_to_target:
           description: For each source vertex, a target vertex.
@@ -569,8 +556,8 @@ components:
     Matrix:
       additionalProperties: false
       description: |-
-        A dense matrix, row-major. As input, `order` may be omitted (only `row-major` is
-        accepted) and `direction` is ignored.
+        A dense matrix, row-major. As input (the service's `/pointmap`), `order` may be omitted
+        (only `row-major` is accepted) and `direction` is ignored.
       properties:
         cols:
           description: Columns.
@@ -816,7 +803,7 @@ components:
       - seconds
       type: object
 info:
-  description: Dense shape correspondence with (coupled) functional maps. Every error is an RFC 9457 problem (application/problem+json). Functional maps are in the unit-area eigenbases (the basis of a mesh scaled to area 1); C1 is k_Y×k_X and maps source coefficients to target coefficients.
+  description: Dense shape correspondence with (coupled) functional maps. Every error is an RFC 9457 problem (application/problem+json). A request that runs past the server's deadline is cancelled and answered 504 (the one status of cancellation). Functional maps are in the unit-area eigenbases (the basis of a mesh scaled to area 1), so answers do not depend on the meshes' units; C1 is k_Y×k_X and maps source coefficients to target coefficients.
   license:
     identifier: MIT OR Apache-2.0
     name: MIT OR Apache-2.0
@@ -881,7 +868,7 @@ paths:
             application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
-          description: Deadline exceeded
+          description: 'Deadline exceeded: the request was cancelled'
       summary: Coupled functional maps `C1`, `C2` (paper eq. 10).
       tags:
       - compute
@@ -942,7 +929,7 @@ paths:
             application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
-          description: Deadline exceeded
+          description: 'Deadline exceeded: the request was cancelled'
       summary: A functional map `C1` (source → target coefficients) by a closed-form method.
       tags:
       - compute
@@ -1025,7 +1012,7 @@ paths:
             application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
-          description: Deadline exceeded
+          description: 'Deadline exceeded: the request was cancelled'
       summary: 'Dense correspondence between two meshes: the object `cfm match` prints.'
       tags:
       - compute
@@ -1096,7 +1083,7 @@ paths:
             application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
-          description: Deadline exceeded
+          description: 'Deadline exceeded: the request was cancelled'
       summary: Uploads a mesh file; stores it under its content hash.
       tags:
       - meshes
@@ -1243,7 +1230,7 @@ paths:
             application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
-          description: Deadline exceeded
+          description: 'Deadline exceeded: the request was cancelled'
       summary: The point map of a functional map.
       tags:
       - compute
@@ -1323,7 +1310,7 @@ paths:
             application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
-          description: Deadline exceeded
+          description: 'Deadline exceeded: the request was cancelled'
       summary: Eigenvalues (and optionally eigenvectors) of a stored mesh's Laplacian.
       tags:
       - compute

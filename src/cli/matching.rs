@@ -261,22 +261,17 @@ pub fn run_match(a: MatchArgs) -> Result<(), String> {
     opts.pyfm.w_lap = a.fm_weights[1];
     opts.pyfm.w_dcomm = a.fm_weights[2];
     let r = pipeline::match_shapes(&src, &tgt, &opts).map_err(|e| e.to_string())?;
-    let mut seconds = serde_json::Map::new();
-    seconds.insert("read".into(), json!(t_read));
-    seconds.insert("total".into(), json!(t_start.elapsed().as_secs_f64()));
-    let out = cfm::pipeline::report::match_json(
+    let out = cfm::pipeline::report::MatchReport::new(
         &a.source.display().to_string(),
         &a.target.display().to_string(),
-        src.n_vertices(),
-        tgt.n_vertices(),
         &opts,
-        &r,
-        seconds,
+        r,
+        &[("read", t_read), ("total", t_start.elapsed().as_secs_f64())],
     );
     print_json(&out)
 }
 
-fn print_json(v: &Value) -> Result<(), String> {
+fn print_json(v: &impl serde::Serialize) -> Result<(), String> {
     let mut stdout = std::io::stdout().lock();
     serde_json::to_writer(&mut stdout, v).map_err(|e| e.to_string())?;
     writeln!(stdout).map_err(|e| e.to_string())

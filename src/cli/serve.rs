@@ -117,7 +117,7 @@ pub fn run(a: ServeArgs) -> Result<(), String> {
         LogFormat::Text => logs.init(),
         LogFormat::Json => logs.json().flatten_event(true).with_ansi(false).init(),
     }
-    let tier: Option<std::sync::Arc<dyn service::cache::BasisTier>> = match &a.cache_dir {
+    let tier: Option<std::sync::Arc<dyn service::BasisTier>> = match &a.cache_dir {
         Some(dir) => {
             let store = cfm::spectral::store::BasisStore::open(dir)
                 .map_err(|e| format!("--cache-dir {}: {e}", dir.display()))?;

@@ -20,17 +20,17 @@ use serde::Serialize;
 use tokio::sync::watch;
 use utoipa::ToSchema;
 
-use super::pool::{Cancel, JobError, Pool};
+use super::pool::{Cancel, Pool};
 use super::problem::Problem;
 use crate::mesh::TriMesh;
-use crate::pipeline::{self, MatchError};
+use crate::pipeline;
 use crate::spectral::SpectralBasis;
 use crate::spectral::laplacian::BasisKey;
 
 /// Where a basis came from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, ToSchema)]
 #[serde(rename_all = "lowercase")]
-pub enum CacheStatus {
+pub(crate) enum CacheStatus {
     /// Found in the cache (possibly a larger basis whose prefix is used).
     Hit,
     /// Computed for this request.
@@ -209,7 +209,7 @@ impl BasisCache {
     /// The basis of `mesh` (whose content hash is in `key`) with at least `k` pairs: from
     /// the cache, from a running computation, or computed now on `pool`. `which` names the
     /// mesh in errors (`"source"`, `"target"`, `"mesh"`).
-    pub async fn get(
+    pub(crate) async fn get(
         self: &Arc<Self>,
         pool: &Arc<Pool>,
         mesh: Arc<TriMesh>,
@@ -327,10 +327,8 @@ impl BasisCache {
                     tracing::debug!(seconds = tq.elapsed().as_secs_f64(), "basis cached");
                     Ok((b, from_tier))
                 }
-                Ok(Err(e)) => Err(basis_problem(which, &e)),
-                Err(JobError::Overloaded) => Err(Problem::overloaded(1)),
-                Err(JobError::Cancelled) => Err(Problem::overloaded(1)),
-                Err(JobError::Panicked) => Err(Problem::internal()),
+                Ok(Err(e)) => Err(Problem::from(e)),
+                Err(e) => Err(Problem::from(e)),
             };
             {
                 let mut map = cache.lock();
@@ -340,23 +338,5 @@ impl BasisCache {
             }
             let _ = tx.send(Some(out));
         });
-    }
-}
-
-/// The problem for a failed basis computation of mesh `which`.
-pub fn basis_problem(which: &str, e: &MatchError) -> Problem {
-    match e {
-        MatchError::Cancelled => Problem::overloaded(1),
-        MatchError::Spectral {
-            source: crate::spectral::SpectralError::InvalidK { .. }, ..
-        } => Problem::invalid("k", e.to_string()),
-        MatchError::Operator { .. } => Problem::invalid_mesh(which, e.to_string()),
-        _ => Problem::new(
-            axum::http::StatusCode::UNPROCESSABLE_ENTITY,
-            "computation-failed",
-            "Computation failed",
-            e.to_string(),
-        )
-        .with_field(which),
     }
 }

@@ -1,26 +1,55 @@
 //! The REST service behind `cfm serve`: a thin HTTP shell (axum) over the library.
 //!
-//! * [`config`]: limits and sizes ([`ServiceConfig`]).
-//! * [`pool`]: the bounded compute pool (N workers, bounded queue, cancel flags, caught panics).
-//! * [`cache`]: the eigenbasis cache (bytes-weighted, single-flight, prefix reuse).
-//! * [`store`]: the bounded mesh store.
-//! * [`handlers`]: the endpoints; [`api`]: their bodies and the OpenAPI document.
-//! * [`problem`]: RFC 9457 errors; [`metrics`]: Prometheus text.
+//! * `routes`: the endpoints, one module per resource (meshes, spectrum, functional maps
+//!   and point maps, matching, probes), each owning its request and response bodies; they
+//!   parse, validate, call the library on the pool and serialise. `/match` answers the
+//!   library's [`crate::pipeline::report::MatchReport`], the object `cfm match` prints.
+//! * `api`: the OpenAPI document assembled from them ([`openapi_json`], committed as
+//!   `openapi/openapi.yaml`).
+//! * `problem`: RFC 9457 errors; every error becomes a status there, once.
+//! * `pool`: the bounded compute pool (N workers, bounded queue, cancel flags, caught
+//!   panics); `cache`: the eigenbasis cache (bytes-weighted, single-flight, prefix reuse,
+//!   keyed by [`crate::pipeline::basis_key`]) with an optional second tier ([`BasisTier`],
+//!   e.g. `disk`); `store`: the bounded mesh store; `metrics`: Prometheus text;
+//!   [`ServiceConfig`]: limits and sizes.
 //!
-//! Every computation runs on the pool; a request past the deadline is answered 504 and the
-//! cancel flag of its jobs is set (the library's loops poll it), and so is the flag of a
-//! request whose client disconnects (the handler future is dropped). The numerical core never
-//! imports this module.
+//! # Errors
+//!
+//! Every error answer is `application/problem+json` with a `type` URN, a `detail` that names
+//! what went wrong in the request's terms (never code internals) and, when known, the
+//! offending `field`:
+//!
+//! | error | status |
+//! |---|---|
+//! | malformed JSON, multipart or query | 400 `malformed-request` |
+//! | unknown or evicted mesh id, unknown route | 404 `not-found` |
+//! | method not allowed on a route | 405 |
+//! | body above the limit; `MeshError::TooManyBytes` | 413 `too-large` |
+//! | body not JSON; unknown mesh format (`MeshError::UnknownFormat…`) | 415 `unsupported-format` |
+//! | other `MeshError`; `MatchError::Operator` | 422 `invalid-mesh` |
+//! | invalid request parameter; `DescriptorError`, `ShotError`; `FmapError::InvalidParameter`; `MatchError::{InvalidK, LandmarkOutOfRange, NoLandmarks, UserDescriptors}` | 422 `invalid-parameter` |
+//! | other `FmapError`; `MatchError::{Spectral, Shot, Refine}` | 422 `computation-failed` |
+//! | `JobError::Overloaded` (queue full), too many requests in flight | 503 `overloaded` + `Retry-After` |
+//! | cancellation: the deadline passed (`JobError::Cancelled`, `MatchError::Cancelled`, a cancelled search) | 504 `deadline-exceeded` |
+//! | `JobError::Panicked`, a panic in a handler, `MatchError::{BasisMismatch, StartMap}` | 500 `internal` |
+//!
+//! # Cancellation
+//!
+//! Every computation runs on the pool. A request past the deadline
+//! ([`ServiceConfig::deadline`]) is answered **504** and the cancel flag of its jobs is set
+//! (the library's loops poll it), and so is the flag of a request whose client disconnects
+//! (the handler future is dropped). 504 is the one status of cancellation: a job that notices
+//! the flag itself also ends in 504. The numerical core never imports this module.
 
-pub mod api;
-pub mod cache;
-pub mod config;
-pub mod disk;
-pub mod handlers;
-pub mod metrics;
-pub mod pool;
-pub mod problem;
-pub mod store;
+mod api;
+mod cache;
+mod config;
+mod disk;
+mod metrics;
+mod pool;
+mod problem;
+mod routes;
+mod store;
 
 use std::future::Future;
 use std::sync::Arc;
@@ -39,8 +68,13 @@ use tower_http::request_id::{
     MakeRequestId, PropagateRequestIdLayer, RequestId, SetRequestIdLayer,
 };
 
+pub use api::openapi_json;
+pub use cache::{BasisCache, BasisTier, CacheStats};
 pub use config::ServiceConfig;
+pub use metrics::Metrics;
+pub use pool::{Pool, PoolStats};
 use problem::Problem;
+pub use store::{MeshInfo, MeshStore};
 
 /// The committed OpenAPI document (a test keeps it equal to the generated one).
 pub const OPENAPI_YAML: &str = include_str!("../../openapi/openapi.yaml");
@@ -114,14 +148,25 @@ async fn observe(State(state): State<Arc<AppState>>, req: Request, next: Next) -
     resp
 }
 
-/// Admission (at most `max_inflight` requests) and the deadline of compute routes.
+/// Admission (at most `max_inflight` requests) and the deadline of compute routes: 503 when
+/// full, 504 past the deadline. A 503 problem without `retry_after` (the pool's full queue)
+/// gets the configured one here.
 async fn admit(State(state): State<Arc<AppState>>, req: Request, next: Next) -> Response {
+    let retry = state.config.retry_after_secs;
     let Ok(_permit) = state.inflight.clone().try_acquire_owned() else {
-        return Problem::overloaded(state.config.retry_after_secs).into_response();
+        return Problem::overloaded(Some(retry)).into_response();
     };
-    match tokio::time::timeout(state.config.deadline, next.run(req)).await {
+    let resp = match tokio::time::timeout(state.config.deadline, next.run(req)).await {
         Ok(r) => r,
-        Err(_) => Problem::deadline(state.config.deadline.as_secs_f64()).into_response(),
+        Err(_) => return Problem::deadline().into_response(),
+    };
+    match resp.extensions().get::<Problem>() {
+        Some(p) if p.status == 503 && p.retry_after.is_none() => {
+            let mut p = p.clone();
+            p.retry_after = Some(retry);
+            p.into_response()
+        }
+        _ => resp,
     }
 }
 
@@ -180,21 +225,22 @@ fn panic_response(_: Box<dyn std::any::Any + Send + 'static>) -> Response {
 
 /// The service's router over `state`.
 pub fn router(state: Arc<AppState>) -> Router {
+    use routes::{fmap, health, matching, meshes, spectrum};
     let compute = Router::new()
-        .route("/meshes", post(handlers::upload_mesh))
-        .route("/meshes/{id}", get(handlers::get_mesh).delete(handlers::delete_mesh))
-        .route("/spectrum", post(handlers::spectrum))
-        .route("/fmap", post(handlers::fmap))
-        .route("/cfm", post(handlers::cfm))
-        .route("/pointmap", post(handlers::pointmap))
-        .route("/match", post(handlers::match_shapes))
+        .route("/meshes", post(meshes::upload_mesh))
+        .route("/meshes/{id}", get(meshes::get_mesh).delete(meshes::delete_mesh))
+        .route("/spectrum", post(spectrum::spectrum))
+        .route("/fmap", post(fmap::fmap))
+        .route("/cfm", post(fmap::cfm))
+        .route("/pointmap", post(fmap::pointmap))
+        .route("/match", post(matching::match_shapes))
         .route_layer(middleware::from_fn_with_state(state.clone(), admit));
     let probes = Router::new()
-        .route("/healthz", get(handlers::healthz))
-        .route("/readyz", get(handlers::readyz))
-        .route("/metrics", get(handlers::metrics))
-        .route("/openapi.json", get(handlers::openapi_json))
-        .route("/openapi.yaml", get(handlers::openapi_yaml));
+        .route("/healthz", get(health::healthz))
+        .route("/readyz", get(health::readyz))
+        .route("/metrics", get(health::metrics))
+        .route("/openapi.json", get(health::openapi_json))
+        .route("/openapi.yaml", get(health::openapi_yaml));
     compute
         .merge(probes)
         .fallback(not_found)

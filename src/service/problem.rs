@@ -1,14 +1,26 @@
-//! RFC 9457 problem details (`application/problem+json`): every error answer of the service.
+//! RFC 9457 problem details (`application/problem+json`): every error answer of the service,
+//! and the one place where errors become HTTP statuses.
+//!
+//! The library's errors and the compute pool's [`JobError`] convert into a [`Problem`] by the
+//! `From` impls below (the table is in the [module docs of the service](super)); the routes
+//! only name the offending request field ([`Problem::at`]) when they know it. Details are the
+//! errors' `Display` texts, which name parameters, vertices and lines but never Rust types.
 
 use axum::http::{HeaderValue, StatusCode, header};
 use axum::response::{IntoResponse, Response};
 use serde::Serialize;
 use utoipa::ToSchema;
 
+use super::pool::JobError;
+use crate::descriptors::DescriptorError;
+use crate::descriptors::shot::ShotError;
+use crate::fmap::FmapError;
 use crate::mesh::MeshError;
+use crate::pipeline::MatchError;
+use crate::spectral::SpectralError;
 
 /// Media type of problem answers.
-pub const PROBLEM_JSON: &str = "application/problem+json";
+pub(crate) const PROBLEM_JSON: &str = "application/problem+json";
 
 /// A problem details object (RFC 9457). `type` is a URN naming the problem class; `field`
 /// (an extension member) names the offending request field, multipart part or parameter
@@ -34,7 +46,12 @@ pub struct Problem {
 
 impl Problem {
     /// A problem of class `slug` with status `status`.
-    pub fn new(status: StatusCode, slug: &str, title: &str, detail: impl Into<String>) -> Self {
+    pub(crate) fn new(
+        status: StatusCode,
+        slug: &str,
+        title: &str,
+        detail: impl Into<String>,
+    ) -> Self {
         Self {
             kind: format!("urn:cfm:problem:{slug}"),
             title: title.into(),
@@ -45,20 +62,25 @@ impl Problem {
         }
     }
     /// Names the offending field.
-    pub fn with_field(mut self, field: impl Into<String>) -> Self {
+    pub(crate) fn with_field(mut self, field: impl Into<String>) -> Self {
         self.field = Some(field.into());
         self
     }
+    /// Names the offending field and prefixes the detail with it (`"source: …"`).
+    pub(crate) fn at(mut self, field: &str) -> Self {
+        self.detail = format!("{field}: {}", self.detail);
+        self.with_field(field)
+    }
     /// 400: the request cannot be read (malformed JSON, multipart, query).
-    pub fn bad_request(detail: impl Into<String>) -> Self {
+    pub(crate) fn bad_request(detail: impl Into<String>) -> Self {
         Self::new(StatusCode::BAD_REQUEST, "malformed-request", "Malformed request", detail)
     }
     /// 404: no such resource.
-    pub fn not_found(detail: impl Into<String>) -> Self {
+    pub(crate) fn not_found(detail: impl Into<String>) -> Self {
         Self::new(StatusCode::NOT_FOUND, "not-found", "Not found", detail)
     }
     /// 405: the route exists, the method does not.
-    pub fn method_not_allowed(detail: impl Into<String>) -> Self {
+    pub(crate) fn method_not_allowed(detail: impl Into<String>) -> Self {
         Self::new(
             StatusCode::METHOD_NOT_ALLOWED,
             "method-not-allowed",
@@ -67,11 +89,11 @@ impl Problem {
         )
     }
     /// 413: the body is larger than the limit.
-    pub fn too_large(detail: impl Into<String>) -> Self {
+    pub(crate) fn too_large(detail: impl Into<String>) -> Self {
         Self::new(StatusCode::PAYLOAD_TOO_LARGE, "too-large", "Content too large", detail)
     }
     /// 415: unknown or unsupported media type / mesh format.
-    pub fn unsupported(detail: impl Into<String>) -> Self {
+    pub(crate) fn unsupported(detail: impl Into<String>) -> Self {
         Self::new(
             StatusCode::UNSUPPORTED_MEDIA_TYPE,
             "unsupported-format",
@@ -80,7 +102,7 @@ impl Problem {
         )
     }
     /// 422: a well-formed request with an invalid parameter; `field` names it.
-    pub fn invalid(field: impl Into<String>, detail: impl Into<String>) -> Self {
+    pub(crate) fn invalid(field: impl Into<String>, detail: impl Into<String>) -> Self {
         Self::new(
             StatusCode::UNPROCESSABLE_ENTITY,
             "invalid-parameter",
@@ -89,50 +111,51 @@ impl Problem {
         )
         .with_field(field)
     }
-    /// 422: the mesh in `field` is invalid.
-    pub fn invalid_mesh(field: impl Into<String>, detail: impl Into<String>) -> Self {
+    /// 422: an invalid mesh.
+    pub(crate) fn invalid_mesh(detail: impl Into<String>) -> Self {
         Self::new(StatusCode::UNPROCESSABLE_ENTITY, "invalid-mesh", "Invalid mesh", detail)
-            .with_field(field)
     }
-    /// 503: the compute queue is full.
-    pub fn overloaded(retry_after: u64) -> Self {
+    /// 422: a computation failed on valid input (e.g. the eigensolver did not converge).
+    pub(crate) fn computation_failed(detail: impl Into<String>) -> Self {
+        Self::new(
+            StatusCode::UNPROCESSABLE_ENTITY,
+            "computation-failed",
+            "Computation failed",
+            detail,
+        )
+    }
+    /// 503: the compute queue is full, or too many requests are in flight. With
+    /// `retry_after` `None`, the admission layer fills in
+    /// [`super::ServiceConfig::retry_after_secs`] (body and `Retry-After` header).
+    pub(crate) fn overloaded(retry_after: Option<u64>) -> Self {
         let mut p = Self::new(
             StatusCode::SERVICE_UNAVAILABLE,
             "overloaded",
             "Service overloaded",
             "the compute queue is full; retry later",
         );
-        p.retry_after = Some(retry_after);
+        p.retry_after = retry_after;
         p
     }
-    /// 504: the request ran past its deadline; its job was cancelled.
-    pub fn deadline(secs: f64) -> Self {
+    /// 504: the request was cancelled because it ran past its deadline; its job was stopped.
+    /// The one status of cancellation, whichever layer notices it (the deadline timer, the
+    /// pool, or a library loop polling the cancel flag).
+    pub(crate) fn deadline() -> Self {
         Self::new(
             StatusCode::GATEWAY_TIMEOUT,
             "deadline-exceeded",
             "Deadline exceeded",
-            format!("the request did not finish within {secs} s; its job was cancelled"),
+            "the request did not finish within the server's deadline; its job was cancelled",
         )
     }
     /// 500, without internals.
-    pub fn internal() -> Self {
+    pub(crate) fn internal() -> Self {
         Self::new(
             StatusCode::INTERNAL_SERVER_ERROR,
             "internal",
             "Internal error",
             "the server failed to complete the request",
         )
-    }
-
-    /// The problem for a mesh that failed to import from `field`.
-    pub fn from_mesh_error(field: &str, e: &MeshError) -> Self {
-        match e {
-            MeshError::UnknownFormat | MeshError::UnknownFormatName { .. } => {
-                Self::unsupported(format!("{field}: {e}")).with_field(field)
-            }
-            MeshError::TooManyBytes { .. } => Self::too_large(format!("{field}: {e}")),
-            _ => Self::invalid_mesh(field, format!("{field}: {e}")),
-        }
     }
 
     /// The status as a [`StatusCode`].
@@ -152,6 +175,94 @@ impl IntoResponse for Problem {
         if let Some(s) = retry {
             h.insert(header::RETRY_AFTER, HeaderValue::from(s));
         }
+        // For the admission layer, which completes 503s with the configured Retry-After.
+        resp.extensions_mut().insert(self);
         resp
+    }
+}
+
+/// Pool errors: 503 when the queue is full, 504 when the job was cancelled, 500 when it
+/// panicked.
+impl From<JobError> for Problem {
+    fn from(e: JobError) -> Self {
+        match e {
+            JobError::Overloaded => Self::overloaded(None),
+            JobError::Cancelled => Self::deadline(),
+            JobError::Panicked => Self::internal(),
+        }
+    }
+}
+
+/// Mesh import errors: 415 for an unknown format, 413 past the byte limit, else 422
+/// `invalid-mesh` (the detail names the face, vertex or line). The route names the part.
+impl From<MeshError> for Problem {
+    fn from(e: MeshError) -> Self {
+        match e {
+            MeshError::UnknownFormat | MeshError::UnknownFormatName { .. } => {
+                Self::unsupported(e.to_string())
+            }
+            MeshError::TooManyBytes { .. } => Self::too_large(e.to_string()),
+            _ => Self::invalid_mesh(e.to_string()),
+        }
+    }
+}
+
+/// Descriptor errors: 422 `invalid-parameter` on `descriptors`.
+impl From<DescriptorError> for Problem {
+    fn from(e: DescriptorError) -> Self {
+        Self::invalid("descriptors", format!("descriptors: {e}"))
+    }
+}
+
+/// SHOT errors: 422 `invalid-parameter` on `descriptors`.
+impl From<ShotError> for Problem {
+    fn from(e: ShotError) -> Self {
+        Self::invalid("descriptors", format!("SHOT: {e}"))
+    }
+}
+
+/// Functional-map solver errors: 422 `invalid-parameter` for a parameter out of range, else
+/// 422 `computation-failed`.
+impl From<FmapError> for Problem {
+    fn from(e: FmapError) -> Self {
+        match e {
+            FmapError::InvalidParameter { what, .. } => {
+                Self::invalid(what, format!("functional map: {e}"))
+            }
+            _ => Self::computation_failed(format!("functional map: {e}")),
+        }
+    }
+}
+
+/// Pipeline and basis errors: 504 when cancelled; 422 `invalid-parameter` for basis sizes,
+/// landmarks and descriptor choices; 422 `invalid-mesh` when the Laplacian cannot be built;
+/// 422 `computation-failed` when a solver fails; 500 for a basis that does not fit its mesh
+/// (the service computes the bases, so that would be its own fault).
+impl From<MatchError> for Problem {
+    fn from(e: MatchError) -> Self {
+        match e {
+            MatchError::Cancelled => Self::deadline(),
+            MatchError::InvalidK { .. }
+            | MatchError::Spectral { source: SpectralError::InvalidK { .. }, .. } => {
+                Self::invalid("k", e.to_string())
+            }
+            MatchError::LandmarkOutOfRange { .. } => Self::invalid("landmarks", e.to_string()),
+            MatchError::NoLandmarks | MatchError::UserDescriptors { .. } => {
+                Self::invalid("descriptors", e.to_string())
+            }
+            MatchError::Operator { which, .. } => {
+                Self::invalid_mesh(e.to_string()).with_field(which)
+            }
+            MatchError::Spectral { which, .. } | MatchError::Shot { which, .. } => {
+                Self::computation_failed(e.to_string()).with_field(which)
+            }
+            MatchError::Descriptor(d) => d.into(),
+            MatchError::Fmap(f) => f.into(),
+            MatchError::Refine(_) => Self::computation_failed(e.to_string()),
+            MatchError::BasisMismatch { .. } | MatchError::StartMap(_) => {
+                tracing::error!(target: "cfm::http", error = %e, "internal pipeline error");
+                Self::internal()
+            }
+        }
     }
 }

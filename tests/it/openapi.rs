@@ -2,18 +2,16 @@
 //! (regenerate with `CFM_BLESS=1 cargo test --test openapi`), every documented route answers
 //! with a documented status, and every answer validates against its documented schema.
 
-
-
 use std::collections::BTreeSet;
 
+use crate::support::server::*;
 use cfm::mesh::synthetic;
 use cfm::service::ServiceConfig;
 use reqwest::multipart::{Form, Part};
 use serde_json::{Value, json};
-use crate::support::server::*;
 
 fn generated() -> Value {
-    serde_json::from_str(&cfm::service::api::openapi_json()).unwrap()
+    serde_json::from_str(&cfm::service::openapi_json()).unwrap()
 }
 
 #[test]

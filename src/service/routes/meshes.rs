@@ -1,0 +1,176 @@
+//! `POST /meshes`, `GET /meshes/{id}`, `DELETE /meshes/{id}`: the mesh store.
+
+use std::sync::Arc;
+
+use axum::Json;
+use axum::body::Bytes;
+use axum::extract::{FromRequest, Path, Request, State};
+use axum::http::{HeaderValue, StatusCode, header};
+use axum::response::{IntoResponse, Response};
+
+use super::{Shared, bytes_rejection, compute, parse_id, stored};
+use crate::mesh::{self, Format, MeshOptions};
+use crate::service::AppState;
+use crate::service::problem::Problem;
+use crate::service::store::{MeshInfo, StoredMesh};
+
+/// Query of `POST /meshes`.
+#[derive(Debug, serde::Deserialize, utoipa::IntoParams)]
+#[serde(deny_unknown_fields)]
+#[into_params(parameter_in = Query)]
+pub(crate) struct UploadQuery {
+    /// Mesh format (`off`, `ply`, `obj`); overrides the Content-Type. Omitted with a generic
+    /// Content-Type (or none), the format is sniffed from the content.
+    pub format: Option<String>,
+}
+
+fn mesh_options(state: &AppState) -> MeshOptions {
+    MeshOptions {
+        max_vertices: state.config.max_vertices,
+        max_faces: state.config.max_vertices.saturating_mul(4),
+        max_bytes: state.config.body_limit,
+        ..MeshOptions::default()
+    }
+}
+
+/// The format of an upload: the explicit `format` (query parameter), else the media type,
+/// else the file name's extension; `None` means sniff the content.
+pub(crate) fn format_hint(
+    explicit: Option<&str>,
+    media_type: Option<&str>,
+    file_name: Option<&str>,
+    field: &str,
+) -> Result<Option<Format>, Problem> {
+    if let Some(f) = explicit {
+        return f
+            .parse::<Format>()
+            .map(Some)
+            .map_err(|e| Problem::unsupported(e.to_string()).with_field("format"));
+    }
+    if let Some(mt) = media_type {
+        if let Some(f) = Format::from_mime(mt) {
+            return Ok(Some(f));
+        }
+        let essence = mt.split(';').next().unwrap_or("").trim().to_ascii_lowercase();
+        let generic = matches!(
+            essence.as_str(),
+            "" | "application/octet-stream" | "text/plain" | "application/x-www-form-urlencoded"
+        );
+        if !generic {
+            return Err(Problem::unsupported(format!(
+                "{field}: media type '{}' is not a mesh format (OFF, PLY or OBJ)",
+                mt.chars().take(100).collect::<String>()
+            ))
+            .with_field(field));
+        }
+    }
+    if let Some(ext) = file_name.and_then(|n| n.rsplit_once('.')).map(|(_, e)| e) {
+        if let Some(f) = Format::from_extension(ext) {
+            return Ok(Some(f));
+        }
+    }
+    Ok(None)
+}
+
+/// Parses and summarises an uploaded mesh on the pool; errors name `field`.
+pub(crate) async fn import(
+    state: &AppState,
+    bytes: Bytes,
+    format: Option<Format>,
+    field: &'static str,
+) -> Result<StoredMesh, Problem> {
+    let opts = mesh_options(state);
+    compute(state, move |_| {
+        let fmt = format.or_else(|| Format::sniff(&bytes));
+        let m = mesh::parse(&bytes, fmt, &opts).map_err(|e| Problem::from(e).at(field))?;
+        Ok(StoredMesh::new(m, fmt.unwrap_or(Format::Off)))
+    })
+    .await?
+}
+
+/// Uploads a mesh file; stores it under its content hash.
+#[utoipa::path(
+    post,
+    path = "/meshes",
+    tag = "meshes",
+    params(UploadQuery),
+    request_body(
+        description = "A mesh file (OFF, PLY or OBJ). The format comes from the `format` query parameter, the Content-Type (model/obj, model/ply, model/off, ...), or is sniffed.",
+        content(("application/octet-stream"), ("model/obj"), ("model/ply"), ("model/off"), ("text/plain"))
+    ),
+    responses(
+        (status = 201, description = "Stored (the same content always gets the same id)", body = MeshInfo,
+            headers(("location" = String, description = "/meshes/{id}"))),
+        (status = 400, description = "Malformed query", body = Problem, content_type = "application/problem+json"),
+        (status = 413, description = "Body larger than the limit", body = Problem, content_type = "application/problem+json"),
+        (status = 415, description = "Unknown format", body = Problem, content_type = "application/problem+json"),
+        (status = 422, description = "Invalid mesh (names the face, vertex or line)", body = Problem, content_type = "application/problem+json"),
+        (status = 503, description = "Overloaded", body = Problem, content_type = "application/problem+json"),
+        (status = 504, description = "Deadline exceeded: the request was cancelled", body = Problem, content_type = "application/problem+json"),
+    )
+)]
+pub(crate) async fn upload_mesh(State(state): Shared, req: Request) -> Result<Response, Problem> {
+    let query: UploadQuery = match req.uri().query() {
+        None => UploadQuery { format: None },
+        Some(_) => {
+            axum::extract::Query::try_from_uri(req.uri())
+                .map_err(|e| {
+                    Problem::bad_request(format!("query: {}", e.body_text())).with_field("query")
+                })?
+                .0
+        }
+    };
+    let ct =
+        req.headers().get(header::CONTENT_TYPE).and_then(|v| v.to_str().ok()).map(str::to_owned);
+    let fmt = format_hint(query.format.as_deref(), ct.as_deref(), None, "body")?;
+    let bytes = Bytes::from_request(req, &()).await.map_err(bytes_rejection)?;
+    let m = import(&state, bytes, fmt, "body").await?;
+    let m = state.meshes.insert(Arc::new(m));
+    let loc = format!("/meshes/{}", m.info.id);
+    let mut resp = (StatusCode::CREATED, Json(m.info.clone())).into_response();
+    if let Ok(v) = HeaderValue::from_str(&loc) {
+        resp.headers_mut().insert(header::LOCATION, v);
+    }
+    Ok(resp)
+}
+
+/// A stored mesh's summary.
+#[utoipa::path(
+    get,
+    path = "/meshes/{id}",
+    tag = "meshes",
+    params(("id" = String, Path, description = "Mesh id (64 hex digits)")),
+    responses(
+        (status = 200, description = "The mesh", body = MeshInfo),
+        (status = 404, description = "Unknown or evicted id", body = Problem, content_type = "application/problem+json"),
+    )
+)]
+pub(crate) async fn get_mesh(
+    State(state): Shared,
+    Path(id): Path<String>,
+) -> Result<Json<MeshInfo>, Problem> {
+    Ok(Json(stored(&state, "id", &id)?.info.clone()))
+}
+
+/// Removes a stored mesh (its cached bases stay until evicted).
+#[utoipa::path(
+    delete,
+    path = "/meshes/{id}",
+    tag = "meshes",
+    params(("id" = String, Path, description = "Mesh id (64 hex digits)")),
+    responses(
+        (status = 204, description = "Removed"),
+        (status = 404, description = "Unknown or evicted id", body = Problem, content_type = "application/problem+json"),
+    )
+)]
+pub(crate) async fn delete_mesh(
+    State(state): Shared,
+    Path(id): Path<String>,
+) -> Result<StatusCode, Problem> {
+    let mid = parse_id("id", &id)?;
+    if state.meshes.remove(&mid) {
+        Ok(StatusCode::NO_CONTENT)
+    } else {
+        Err(Problem::not_found(format!("id: no mesh with id {mid}")).with_field("id"))
+    }
+}
