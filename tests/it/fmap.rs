@@ -9,7 +9,6 @@ use ::cfm::fmap::{
 };
 use ::cfm::util::rng::SplitMix64;
 use faer::{Mat, MatRef};
-use std::time::Instant;
 
 struct Rng(SplitMix64);
 impl Rng {
@@ -258,17 +257,13 @@ fn pyfm_lbfgs_recovers_commuting_map() {
         orient_ops_y: &[],
     };
     let opts = PyFmOptions { w_lap: 0.0, ..Default::default() };
-    let t = Instant::now();
     let res = fm_pyfm(p, &opts, &never).unwrap();
     let e = diff(&res.c, &c) / fro(c.as_ref());
     let fm = fm_least_squares(a.as_ref(), b.as_ref()).unwrap();
     let e_fm = diff(&fm, &c) / fro(c.as_ref());
     println!(
-        "pyFM k={k}: rel err {e:.2e} (FM-LS {e_fm:.2e}), {} it, {} evals, {:?}, {:.3} s",
-        res.report.iterations,
-        res.report.evaluations,
-        res.report.stop,
-        t.elapsed().as_secs_f64()
+        "pyFM k={k}: rel err {e:.2e} (FM-LS {e_fm:.2e}), {} it, {} evals, {:?}",
+        res.report.iterations, res.report.evaluations, res.report.stop
     );
     assert!(res.report.stop.is_converged(), "{:?}", res.report.stop);
     assert!(e < 1e-3 && e < e_fm, "{e} vs {e_fm}");
@@ -378,7 +373,6 @@ fn cfm_beats_fm_ls_with_outlier_descriptors() {
         let (c, a, b) = synthetic(k, q, 0.01, 6, 50 + seed);
         let fm = fm_least_squares(a.as_ref(), b.as_ref()).unwrap();
         let e_fm = diff(&fm, &c);
-        let t = Instant::now();
         let opts = CfmOptions::default();
         let r = cfm(a.as_ref(), b.as_ref(), &opts, &never).unwrap();
         let e_cfm = diff(&r.c1, &c);
@@ -386,11 +380,8 @@ fn cfm_beats_fm_ls_with_outlier_descriptors() {
         let e_cfm2 = diff(&r.c2, &ci);
         println!(
             "outliers seed {seed}: ‖C−C*‖ FM-LS {e_fm:.3e}  CFM C1 {e_cfm:.3e} C2 {e_cfm2:.3e}  \
-             coupling {:.2e}  {} it {:?} {:.3} s",
-            r.coupling_residual,
-            r.iterations,
-            r.stop,
-            t.elapsed().as_secs_f64()
+             coupling {:.2e}  {} it {:?}",
+            r.coupling_residual, r.iterations, r.stop
         );
         let mut lb = CfmOptions { optimizer: CfmOptimizer::Lbfgs, ..Default::default() };
         lb.optim.wolfe_c2 = 0.9;
@@ -469,53 +460,24 @@ fn cfm_cancel_is_polled() {
 }
 
 #[test]
-fn cfm_timing_k100_q100() {
+fn cfm_k100_q100_beats_fm_ls() {
+    // The size of the pipeline's final basis, at the default budget; its time against the
+    // budget is `cargo bench --bench cfm_bench`.
     let (k, q) = (100, 100);
     let (c, a, b) = synthetic(k, q, 0.01, 10, 80);
     let fm = fm_least_squares(a.as_ref(), b.as_ref()).unwrap();
-    println!("k={k} q={q}: FM-LS ‖C−C*‖ = {:.3e}", diff(&fm, &c));
-    let t = Instant::now();
     let (i1, _) = cfm_initial_maps(a.as_ref(), b.as_ref(), &CfmInit::default(), 0.03).unwrap();
+    let mut opts = CfmOptions::default();
+    opts.optim.max_iter = 80;
+    let r = cfm(a.as_ref(), b.as_ref(), &opts, &never).unwrap();
     println!(
-        "  init (funnel FM-Reg, both maps): {:.3} s, ‖C−C*‖ = {:.3e}",
-        t.elapsed().as_secs_f64(),
-        diff(&i1, &c)
+        "k={k} q={q}: ‖C−C*‖ FM-LS {:.3e}, funnel FM-Reg start {:.3e}, CFM (NCG, 80 it) {:.3e}",
+        diff(&fm, &c),
+        diff(&i1, &c),
+        diff(&r.c1, &c)
     );
-    let mut at_default = None;
-    let budgets = [
-        (CfmOptimizer::Ncg, 25),
-        (CfmOptimizer::Ncg, 80),
-        (CfmOptimizer::Ncg, 200),
-        (CfmOptimizer::Ncg, 1000),
-        (CfmOptimizer::Lbfgs, 80),
-        (CfmOptimizer::Lbfgs, 200),
-    ];
-    for (optimizer, max_iter) in budgets {
-        let mut opts = CfmOptions { optimizer, ..Default::default() };
-        opts.optim.max_iter = max_iter;
-        if optimizer == CfmOptimizer::Lbfgs {
-            opts.optim.wolfe_c2 = 0.9;
-        }
-        let t = Instant::now();
-        let r = cfm(a.as_ref(), b.as_ref(), &opts, &never).unwrap();
-        let dt = t.elapsed().as_secs_f64();
-        println!(
-            "  {optimizer:?} max_iter {max_iter:5}: {dt:.3} s, {} it, {} evals, E {:.6e}, ‖∇‖ {:.2e}, ‖C1−C*‖ {:.3e}, coupling {:.2e}, {:?}",
-            r.iterations,
-            r.evaluations,
-            r.objective,
-            r.grad_norm,
-            diff(&r.c1, &c),
-            r.coupling_residual,
-            r.stop
-        );
-        if optimizer == CfmOptimizer::Ncg && max_iter == 80 {
-            at_default = Some((dt, diff(&r.c1, &c)));
-        }
-    }
-    let (dt, e) = at_default.unwrap();
-    println!("CFM k=100 q=100, NCG 80 iterations: {dt:.3} s (target < 0.3 s), error {e:.3e}");
-    assert!(e < diff(&fm, &c));
+    assert!(r.objective.is_finite() && r.iterations <= 80);
+    assert!(diff(&r.c1, &c) < diff(&fm, &c));
 }
 
 // ---------------------------------------------------------------------------------- FMN ----
@@ -524,12 +486,11 @@ fn cfm_timing_k100_q100() {
 fn fmn_recovers_map_and_converges() {
     let (k, q) = (15, 30);
     let (c, a, b) = synthetic(k, q, 0.01, 0, 90);
-    let t = Instant::now();
     let opts = FmnOptions { lambda: 0.1, ..Default::default() };
     let r = fmn(a.as_ref(), b.as_ref(), &opts).unwrap();
     let fm = fm_least_squares(a.as_ref(), b.as_ref()).unwrap();
     println!(
-        "FMN k={k}: {} it, conv {}, r {:.1e} s {:.1e} ρ {}, ‖C1−C*‖ {:.3e} (FM-LS {:.3e}), coupling {:.2e}, {:.3} s",
+        "FMN k={k}: {} it, conv {}, r {:.1e} s {:.1e} ρ {}, ‖C1−C*‖ {:.3e} (FM-LS {:.3e}), coupling {:.2e}",
         r.iterations,
         r.converged,
         r.primal_residual,
@@ -537,8 +498,7 @@ fn fmn_recovers_map_and_converges() {
         r.rho,
         diff(&r.c1, &c),
         diff(&fm, &c),
-        r.coupling_residual,
-        t.elapsed().as_secs_f64()
+        r.coupling_residual
     );
     assert!(r.converged);
     assert!(diff(&r.c1, &c) / fro(c.as_ref()) < 0.05);

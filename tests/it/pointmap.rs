@@ -1,7 +1,5 @@
 //! Point-map conversions (ALGORITHMS §7.1), exact nearest neighbours, and refinement (§7.2–7.3).
 
-use std::time::Instant;
-
 use cfm::mesh::synthetic::{self, RawMesh};
 use cfm::mesh::{MeshOptions, TriMesh};
 use cfm::pointmap::{
@@ -246,47 +244,6 @@ fn nearest_3d_matches_brute_force() {
     assert!(nearest_3d(&pts, &[]).is_empty());
 }
 
-#[test]
-fn timing_pointmap_7k_k100() {
-    // Content does not change the cost: random 7K×100 embeddings stand in for two meshes.
-    let mut rng = SplitMix64::new(11);
-    let (nx, ny, k) = (6890, 7000, 100);
-    let phi = random_mat(&mut rng, nx, k);
-    let psi = random_mat(&mut rng, ny, k);
-    let c1 = random_mat(&mut rng, k, k);
-    let mut best = f64::INFINITY;
-    for _ in 0..3 {
-        let t = Instant::now();
-        let p = pointmap_from_c1(phi.as_ref(), psi.as_ref(), c1.as_ref());
-        best = best.min(t.elapsed().as_secs_f64());
-        assert_eq!(p.len(), ny);
-    }
-    // Reference: one bare f32 GEMM of the same size (the floor of this method).
-    let a = Mat::<f32>::from_fn(ny, k, |i, j| psi[(i, j)] as f32);
-    let b = Mat::<f32>::from_fn(nx, k, |i, j| phi[(i, j)] as f32);
-    let mut gemm = f64::INFINITY;
-    for _ in 0..3 {
-        let t = Instant::now();
-        let p = &a * b.transpose();
-        gemm = gemm.min(t.elapsed().as_secs_f64());
-        assert_eq!(p.nrows(), ny);
-    }
-    let mut gemm64 = f64::INFINITY;
-    for _ in 0..3 {
-        let t = Instant::now();
-        let p = psi.as_ref() * phi.transpose();
-        gemm64 = gemm64.min(t.elapsed().as_secs_f64());
-        assert_eq!(p.nrows(), ny);
-    }
-    println!(
-        "pointmap_from_c1 {ny}×{nx} at k={k}: best of 3 = {:.1} ms (bare GEMM {ny}×{k}×{nx}: \
-         f32 {:.1} ms, f64 {:.1} ms)",
-        best * 1e3,
-        gemm * 1e3,
-        gemm64 * 1e3
-    );
-}
-
 // ---------------------------------------------------------------------------------------------
 // Refinement (ALGORITHMS §7.2, §7.3)
 
@@ -340,18 +297,14 @@ fn zoomout_improves_and_icp_does_not_hurt() {
     let pi0 = pointmap_from_c1(phi, psi, c0.as_ref());
     let acc0 = accuracy(&pi0, &pi_yx, &pos_x);
 
-    let t = Instant::now();
     let z =
         zoomout(phi, psi, &by.mass, c0.as_ref(), &ZoomOutOptions { k_final: kf, step: 1 }, &never)
             .unwrap();
-    let tz = t.elapsed().as_secs_f64();
     assert_eq!((z.c1.nrows(), z.c1.ncols()), (kf, kf));
     assert_eq!(z.iterations, kf - k0);
     let accz = accuracy(&z.pi_yx, &pi_yx, &pos_x);
 
-    let t = Instant::now();
     let i = icp(phi, psi, &by.mass, c0.as_ref(), &IcpOptions::default(), &never).unwrap();
-    let ti = t.elapsed().as_secs_f64();
     let acci = accuracy(&i.pi_yx, &pi_yx, &pos_x);
     // ICP output is orthogonal.
     let ctc = i.c1.transpose() * &i.c1;
@@ -363,18 +316,16 @@ fn zoomout_improves_and_icp_does_not_hurt() {
     }
 
     println!(
-        "n={} k0={k0}: init exact {:.3} mean {:.4}; zoomout→{kf} exact {:.3} mean {:.4} ({:.1} ms); \
-         icp exact {:.3} mean {:.4} ({} it, {:.1} ms)",
+        "n={} k0={k0}: init exact {:.3} mean {:.4}; zoomout→{kf} exact {:.3} mean {:.4}; \
+         icp exact {:.3} mean {:.4} ({} it)",
         pos_x.len(),
         acc0.0,
         acc0.1,
         accz.0,
         accz.1,
-        tz * 1e3,
         acci.0,
         acci.1,
-        i.iterations,
-        ti * 1e3
+        i.iterations
     );
     assert!(accz.0 > acc0.0 && accz.1 < acc0.1, "zoomout did not improve: {acc0:?} → {accz:?}");
     assert!(accz.0 > 0.9, "zoomout exact fraction {}", accz.0);
@@ -382,7 +333,8 @@ fn zoomout_improves_and_icp_does_not_hurt() {
 }
 
 #[test]
-fn zoomout_subsampled_speed_and_accuracy() {
+fn zoomout_subsampled_accuracy() {
+    // Timings: `cargo bench --bench kernels -- zoomout`.
     let (k0, kf) = (8, 40);
     let (bx, by, pi_yx, perm) = permuted_pair(4, kf); // 2562 vertices
     let raw = asymmetric_blob(4);
@@ -397,16 +349,13 @@ fn zoomout_subsampled_speed_and_accuracy() {
     let opts = ZoomOutOptions { k_final: kf, step: 1 };
     let never = || false;
 
-    let t = Instant::now();
     let full = zoomout(phi, psi, &by.mass, c0.as_ref(), &opts, &never).unwrap();
-    let t_full = t.elapsed().as_secs_f64();
     let acc_full = accuracy(&full.pi_yx, &pi_yx, &pos_x);
     println!(
-        "full zoomout n={} {k0}→{kf}: exact {:.3} mean {:.4}, {:.1} ms",
+        "full zoomout n={} {k0}→{kf}: exact {:.3} mean {:.4}",
         pos_x.len(),
         acc_full.0,
-        acc_full.1,
-        t_full * 1e3
+        acc_full.1
     );
 
     for (name, sx, sy) in [
@@ -417,11 +366,9 @@ fn zoomout_subsampled_speed_and_accuracy() {
         ),
         ("random 500", random_sample(pos_x.len(), 500, 1), random_sample(pos_y.len(), 500, 2)),
     ] {
-        let t = Instant::now();
         let s = zoomout_subsampled(phi, psi, c0.as_ref(), &sx, &sy, &opts, &never).unwrap();
-        let ts = t.elapsed().as_secs_f64();
         let acc = accuracy(&s.pi_yx, &pi_yx, &pos_x);
-        println!("{name} zoomout: exact {:.3} mean {:.4}, {:.1} ms", acc.0, acc.1, ts * 1e3);
+        println!("{name} zoomout: exact {:.3} mean {:.4}", acc.0, acc.1);
         assert_eq!((s.c1.nrows(), s.c1.ncols()), (kf, kf));
         assert!(acc.1 < accuracy(&pointmap_from_c1(phi, psi, c0.as_ref()), &pi_yx, &pos_x).1);
     }

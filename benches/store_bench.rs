@@ -1,6 +1,6 @@
 //! Times the stages of a warm start from the persistent basis store.
 //!
-//! `cargo run --release --example store_bench -- FILE.basis [REPEATS]` reads one entry written
+//! `cargo bench --bench store_bench -- FILE.basis [REPEATS]` reads one entry written
 //! by `cfm serve --cache-dir` (its name carries the key) and reports, best of REPEATS: the
 //! file read, the whole `decode` (checksum + parse + copy) and `BasisStore::get`.
 
@@ -11,10 +11,11 @@ use cfm::spectral::laplacian::{BasisKey, MassKind};
 use cfm::spectral::store::{BasisStore, decode};
 
 fn main() {
-    let args: Vec<String> = std::env::args().skip(1).collect();
+    let args: Vec<String> = std::env::args().skip(1).filter(|a| a != "--bench").collect();
     let Some(path) = args.first().map(std::path::PathBuf::from) else {
+        // A bare `cargo bench` runs every bench: without a store entry there is nothing to time.
         eprintln!("usage: store_bench FILE.basis [REPEATS]");
-        std::process::exit(2);
+        std::process::exit(0);
     };
     let reps: usize = args.get(1).and_then(|s| s.parse().ok()).unwrap_or(20);
     let name = path.file_name().and_then(|s| s.to_str()).unwrap_or_default().to_string();

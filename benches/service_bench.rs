@@ -1,7 +1,7 @@
 //! Load generator for `cfm serve` (see bench/SERVICE.md for the recorded figures).
 //!
 //! ```text
-//! cargo run --release --example service_bench -- URL MODE SOURCE TARGET [N] [CONCURRENCY]
+//! cargo bench --bench service_bench -- URL MODE SOURCE TARGET [N] [CONCURRENCY]
 //! ```
 //! * `spectrum`: uploads SOURCE, times a cold and a warm `POST /spectrum` (k = 100).
 //! * `cfm-pointmap`: uploads both, warms the k = 50 bases, then sends N pairs of
@@ -32,10 +32,11 @@ async fn upload(c: &reqwest::Client, url: &str, path: &str) -> String {
 
 #[tokio::main]
 async fn main() {
-    let args: Vec<String> = std::env::args().skip(1).collect();
+    let args: Vec<String> = std::env::args().skip(1).filter(|a| a != "--bench").collect();
     if args.len() < 4 {
         eprintln!("usage: service_bench URL MODE SOURCE TARGET [N] [CONCURRENCY]");
-        std::process::exit(2);
+        // A bare `cargo bench` runs every bench: without a server there is nothing to time.
+        std::process::exit(if args.is_empty() { 0 } else { 2 });
     }
     let (url, mode, sp, tp) = (args[0].clone(), args[1].as_str(), &args[2], &args[3]);
     let n: usize = args.get(4).and_then(|s| s.parse().ok()).unwrap_or(50);

@@ -3,7 +3,7 @@
 //! `cfm.optim.max_iter`; recorded in bench/MATCH.md).
 //!
 //! ```text
-//! cargo run --release --example cfm_bench -- [K] [Q] [OUTLIERS] [REPEATS] [BUDGETS]
+//! cargo bench --bench cfm_bench -- [K] [Q] [OUTLIERS] [REPEATS] [BUDGETS]
 //! ```
 //! Defaults: K = 100, Q = 100, OUTLIERS = 10, REPEATS = 3, BUDGETS = 10,25,40,80,160,320,1000.
 //!
@@ -60,7 +60,7 @@ fn arg<T: std::str::FromStr>(args: &[String], i: usize, default: T) -> T {
 }
 
 fn main() {
-    let args: Vec<String> = std::env::args().skip(1).collect();
+    let args: Vec<String> = std::env::args().skip(1).filter(|a| a != "--bench").collect();
     let k: usize = arg(&args, 0, 100);
     let q: usize = arg(&args, 1, 100);
     let outliers: usize = arg(&args, 2, 10);

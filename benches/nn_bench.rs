@@ -1,5 +1,5 @@
-//! Times `pointmap::nearest_rows` on spectral-embedding-like data: `cargo run --release
-//! --example nn_bench -- [N] [D] [REPEAT]` (default 6890 100 5). The reference rows are
+//! Times `pointmap::nearest_rows` on spectral-embedding-like data: `cargo bench --bench
+//! nn_bench -- [N] [D] [REPEAT]` (default 6890 100 5). The reference rows are
 //! smooth functions of a random point on a torus (a 2-manifold in R^D, as spectral embeddings
 //! are) and the queries are the same points perturbed, in a different order. Prints the best
 //! seconds and a checksum of the indices, for the plain search and for
@@ -10,7 +10,11 @@ use faer::Mat;
 use std::time::Instant;
 
 fn main() {
-    let args: Vec<usize> = std::env::args().skip(1).map(|a| a.parse().expect("integer")).collect();
+    let args: Vec<usize> = std::env::args()
+        .skip(1)
+        .filter(|a| a != "--bench")
+        .map(|a| a.parse().expect("integer"))
+        .collect();
     let n = args.first().copied().unwrap_or(6890);
     let d = args.get(1).copied().unwrap_or(100);
     let repeat = args.get(2).copied().unwrap_or(5);
