@@ -178,16 +178,19 @@ fn parse_errors_are_typed() {
 #[test]
 fn shared_ground_truth_files_parse() {
     // The development data (ALGORITHMS §8, data README); skipped when absent.
-    let dir = std::path::Path::new("/work/shared/data/gt");
+    let test = "eval::shared_ground_truth_files_parse";
+    if crate::support::data_dir_or_skip(test).is_none() {
+        return;
+    }
     for (file, nb, na) in [
         ("tosca_wolf0_wolf1.txt", 4344, 4344),
         ("faust5k_001_021.txt", 5001, 5000),
         ("pyfm_cat_lion.txt", 5000, 7207),
     ] {
-        let Ok(text) = std::fs::read_to_string(dir.join(file)) else {
-            eprintln!("skipping {file}: not found");
+        let Some(path) = crate::support::data_file_or_skip(test, &format!("gt/{file}")) else {
             continue;
         };
+        let text = std::fs::read_to_string(path).unwrap();
         let t = parse_truth(&text, nb, na).unwrap();
         assert!(t.len() == nb || file.starts_with("faust5k"), "{file}: {} rows", t.len());
         if file.starts_with("faust5k") {
@@ -199,22 +202,26 @@ fn shared_ground_truth_files_parse() {
 #[test]
 fn wolf_pair_zoomout_end_to_end() {
     // TOSCA wolf0 (X) ↔ wolf1 (Y, randomly renumbered), ground truth from the data folder.
-    // Skipped when the development data is absent.
+    // Skipped when the development data is absent. Timings of the two ZoomOut variants:
+    // `cargo bench --bench kernels -- zoomout`.
     use cfm::geometry::sampling::euclidean_farthest_points;
     use cfm::pointmap::{fmap_from_pointmap, pointmap_from_c1, pointmap_from_c2};
     use cfm::refine::{ZoomOutOptions, zoomout, zoomout_subsampled};
     use cfm::spectral::laplacian::{Laplacian, LaplacianOptions};
     use cfm::spectral::{EigenOptions, eigenbasis};
-    use std::time::Instant;
-    let dir = std::path::Path::new("/work/shared/data");
-    let (Ok(mx), Ok(my0), Ok(gt)) = (
-        cfm::mesh::read(&dir.join("tosca/wolf0.off"), None, &MeshOptions::default()),
-        cfm::mesh::read(&dir.join("tosca/wolf1.off"), None, &MeshOptions::default()),
-        std::fs::read_to_string(dir.join("gt/tosca_wolf0_wolf1.txt")),
-    ) else {
-        eprintln!("skipping: development data not found");
+    let test = "eval::wolf_pair_zoomout_end_to_end";
+    if crate::support::data_dir_or_skip(test).is_none() {
+        return;
+    }
+    let file = |f: &str| crate::support::data_file_or_skip(test, f);
+    let (Some(px), Some(py), Some(pgt)) =
+        (file("tosca/wolf0.off"), file("tosca/wolf1.off"), file("gt/tosca_wolf0_wolf1.txt"))
+    else {
         return;
     };
+    let mx = cfm::mesh::read(&px, None, &MeshOptions::default()).unwrap();
+    let my0 = cfm::mesh::read(&py, None, &MeshOptions::default()).unwrap();
+    let gt = std::fs::read_to_string(pgt).unwrap();
     let ((vy, fy), perm) = synthetic::permute(&(my0.vertices().to_vec(), my0.faces().to_vec()), 99);
     let my = TriMesh::try_new(vy, fy, &MeshOptions::default()).unwrap();
     // Ground truth rows (b, a) for the original B; renumber b.
@@ -224,14 +231,12 @@ fn wolf_pair_zoomout_end_to_end() {
     for &(b, a) in &truth {
         pi_true[b] = a as u32;
     }
-    let t = Instant::now();
     let k = 60;
     let opts = EigenOptions { k, ..Default::default() };
     let lx = Laplacian::new(&mx, &LaplacianOptions::default()).unwrap();
     let ly = Laplacian::new(&my, &LaplacianOptions::default()).unwrap();
     let bx = eigenbasis(&lx, &opts).unwrap();
     let by = eigenbasis(&ly, &opts).unwrap();
-    let t_eig = t.elapsed().as_secs_f64();
     let (phi, psi) = (bx.eigenvectors.as_ref(), by.eigenvectors.as_ref());
     // Ground-truth map at k0 = 15, perturbed.
     let k0 = 15;
@@ -243,13 +248,11 @@ fn wolf_pair_zoomout_end_to_end() {
         }
     }
     let pi0 = pointmap_from_c1(phi, psi, c0.as_ref());
-    let t = Instant::now();
     let z =
         zoomout(phi, psi, &by.mass, c0.as_ref(), &ZoomOutOptions { k_final: k, step: 1 }, &|| {
             false
         })
         .unwrap();
-    let t_zo = t.elapsed().as_secs_f64();
     // Evaluate on 300 FPS queries of Y (state it), Dijkstra distances on X, scale sqrt(area_X).
     let queries = euclidean_farthest_points(my.vertices(), 300, 0);
     let sub: Vec<(usize, usize)> =
@@ -266,15 +269,13 @@ fn wolf_pair_zoomout_end_to_end() {
     let cyc = cycle_exact_fraction(&pi_xy, &z.pi_yx).unwrap();
     let ring = cycle_one_ring_fraction(&pi_xy, &z.pi_yx, &mx).unwrap();
     println!(
-        "wolf0↔wolf1 (n={}): eigenbases k={k} {:.2} s; init k0={k0}: mean {:.4} auc {:.3}; \
-         zoomout→{k}: mean {:.4} auc {:.3} ({:.0} ms); coverage {:.3}; cycle exact {:.3}, one-ring {:.3}",
+        "wolf0↔wolf1 (n={}, k={k}): init k0={k0}: mean {:.4} auc {:.3}; \
+         zoomout→{k}: mean {:.4} auc {:.3}; coverage {:.3}; cycle exact {:.3}, one-ring {:.3}",
         mx.n_vertices(),
-        t_eig,
         s0.mean,
         s0.auc,
         sz.mean,
         sz.auc,
-        t_zo * 1e3,
         coverage_area(&z.pi_yx, &bx.mass),
         cyc,
         ring
@@ -284,7 +285,6 @@ fn wolf_pair_zoomout_end_to_end() {
         euclidean_farthest_points(mx.vertices(), 1000, 0),
         euclidean_farthest_points(my.vertices(), 1000, 0),
     );
-    let t = Instant::now();
     let zs = zoomout_subsampled(
         phi,
         psi,
@@ -295,15 +295,9 @@ fn wolf_pair_zoomout_end_to_end() {
         &|| false,
     )
     .unwrap();
-    let t_zs = t.elapsed().as_secs_f64();
     let es = geodesic_errors(&zs.pi_yx, &sub, &|a| g.distances(a), scale).unwrap();
     let ss = summarize(&es, &CurveOptions::default());
-    println!(
-        "  subsampled zoomout (1000 FPS): mean {:.4} auc {:.3} ({:.0} ms)",
-        ss.mean,
-        ss.auc,
-        t_zs * 1e3
-    );
+    println!("  subsampled zoomout (1000 FPS): mean {:.4} auc {:.3}", ss.mean, ss.auc);
     assert!(ss.mean < s0.mean);
     assert!(sz.mean < s0.mean, "zoomout did not improve: {} → {}", s0.mean, sz.mean);
     assert!(sz.auc > s0.auc);

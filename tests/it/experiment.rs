@@ -2,8 +2,6 @@
 //! an exactly permuted mesh, the batched evaluator, the exact-coupling energy; and, when the
 //! development data is present, agreement with the ALGORITHMS §5.5 prototype on the wolf pair.
 
-
-
 use cfm::eval;
 use cfm::experiments::fig3::{
     self, Fig3Options, LandmarkSampling, Method, PrepareOptions, batched_geodesic_errors,
@@ -154,9 +152,9 @@ fn exact_coupling_gradient_matches_finite_differences() {
 /// ALGORITHMS §5.5 prototype, wolf, σ_b = 0.05, k = 80: FM 0.973, CFM from the funnel FM 0.978.
 #[test]
 fn wolf_agrees_with_the_prototype_at_k80() {
-    let dir = crate::support::data_dir();
-    if !dir.join("pairs.tsv").exists() {
-        eprintln!("skipped: no development data at {} (set CFM_DATA_DIR)", dir.display());
+    let test = "experiment::wolf_agrees_with_the_prototype_at_k80";
+    let Some(dir) = crate::support::data_dir_or_skip(test) else { return };
+    if crate::support::data_file_or_skip(test, "pairs.tsv").is_none() {
         return;
     }
     let spec = fig3::resolve_pairs(&dir, &["wolf".to_string()]).unwrap().remove(0);

@@ -1,8 +1,5 @@
 //! Heat-method geodesics (ALGORITHMS §8.4) against closed forms, Dijkstra and invariances.
 
-use std::path::PathBuf;
-use std::time::Instant;
-
 use cfm::geodesic::{
     BoundaryCondition, GeodesicError, HeatGeodesics, HeatOptions, dijkstra_edge_graph,
 };
@@ -235,32 +232,19 @@ fn errors() {
     ));
 }
 
-fn data_dir() -> PathBuf {
-    match std::env::var_os("CFM_DATA_DIR") {
-        Some(d) => PathBuf::from(d),
-        None => PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/data"),
-    }
-}
-
 #[test]
-fn faust_fifty_sources_timing() {
-    let path = data_dir().join("faust/tr_reg_000.off");
-    if !path.exists() {
-        eprintln!("skipped: {} not found", path.display());
+fn faust_fifty_sources_agree_with_dijkstra() {
+    // Timings: `cargo bench --bench kernels -- heat`.
+    let test = "geodesic::faust_fifty_sources_agree_with_dijkstra";
+    let Some(path) = crate::support::data_file_or_skip(test, "faust/tr_reg_000.off") else {
         return;
-    }
+    };
     let m = read(&path, None, &MeshOptions::default()).unwrap();
-    let t0 = Instant::now();
     let geo = solver(&m);
-    let t_build = t0.elapsed().as_secs_f64();
     let srcs: Vec<usize> = (0..50).map(|i| i * 137).collect();
-    let t1 = Instant::now();
     let d = geo.distances_from_each(&srcs).unwrap();
-    let t_query = t1.elapsed().as_secs_f64();
-    eprintln!("FAUST: build {t_build:.3}s, 50 sources {t_query:.3}s");
     assert!(d.col(0).iter().all(|x| x.is_finite() && *x >= 0.0));
     let dj = dijkstra_edge_graph(&m, srcs[7]).unwrap();
     let h: Vec<f64> = d.col(7).iter().copied().collect();
     assert!(correlation(&h, &dj) > 0.99);
-    assert!(t_build + t_query < 10.0, "too slow");
 }

@@ -1,12 +1,10 @@
 //! Real meshes from the shared development data (not stored in the repository).
 //!
 //! The folder is `$CFM_DATA_DIR`, by default `../shared/data` relative to the crate root.
-//! When it is absent the test prints why and passes.
+//! When it is absent the test prints `SKIPPED …` and passes (fails under `CFM_REQUIRE_DATA=1`).
+//! Parse timings: `cargo bench --bench kernels -- parse`.
 
-
-use crate::support::data_dir;
-
-use std::time::Instant;
+use crate::support::{data_dir_or_skip, data_file_or_skip};
 
 use cfm::mesh::{MeshOptions, read};
 
@@ -44,23 +42,14 @@ fn reference_areas(dir: &std::path::Path) -> Vec<(String, f64)> {
 
 #[test]
 fn shared_meshes_are_accepted() {
-    let dir = data_dir();
-    if !dir.is_dir() {
-        eprintln!("skipping: data folder {} not found (set CFM_DATA_DIR)", dir.display());
-        return;
-    }
+    let test = "mesh_real::shared_meshes_are_accepted";
+    let Some(dir) = data_dir_or_skip(test) else { return };
     let opts = MeshOptions::default();
     let areas = reference_areas(&dir);
     let mut area_checks = 0;
     for &(file, nv, nf, dup) in FILES {
-        let path = dir.join(file);
-        if !path.is_file() {
-            eprintln!("skipping {file}: not found");
-            continue;
-        }
-        let t0 = Instant::now();
+        let Some(path) = data_file_or_skip(test, file) else { continue };
         let m = read(&path, None, &opts).unwrap_or_else(|e| panic!("{file}: {e}"));
-        let dt = t0.elapsed();
         assert_eq!((m.n_vertices(), m.n_faces()), (nv, nf), "{file}");
         let t = m.topology();
         assert_eq!(t.n_components, 1, "{file}");
@@ -78,12 +67,7 @@ fn shared_meshes_are_accepted() {
             assert!(rel < 1e-10, "{file}: area {} vs reference {a}", m.total_area());
             area_checks += 1;
         }
-        eprintln!(
-            "{file}: {nv} V / {nf} F, area {:.6}, parsed in {:.2} ms, id {}",
-            m.total_area(),
-            dt.as_secs_f64() * 1e3,
-            m.content_hash()
-        );
+        eprintln!("{file}: {nv} V / {nf} F, area {:.6}, id {}", m.total_area(), m.content_hash());
     }
     eprintln!("{area_checks} total areas checked against the reference file");
 }

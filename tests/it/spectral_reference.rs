@@ -4,8 +4,7 @@
 //! eigenvalues 1..199 within 1e-8 relative, |λ0| ≤ 1e-10·λ199, largest relative residual
 //! ≤ 1e-9, ‖ΦᵀDΦ − I‖max ≤ 1e-10.
 
-
-use crate::support::data_dir;
+use crate::support::data_file_or_skip;
 
 use cfm::mesh::{MeshOptions, read};
 use cfm::spectral::laplacian::{Laplacian, LaplacianOptions};
@@ -13,15 +12,12 @@ use cfm::spectral::{EigenOptions, eigenbasis};
 
 #[test]
 fn spectra_match_scipy_reference_at_k200() {
-    let dir = data_dir();
-    let path = dir.join("reference/spectra_k200.json");
-    let Ok(text) = std::fs::read_to_string(&path) else {
-        println!(
-            "SKIP spectra_match_scipy_reference_at_k200: {} not found (set CFM_DATA_DIR)",
-            path.display()
-        );
+    let test = "spectral_reference::spectra_match_scipy_reference_at_k200";
+    let Some(path) = data_file_or_skip(test, "reference/spectra_k200.json") else {
         return;
     };
+    let dir = path.parent().and_then(|p| p.parent()).unwrap().to_path_buf();
+    let text = std::fs::read_to_string(&path).unwrap();
     let json: serde_json::Value = serde_json::from_str(&text).expect("reference JSON parses");
     let meshes = json["meshes"].as_array().expect("meshes array");
     assert!(meshes.len() >= 9, "reference lists {} meshes", meshes.len());
