@@ -38,7 +38,7 @@ const MAX_CANDIDATES: usize = 256;
 /// twice, both times branch-free and vectorised (runtime-dispatched SIMD via `pulp`): once
 /// for every query's smallest score in the tile, which fixes its threshold, and once to
 /// collect the scores under it; this halved the scan's share of a FAUST-sized search
-/// (`examples/nn_bench.rs`: 0.135 → 0.104 s for 6890×6890 rows at d = 100). The true minimiser is
+/// (`benches/nn_bench.rs`: 0.135 → 0.104 s for 6890×6890 rows at d = 100). The true minimiser is
 /// always among the candidates, so the result equals a naive f64 search. A query with more
 /// than 256 near-tied candidates (or non-finite scores) is settled by a direct f64 scan over
 /// all n rows (exact as well, O(n·d) per such query; only degenerate data, e.g. many coincident
