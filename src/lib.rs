@@ -9,10 +9,10 @@
 //! * Indices are 0-based. Faces are triangles `[i, j, k]` (CCW for outward normals); polygons
 //!   are fan-triangulated on import. Vertex numbering is never changed behind the caller's back:
 //!   meshes with unreferenced vertices are rejected instead of compacted.
-//! * `S` ([`operators::Laplacian::stiffness`]) is the cotangent stiffness matrix, |V|×|V|,
-//!   symmetric **positive** semi-definite, `S[i,j] = −(cot α + cot β)/2`, `S·1 = 0` (opposite
-//!   sign to libigl's `cotmatrix`). `D` ([`operators::Laplacian::mass`]) is diagonal: one third
-//!   of the one-ring area by default.
+//! * `S` ([`spectral::laplacian::Laplacian::stiffness`]) is the cotangent stiffness matrix,
+//!   |V|×|V|, symmetric **positive** semi-definite, `S[i,j] = −(cot α + cot β)/2`, `S·1 = 0`
+//!   (opposite sign to libigl's `cotmatrix`). `D` ([`spectral::laplacian::Laplacian::mass`]) is
+//!   diagonal: one third of the one-ring area by default.
 //! * The eigenproblem is `S φ = λ D φ`; eigenvalues ascending in the mesh's own units (they
 //!   scale as `1/s²` under scaling by `s`), eigenvectors D-orthonormal (`ΦᵀDΦ = I`), one exact
 //!   zero eigenvalue per connected component. See [`spectral`].
@@ -29,7 +29,7 @@
 //! let (v, f) = cfm::mesh::synthetic::icosphere(3);
 //! let mesh = TriMesh::try_new(v, f, &MeshOptions::default())?;
 //! let lap = Laplacian::new(&mesh, &LaplacianOptions::default())?;
-//! let basis = eigenbasis(&lap, &EigenOptions { k: 4, ..Default::default() })?;
+//! let basis = eigenbasis(&lap, &EigenOptions { k: 4, ..Default::default() }, None)?;
 //! assert_eq!(basis.eigenvalues[0], 0.0);
 //! assert!((basis.eigenvalues[1] - 2.0).abs() < 0.05);
 //! assert!(basis.report.max_relative_residual < 1e-9);

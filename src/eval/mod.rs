@@ -9,8 +9,8 @@
 //! and B = Y (target) a row `(b, a)` says Y vertex `b` matches X vertex `a`.
 //!
 //! Distances come from the caller as `dist_from(a) -> Vec<f64>`: all n_X distances from X
-//! vertex `a` (heat method, precomputed rows, or [`dijkstra`]). Functions call it once per
-//! distinct source vertex they need.
+//! vertex `a` (heat method, precomputed rows, or [`crate::geodesic::dijkstra_edge_graph`]).
+//! Functions call it once per distinct source vertex they need.
 
 pub mod orientation;
 
