@@ -132,7 +132,7 @@ impl Drop for Waiter<'_> {
 
 impl BasisCache {
     /// A cache of at most `max_bytes` bytes of bases.
-    pub fn new(max_bytes: u64, tier: Option<Arc<dyn BasisTier>>) -> Self {
+    pub(crate) fn new(max_bytes: u64, tier: Option<Arc<dyn BasisTier>>) -> Self {
         let store = moka::sync::Cache::builder()
             .max_capacity(max_bytes)
             .weigher(|_k: &BasisKey, v: &Arc<SpectralBasis>| basis_weight(v))

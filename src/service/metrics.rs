@@ -26,7 +26,7 @@ pub struct Metrics {
 
 impl Metrics {
     /// Records one answered request.
-    pub fn observe(&self, method: &str, route: &str, status: u16, seconds: f64) {
+    pub(crate) fn observe(&self, method: &str, route: &str, status: u16, seconds: f64) {
         let mut m = self.series.lock().unwrap_or_else(|e| e.into_inner());
         let s = m.entry((method.to_owned(), route.to_owned(), status)).or_default();
         s.count += 1;

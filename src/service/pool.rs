@@ -94,7 +94,7 @@ impl Drop for Admitted {
 
 impl Pool {
     /// A pool of `workers` (at least 1) running jobs and `queue` waiting ones.
-    pub fn new(workers: usize, queue: usize) -> Self {
+    pub(crate) fn new(workers: usize, queue: usize) -> Self {
         let workers = workers.max(1);
         Self {
             workers,
@@ -131,7 +131,7 @@ impl Pool {
     /// `f` gets the cancel flag to poll. Dropping the returned future before the job starts
     /// removes it from the queue; after it started, the job runs to its end (set `cancel` to
     /// make it end early) and keeps its worker until then.
-    pub async fn run<T, F>(&self, cancel: Cancel, f: F) -> Result<T, JobError>
+    pub(crate) async fn run<T, F>(&self, cancel: Cancel, f: F) -> Result<T, JobError>
     where
         T: Send + 'static,
         F: FnOnce(&Cancel) -> T + Send + 'static,

@@ -79,7 +79,7 @@ impl std::fmt::Debug for MeshStore {
 
 impl MeshStore {
     /// A store of at most `max_bytes` bytes of meshes.
-    pub fn new(max_bytes: u64) -> Self {
+    pub(crate) fn new(max_bytes: u64) -> Self {
         let cache = moka::sync::Cache::builder()
             .max_capacity(max_bytes)
             .weigher(|_k: &MeshId, v: &Arc<StoredMesh>| v.weight())
@@ -87,7 +87,7 @@ impl MeshStore {
         Self { cache }
     }
     /// Stores `m` (replacing an equal mesh) and returns it.
-    pub fn insert(&self, m: Arc<StoredMesh>) -> Arc<StoredMesh> {
+    pub(crate) fn insert(&self, m: Arc<StoredMesh>) -> Arc<StoredMesh> {
         if let Some(old) = self.cache.get(&m.id) {
             return old;
         }
@@ -96,7 +96,7 @@ impl MeshStore {
         m
     }
     /// The mesh with id `id`, if stored.
-    pub fn get(&self, id: &MeshId) -> Option<Arc<StoredMesh>> {
+    pub(crate) fn get(&self, id: &MeshId) -> Option<Arc<StoredMesh>> {
         self.cache.get(id)
     }
     /// Removes a mesh; true if it was stored.

@@ -3,14 +3,12 @@
 //! damaged cache file is never served. (Unix only: signals are sent with `kill`.)
 #![cfg(unix)]
 
-
-
 use std::io::{BufRead, BufReader};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-use serde_json::{Value, json};
 use crate::support::server::off_text;
+use serde_json::{Value, json};
 
 /// A `cfm serve` child process on a free port.
 struct Proc {
@@ -267,6 +265,7 @@ async fn kill_9_during_writes_leaves_no_entry_that_is_used() {
     let direct = cfm::spectral::eigenbasis(
         &lap,
         &cfm::spectral::EigenOptions { k: 120, ..Default::default() },
+        None,
     )
     .unwrap();
     for (a, b) in ev.iter().zip(&direct.eigenvalues) {

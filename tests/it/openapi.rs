@@ -1,5 +1,5 @@
 //! The OpenAPI contract: openapi/openapi.yaml is the document generated from the handlers
-//! (regenerate with `CFM_BLESS=1 cargo test --test openapi`), every documented route answers
+//! (regenerate with `CFM_BLESS=1 cargo test --test it -- openapi::`), every documented route answers
 //! with a documented status, and every answer validates against its documented schema.
 
 use std::collections::BTreeSet;
@@ -26,7 +26,7 @@ fn committed_yaml_is_the_generated_document() {
     let parsed: Value = yaml_serde::from_str(&committed).unwrap();
     assert!(
         parsed == spec,
-        "openapi/openapi.yaml is stale: run CFM_BLESS=1 cargo test --test openapi"
+        "openapi/openapi.yaml is stale: run CFM_BLESS=1 cargo test --test it -- openapi::"
     );
     assert!(committed == yaml, "openapi/openapi.yaml is not formatted as generated");
     assert!(committed == cfm::service::OPENAPI_YAML, "the served copy is not the committed file");

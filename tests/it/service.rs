@@ -1,17 +1,15 @@
 //! Integration tests of `cfm serve`: the real server on 127.0.0.1:0, driven with reqwest, on
 //! synthetic meshes (no data folder needed).
 
-
-
 use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 
+use crate::support::server::*;
 use cfm::mesh::synthetic;
 use cfm::service::ServiceConfig;
 use reqwest::StatusCode;
 use reqwest::multipart::{Form, Part};
 use serde_json::{Value, json};
-use crate::support::server::*;
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn full_flow_upload_match_and_cache() {
@@ -420,4 +418,34 @@ async fn client_disconnect_cancels_its_job() {
     })
     .await;
     assert_eq!(st.bases.entries(), 0);
+}
+
+/// Error bodies speak the request's language: no Rust type names, paths or debug output,
+/// whatever the shape of the wrong input.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn problem_details_show_no_code_internals() {
+    let srv = Server::start(ServiceConfig::default()).await;
+    let id = srv.upload_raw(&synthetic::icosphere(2)).await;
+    let bad = [
+        ("/match", json!({"source": id, "target": id, "options": 5})),
+        ("/match", json!({"source": id, "target": id, "options": {"method": {"x": 1}}})),
+        ("/match", json!([1, 2])),
+        ("/fmap", json!({"source": id, "target": id, "descriptors": "wks"})),
+        ("/fmap", json!({"source": id, "target": id, "method": 3})),
+        ("/cfm", json!({"source": id, "target": id, "descriptors": {"kind": "sift"}})),
+        ("/pointmap", json!({"source": id, "target": id, "map": [1.0], "direction": "x"})),
+        ("/spectrum", json!("mesh")),
+    ];
+    let internals =
+        ["struct ", "enum ", "Request", "Spec", "Matrix", "Kind", "Method", "Error", "::", "{ "];
+    for (path, body) in bad {
+        let r = srv.post_json(path, &body).await;
+        let status = r.status().as_u16();
+        let p = expect_problem(r, status, None).await;
+        assert!(status == 400 || status == 422, "{path} {body}: {status} {p}");
+        let detail = p["detail"].as_str().unwrap();
+        for w in internals {
+            assert!(!detail.contains(w), "{path} {body}: detail shows '{w}': {detail}");
+        }
+    }
 }
