@@ -67,7 +67,9 @@ fn bench_pointmap() {
     let psi = random_mat(&mut rng, ny, k);
     let c1 = random_mat(&mut rng, k, k);
     let best = best_of(3, || {
-        std::hint::black_box(pointmap_from_c1(phi.as_ref(), psi.as_ref(), c1.as_ref()));
+        std::hint::black_box(
+            pointmap_from_c1(phi.as_ref(), psi.as_ref(), c1.as_ref(), None).unwrap(),
+        );
     });
     let a = Mat::<f32>::from_fn(ny, k, |i, j| psi[(i, j)] as f32);
     let b = Mat::<f32>::from_fn(nx, k, |i, j| phi[(i, j)] as f32);
@@ -94,7 +96,7 @@ fn bench_zoomout() {
     let my = TriMesh::try_new(pair.target.0.clone(), pair.target.1.clone(), &opts).unwrap();
     let basis = |m: &TriMesh| {
         let lap = Laplacian::new(m, &LaplacianOptions::default()).unwrap();
-        eigenbasis(&lap, &EigenOptions { k: kf, ..Default::default() }).unwrap()
+        eigenbasis(&lap, &EigenOptions { k: kf, ..Default::default() }, None).unwrap()
     };
     let (bx, by) = (basis(&mx), basis(&my));
     let (phi, psi) = (bx.eigenvectors.as_ref(), by.eigenvectors.as_ref());
@@ -117,7 +119,10 @@ fn bench_zoomout() {
     let never = || false;
     let n = mx.n_vertices();
     println!("  demo pair, n = {n}, ZoomOut {k0} → {kf}; mean Euclidean error of the map:");
-    println!("    initial map: {:.4}", error(&pointmap_from_c1(phi, psi, c0.as_ref())));
+    println!(
+        "    initial map: {:.4}",
+        error(&pointmap_from_c1(phi, psi, c0.as_ref(), None).unwrap())
+    );
     let t = Instant::now();
     let full = zoomout(phi, psi, &by.mass, c0.as_ref(), &zo, &never).unwrap();
     println!(

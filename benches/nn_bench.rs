@@ -41,17 +41,17 @@ fn main() {
     let mut sum = 0u64;
     for _ in 0..repeat {
         let t = Instant::now();
-        let idx = nearest_rows(queries.as_ref(), refs.as_ref());
+        let idx = nearest_rows(queries.as_ref(), refs.as_ref(), None).unwrap();
         best = best.min(t.elapsed().as_secs_f64());
         sum = idx.iter().map(|&i| i as u64).sum();
     }
     println!("n {n} d {d} best {best:.4} s checksum {sum}");
-    let plain = nearest_rows(queries.as_ref(), refs.as_ref());
+    let plain = nearest_rows(queries.as_ref(), refs.as_ref(), None).unwrap();
     let hint = plain.clone();
     let mut best = f64::INFINITY;
     for _ in 0..repeat {
         let t = Instant::now();
-        let idx = nearest_rows_hinted(queries.as_ref(), refs.as_ref(), &hint);
+        let idx = nearest_rows_hinted(queries.as_ref(), refs.as_ref(), &hint, None).unwrap();
         best = best.min(t.elapsed().as_secs_f64());
         assert_eq!(idx, plain, "hinted search differs from the plain one");
     }

@@ -22,7 +22,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             (TriMesh::try_new(x.0, x.1, &opts)?, TriMesh::try_new(y.0, y.1, &opts)?, Some(p.truth))
         }
     };
-    let result = pipeline::match_shapes(&source, &target, &MatchOptions::default())?;
+    let result = pipeline::match_shapes(&source, &target, &MatchOptions::default(), None)?;
     let map = &result.target_to_source; // one source vertex per target vertex
     println!("{} → {} vertices; first matches {:?}", source.n_vertices(), map.len(), &map[..5]);
     println!("orientation score {:.3} (+1: no part mirrored)", result.diagnostics.orientation);

@@ -53,8 +53,8 @@ pub fn run(a: Args) -> Result<(), String> {
     let (src, tgt) = (read(&source_path)?, read(&target_path)?);
 
     let t = Instant::now();
-    let r =
-        pipeline::match_shapes(&src, &tgt, &MatchOptions::default()).map_err(|e| e.to_string())?;
+    let r = pipeline::match_shapes(&src, &tgt, &MatchOptions::default(), None)
+        .map_err(|e| e.to_string())?;
     let t_match = t.elapsed().as_secs_f64();
 
     // The error as `cfm eval` computes it: heat-method geodesics on the source / √area.

@@ -7,7 +7,9 @@ use std::time::Instant;
 use cfm::eval::{self, CurveOptions};
 use cfm::geodesic::{HeatGeodesics, HeatOptions};
 use cfm::mesh::{self, MeshOptions};
-use cfm::pipeline::{self, Descriptors, MatchOptions, Method, Refinement};
+use cfm::pipeline::{
+    self, DescriptorOptions, Descriptors, MatchOptions, Method, Refinement, ZoomOutPlan,
+};
 use serde_json::{Value, json};
 
 #[derive(Debug, clap::Args)]
@@ -51,52 +53,17 @@ pub struct MatchArgs {
     /// Keep every n-th WKS/HKS column (pyFM's `subsample_step`).
     #[arg(long, default_value_t = 5)]
     descr_step: usize,
-    /// ZoomOut on this many farthest-point samples per shape (one full-resolution search at
-    /// the end); 0 = full resolution at every iteration.
+    /// `--refine zoomout`: ZoomOut on this many farthest-point samples per shape; 0 = full
+    /// resolution at every iteration.
     #[arg(long, default_value_t = 2000)]
     zoomout_samples: usize,
-    /// ZoomOut size increase per iteration.
+    /// `--refine zoomout`: size increase per iteration.
     #[arg(long, default_value_t = 1)]
     zoomout_step: usize,
-    /// Full-resolution ZoomOut iterations at the final size after the subsampled ones.
+    /// `--refine zoomout` with `--method fm`: full-resolution iterations at the final size
+    /// after the ZoomOut.
     #[arg(long, default_value_t = 1)]
     zoomout_full_iters: usize,
-    /// Final coupled conversion with both maps (stacked embeddings).
-    #[arg(long, default_value_t = false, action = clap::ArgAction::Set)]
-    coupled_final: bool,
-    /// ZoomOut at full resolution with point maps updated by descent on the meshes (false:
-    /// the subsampled ZoomOut of `--zoomout-samples` / `--zoomout-full-iters`).
-    #[arg(long, default_value_t = false, action = clap::ArgAction::Set)]
-    zoomout_descent: bool,
-    /// Descent ZoomOut: bijective update (both point maps every iteration).
-    #[arg(long, default_value_t = false, action = clap::ArgAction::Set)]
-    zoomout_bijective: bool,
-    /// Descent ZoomOut: exact point-map searches every N iterations (0 = only the first).
-    #[arg(long, default_value_t = 0)]
-    zoomout_exact_every: usize,
-    /// Descent ZoomOut: final point maps by exact searches.
-    #[arg(long, default_value_t = false, action = clap::ArgAction::Set)]
-    zoomout_exact_final: bool,
-    /// Subsampled ZoomOut: run the `--zoomout-full-iters` iterations with point maps updated
-    /// by propagation on the meshes (two exact searches in all).
-    #[arg(long, default_value_t = false, action = clap::ArgAction::Set)]
-    zoomout_full_propagate: bool,
-    /// With `--zoomout-full-propagate`: start the full-resolution maps from the nearest
-    /// ZoomOut sample instead of exact searches.
-    #[arg(long, default_value_t = false, action = clap::ArgAction::Set)]
-    zoomout_seeded_final: bool,
-    /// Subsampled ZoomOut: weight the Y samples of the fit by the masses of their Voronoi
-    /// cells.
-    #[arg(long, default_value_t = false, action = clap::ArgAction::Set)]
-    zoomout_weighted: bool,
-    /// Subsampled ZoomOut: also run it with this step and keep, after one full-resolution
-    /// iteration each, the run of lower spectral energy (0 = off).
-    #[arg(long, default_value_t = 0)]
-    zoomout_alt_step: usize,
-    /// Subsampled ZoomOut: refine C1 and C2 together (coupled point-map updates):
-    /// `none`, `pullback` or `adjoint`.
-    #[arg(long, default_value = "none", value_parser = ["none", "pullback", "adjoint"])]
-    zoomout_coupled: String,
     /// Eigenpairs the spectral descriptors are computed from (0 = all k).
     #[arg(long, default_value_t = 0)]
     descr_k: usize,
@@ -106,19 +73,15 @@ pub struct MatchArgs {
     /// −1 turns it off.
     #[arg(long, default_value_t = 0.5, allow_hyphen_values = true)]
     retry_below: f64,
-    /// For `--method fm`: solve and refine both directions on their own.
-    #[arg(long)]
-    both_directions: bool,
     /// For `--method cfm`: start from the oriented FM maps (true) or from CFM's own default
     /// start (false).
     #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
     cfm_init_oriented: bool,
-    /// Threads of faer's parallel kernels (0 = all cores). The default is 1: on the 2-core
-    /// development VM the whole FAUST match took 1.5–1.8 s with one thread and 2.6–3.5 s with
-    /// two (faer's rayon split of the many small products and factorisations costs more than
-    /// it gains there). Independent coarse tasks run on two threads either way: the two
-    /// eigenbases, the two farthest-point samplings, the two halves of every ZoomOut search and
-    /// the two final point-map searches (measured faster on the same VM).
+    /// Threads of faer's parallel kernels (0 = all cores). The default is 1: faer's split of
+    /// the pipeline's many small products and factorisations was measured slower than one
+    /// thread (bench/MATCH.md). Independent coarse tasks run on two threads either way: the
+    /// two eigenbases, the two farthest-point samplings, the two halves of every ZoomOut
+    /// search and the two final point-map searches.
     #[arg(long, default_value_t = 1)]
     threads: usize,
 }
@@ -196,6 +159,31 @@ pub fn run_match(a: MatchArgs) -> Result<(), String> {
         }
         (None, _) => Vec::new(),
     };
+    let refine = match a.refine {
+        RefineArg::None => Refinement::None,
+        RefineArg::Zoomout => Refinement::ZoomOut(ZoomOutPlan {
+            samples: (a.zoomout_samples > 0).then_some(a.zoomout_samples),
+            step: a.zoomout_step,
+            full_iters: a.zoomout_full_iters,
+        }),
+        RefineArg::Icp => Refinement::Icp(Default::default()),
+    };
+    let descriptors = DescriptorOptions {
+        family: match a.descriptors {
+            DescriptorArg::Wks => Descriptors::Wks,
+            DescriptorArg::Hks => Descriptors::Hks,
+            DescriptorArg::Landmarks => Descriptors::Landmarks,
+            DescriptorArg::Shot => Descriptors::Shot,
+        },
+        step: a.descr_step,
+        band: (a.descr_k > 0).then_some(a.descr_k),
+        shot: cfm::descriptors::shot::ShotOptions {
+            bins: a.shot_bins,
+            radius_rel: a.shot_radius,
+            ..Default::default()
+        },
+        user_fields: None,
+    };
     let opts = MatchOptions {
         k: a.k,
         k_init: a.k_init,
@@ -205,44 +193,11 @@ pub fn run_match(a: MatchArgs) -> Result<(), String> {
             MethodArg::FmReg => Method::FmReg,
             MethodArg::Fmn => Method::Fmn,
         },
-        descriptors: match a.descriptors {
-            DescriptorArg::Wks => Descriptors::Wks,
-            DescriptorArg::Hks => Descriptors::Hks,
-            DescriptorArg::Landmarks => Descriptors::Landmarks,
-            DescriptorArg::Shot => Descriptors::Shot,
-        },
-        descr_step: a.descr_step,
-        shot: cfm::descriptors::shot::ShotOptions {
-            bins: a.shot_bins,
-            radius_rel: a.shot_radius,
-            ..Default::default()
-        },
-        zoomout_samples: a.zoomout_samples,
-        zoomout_step: a.zoomout_step,
-        zoomout_full_iters: a.zoomout_full_iters,
-        fm_both_directions: a.both_directions,
-        coupled_final: a.coupled_final,
-        zoomout_descent: a.zoomout_descent,
-        zoomout_bijective: a.zoomout_bijective,
-        zoomout_exact_every: a.zoomout_exact_every,
-        zoomout_exact_final: a.zoomout_exact_final,
-        zoomout_full_propagate: a.zoomout_full_propagate,
-        zoomout_seeded_final: a.zoomout_seeded_final,
-        zoomout_weighted: a.zoomout_weighted,
-        zoomout_alt_step: a.zoomout_alt_step,
-        zoomout_coupled: match a.zoomout_coupled.as_str() {
-            "pullback" => Some(cfm::refine::CoupledForm::Pullback),
-            "adjoint" => Some(cfm::refine::CoupledForm::Adjoint),
-            _ => None,
-        },
-        descr_k: a.descr_k,
-        retry_below: a.retry_below,
+        descriptors,
+        refine,
+        // Scores are at least −1, so a threshold of −1 or less never fires.
+        retry_below: (a.retry_below > -1.0).then_some(a.retry_below),
         cfm_init_oriented: a.cfm_init_oriented,
-        refine: match a.refine {
-            RefineArg::None => Refinement::None,
-            RefineArg::Zoomout => Refinement::Zoomout,
-            RefineArg::Icp => Refinement::Icp,
-        },
         landmarks,
         ..Default::default()
     };
@@ -260,7 +215,7 @@ pub fn run_match(a: MatchArgs) -> Result<(), String> {
     opts.pyfm.w_descr = a.fm_weights[0];
     opts.pyfm.w_lap = a.fm_weights[1];
     opts.pyfm.w_dcomm = a.fm_weights[2];
-    let r = pipeline::match_shapes(&src, &tgt, &opts).map_err(|e| e.to_string())?;
+    let r = pipeline::match_shapes(&src, &tgt, &opts, None).map_err(|e| e.to_string())?;
     let out = cfm::pipeline::report::MatchReport::new(
         &a.source.display().to_string(),
         &a.target.display().to_string(),

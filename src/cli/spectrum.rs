@@ -106,7 +106,7 @@ pub fn run(a: Args) -> Result<(), String> {
         ..Default::default()
     };
     let t = Instant::now();
-    let basis = spectral::eigenbasis(&lap, &eopts).map_err(|e| e.to_string())?;
+    let basis = spectral::eigenbasis(&lap, &eopts, None).map_err(|e| e.to_string())?;
     let t_eig = t.elapsed().as_secs_f64();
 
     let mut t_write = 0.0;

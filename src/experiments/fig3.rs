@@ -299,7 +299,7 @@ pub fn prepare_pair(
         let lap = Laplacian::new(mesh, &LaplacianOptions::default())
             .map_err(|source| ExperimentError::Operator { which, source })?;
         let basis =
-            spectral::eigenbasis(&lap, &EigenOptions { k: opts.k_max, ..Default::default() })
+            spectral::eigenbasis(&lap, &EigenOptions { k: opts.k_max, ..Default::default() }, None)
                 .map_err(|source| ExperimentError::Spectral { which, source })?;
         let geo = HeatGeodesics::new(mesh, &lap, &HeatOptions::default())?;
         Ok::<_, ExperimentError>((UnitAreaBasis::new(&basis), geo))
@@ -661,7 +661,8 @@ pub fn run_fig3(
             for &m in &opts.methods {
                 let masses = (pair.basis_x.mass.as_slice(), pair.basis_y.mass.as_slice());
                 let maps = compute(m, a, b, phi_k, psi_k, masses, opts, &mut cache, k)?;
-                let t2s = pointmap::pointmap_from_c1(phi_k, psi_k, maps.c1.as_ref());
+                let t2s = pointmap::pointmap_from_c1(phi_k, psi_k, maps.c1.as_ref(), None)
+                    .expect("a search without a cancel poll finishes");
                 let s2t = pointmap::pointmap_from_c2(phi_k, psi_k, maps.c2.as_ref());
                 let cr = fmap::coupling_residual(maps.c1.as_ref(), maps.c2.as_ref());
                 let rec = Fig3Record {
@@ -861,7 +862,8 @@ fn coupled_icp(
     let k = c1.nrows();
     let mut it = 0;
     for _ in 0..steps {
-        let t2s = pointmap::pointmap_from_c1(phi, psi, c1.as_ref());
+        let t2s = pointmap::pointmap_from_c1(phi, psi, c1.as_ref(), None)
+            .expect("a search without a cancel poll finishes");
         let s2t = pointmap::pointmap_from_c2(phi, psi, c2.as_ref());
         let m1 = pointmap::fmap_from_pointmap(phi, psi, mass_y, &t2s);
         let m2 = pointmap::fmap_c2_from_pointmap(phi, psi, mass_x, &s2t);

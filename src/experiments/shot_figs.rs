@@ -135,7 +135,7 @@ pub fn prepare(
     let basis = |mesh: &TriMesh, which: &'static str| {
         let lap = Laplacian::new(mesh, &LaplacianOptions::default())
             .map_err(|source| ExperimentError::Operator { which, source })?;
-        let b = spectral::eigenbasis(&lap, &EigenOptions { k: k_max, ..Default::default() })
+        let b = spectral::eigenbasis(&lap, &EigenOptions { k: k_max, ..Default::default() }, None)
             .map_err(|source| ExperimentError::Spectral { which, source })?;
         Ok::<_, ExperimentError>((lap, b))
     };
@@ -274,7 +274,8 @@ pub fn run_shot(
             &uy.mass,
             &opts.solvers,
         )?;
-        let t2s = pointmap::pointmap_from_c1(phi, psi, maps.c1.as_ref());
+        let t2s = pointmap::pointmap_from_c1(phi, psi, maps.c1.as_ref(), None)
+            .expect("a search without a cancel poll finishes");
         let s2t = pointmap::pointmap_from_c2(phi, psi, maps.c2.as_ref());
         let rec = record(
             m.name().to_string(),
@@ -304,8 +305,8 @@ pub fn run_shot(
         for (name, d) in [("pipeline-wks", Descriptors::Wks), ("pipeline-shot", Descriptors::Shot)]
         {
             let mut po = opts.pipeline.clone();
-            po.descriptors = d;
-            po.shot = so;
+            po.descriptors.family = d;
+            po.descriptors.shot = so;
             let t = Instant::now();
             let r = pipeline::match_bases(
                 &pair.mesh_x,

@@ -44,7 +44,9 @@ const MAX_CANDIDATES: usize = 256;
 /// all n rows (exact as well, O(n·d) per such query; only degenerate data, e.g. many coincident
 /// rows, gets there). Sequential, deterministic; ≈ 2·m·n·d f32 flops.
 ///
-/// Returns m indices in `[0, n)`. Rows containing NaN give an unspecified (but in-range) index.
+/// `cancel`, when given, is polled before every query block. Returns m indices in `[0, n)`,
+/// or `None` when `cancel` said so (never without a poll). Rows containing NaN give an
+/// unspecified (but in-range) index.
 ///
 /// Memory beyond the output: f32 copies of `refs` (4·n·d bytes) and an f64 row-major copy
 /// (8·n·d bytes), one 256×2048 f32 tile (2 MiB), one query block and ≤ 256 candidates per
@@ -52,17 +54,12 @@ const MAX_CANDIDATES: usize = 256;
 ///
 /// # Panics
 /// If the column counts differ, if `refs` is empty while `queries` is not, or if n > 2³².
-pub fn nearest_rows(queries: MatRef<'_, f64>, refs: MatRef<'_, f64>) -> Vec<u32> {
-    nearest_rows_cancellable(queries, refs, &|| false).unwrap_or_default()
-}
-
-/// As [`nearest_rows`], polling `cancel` before every query block; `None` when cancelled.
-pub fn nearest_rows_cancellable(
+pub fn nearest_rows(
     queries: MatRef<'_, f64>,
     refs: MatRef<'_, f64>,
-    cancel: &dyn Fn() -> bool,
+    cancel: Option<&dyn Fn() -> bool>,
 ) -> Option<Vec<u32>> {
-    nearest_impl(queries, refs, None, cancel)
+    nearest_impl(queries, refs, None, cancel.unwrap_or(&|| false))
 }
 
 /// Width from which [`nearest_rows_hinted`] filters on the leading two thirds of the columns.
@@ -88,23 +85,15 @@ pub const PREFIX_MIN_DIM: usize = 32;
 /// against 5.7–6.1 ms, interleaved). Smaller p keeps too many candidates: rescoring them costs
 /// more than the GEMM columns it saves.
 ///
+/// `cancel` as in [`nearest_rows`]: `None` is returned only when it fired.
+///
 /// # Panics
 /// As [`nearest_rows`], and if `hint` does not hold one in-range index per query.
 pub fn nearest_rows_hinted(
     queries: MatRef<'_, f64>,
     refs: MatRef<'_, f64>,
     hint: &[u32],
-) -> Vec<u32> {
-    nearest_rows_hinted_cancellable(queries, refs, hint, &|| false).unwrap_or_default()
-}
-
-/// As [`nearest_rows_hinted`], polling `cancel` before every query block; `None` when
-/// cancelled.
-pub fn nearest_rows_hinted_cancellable(
-    queries: MatRef<'_, f64>,
-    refs: MatRef<'_, f64>,
-    hint: &[u32],
-    cancel: &dyn Fn() -> bool,
+    cancel: Option<&dyn Fn() -> bool>,
 ) -> Option<Vec<u32>> {
     assert_eq!(
         hint.len(),
@@ -116,10 +105,10 @@ pub fn nearest_rows_hinted_cancellable(
     if let Some(&h) = hint.iter().find(|&&h| h as usize >= refs.nrows()) {
         panic!("nearest_rows_hinted: hint {h} out of range ({} reference rows)", refs.nrows());
     }
-    nearest_impl(queries, refs, Some(hint), cancel)
+    nearest_impl(queries, refs, Some(hint), cancel.unwrap_or(&|| false))
 }
 
-/// As [`nearest_rows_cancellable`] (no hints) or [`nearest_rows_hinted_cancellable`], with
+/// As [`nearest_rows`] (no hints) or [`nearest_rows_hinted`], with
 /// the queries split into two halves searched on two threads (the same result: each query's
 /// search is independent of the others), stopped together when `cancel` fires or one half
 /// gives up. Below 512 queries it runs on this thread only.
@@ -134,8 +123,8 @@ pub fn nearest_rows_two_threads(
 ) -> Option<Vec<u32>> {
     let m = queries.nrows();
     let search = |q: MatRef<'_, f64>, h: Option<&[u32]>, c: &dyn Fn() -> bool| match h {
-        Some(h) => nearest_rows_hinted_cancellable(q, refs, h, c),
-        None => nearest_rows_cancellable(q, refs, c),
+        Some(h) => nearest_rows_hinted(q, refs, h, Some(c)),
+        None => nearest_rows(q, refs, Some(c)),
     };
     if m < 512 {
         return search(queries, hint, cancel);
@@ -606,7 +595,8 @@ fn first_cols<'a>(basis: MatRef<'a, f64>, k: usize, name: &str) -> MatRef<'a, f6
 /// `π_YX(y) = argmin_x ‖Ψ[y] − (Φ C1ᵀ)[x]‖`.
 ///
 /// * `phi`: n_X×(≥k_X), `psi`: n_Y×(≥k_Y), `c1`: k_Y×k_X (X-coefficients → Y-coefficients).
-/// * Returns n_Y indices into X.
+/// * `cancel`: polled as in [`nearest_rows`].
+/// * Returns n_Y indices into X, or `None` when `cancel` fired.
 ///
 /// # Panics
 /// If a basis has fewer columns than the map needs.
@@ -614,22 +604,13 @@ pub fn pointmap_from_c1(
     phi: MatRef<'_, f64>,
     psi: MatRef<'_, f64>,
     c1: MatRef<'_, f64>,
-) -> Vec<u32> {
-    pointmap_from_c1_cancellable(phi, psi, c1, &|| false).unwrap_or_default()
-}
-
-/// As [`pointmap_from_c1`], polling `cancel`; `None` when cancelled.
-pub fn pointmap_from_c1_cancellable(
-    phi: MatRef<'_, f64>,
-    psi: MatRef<'_, f64>,
-    c1: MatRef<'_, f64>,
-    cancel: &dyn Fn() -> bool,
+    cancel: Option<&dyn Fn() -> bool>,
 ) -> Option<Vec<u32>> {
     let (ky, kx) = (c1.nrows(), c1.ncols());
     let phi = first_cols(phi, kx, "phi");
     let psi = first_cols(psi, ky, "psi");
     let emb_x = mul(phi, c1.transpose()); // n_X×k_Y
-    nearest_rows_cancellable(psi, emb_x.as_ref(), cancel)
+    nearest_rows(psi, emb_x.as_ref(), cancel)
 }
 
 /// π_YX from C1 by the adjoint relation R1' (pyFM `use_adj=True`):
@@ -649,7 +630,7 @@ pub fn pointmap_from_c1_adjoint(
     let phi = first_cols(phi, kx, "phi");
     let psi = first_cols(psi, ky, "psi");
     let emb_y = mul(psi, c1); // n_Y×k_X
-    nearest_rows(emb_y.as_ref(), phi)
+    uncancelled(nearest_rows(emb_y.as_ref(), phi, None))
 }
 
 /// π_XY from C2 by the standard relation R2: `π_XY(x) = argmin_y ‖Φ[x] − (Ψ C2ᵀ)[y]‖`.
@@ -664,7 +645,12 @@ pub fn pointmap_from_c2(
     psi: MatRef<'_, f64>,
     c2: MatRef<'_, f64>,
 ) -> Vec<u32> {
-    pointmap_from_c1(psi, phi, c2)
+    uncancelled(pointmap_from_c1(psi, phi, c2, None))
+}
+
+/// The result of a search without a cancel poll (which always finishes).
+fn uncancelled(map: Option<Vec<u32>>) -> Vec<u32> {
+    map.expect("a search without a cancel poll always finishes")
 }
 
 /// π_XY from C2 by the adjoint relation R2': `π_XY(x) = argmin_y ‖(Φ C2)[x] − Ψ[y]‖`.

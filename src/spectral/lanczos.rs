@@ -239,7 +239,7 @@ pub(crate) fn block_lanczos(
             // dominates the residual in S for the upper half of the wanted pairs (measured on
             // FAUST at k = 100: worst residual of the Ritz vectors 1.9e-9, of these images
             // 5.7e-11). It cannot remove the rounding noise of the basis itself, which limits
-            // the lowest pairs; see `eigenbasis_cancellable`.
+            // the lowest pairs; see `eigenbasis`.
             let Yw = Y.as_ref().subcols(0, nev);
             let mut HY = Mat::<f64>::zeros(m, nev);
             matmul(HY.as_mut(), Accum::Replace, H.as_ref(), Yw, 1.0, prm.par);

@@ -243,18 +243,17 @@ pub fn max_k(n: usize) -> usize {
 }
 
 /// Computes the `opts.k` smallest eigenpairs of `S φ = λ D φ` (see the module docs for the
-/// conventions). Errors: [`SpectralError::InvalidK`] unless `1 ≤ k ≤ min(|V| − 1, 1000)`,
-/// and any failure to converge or to pass the residual check.
-pub fn eigenbasis(lap: &Laplacian, opts: &EigenOptions) -> Result<SpectralBasis, SpectralError> {
-    eigenbasis_cancellable(lap, opts, &|| false)
-}
-
-/// As [`eigenbasis`], polling `cancel` between operator applications.
-pub fn eigenbasis_cancellable(
+/// conventions), polling `cancel`, when given, between operator applications. Errors:
+/// [`SpectralError::InvalidK`] unless `1 ≤ k ≤ min(|V| − 1, 1000)`,
+/// [`SpectralError::Cancelled`] when `cancel` said so, and any failure to converge or to pass
+/// the residual check.
+pub fn eigenbasis(
     lap: &Laplacian,
     opts: &EigenOptions,
-    cancel: &dyn Fn() -> bool,
+    cancel: Option<&dyn Fn() -> bool>,
 ) -> Result<SpectralBasis, SpectralError> {
+    let never = || false;
+    let cancel = cancel.unwrap_or(&never);
     let n = lap.n();
     let k = opts.k;
     if k == 0 || k > max_k(n) {

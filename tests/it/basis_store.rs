@@ -10,7 +10,7 @@ fn basis(subdiv: u32, k: usize) -> SpectralBasis {
     let (v, f) = cfm::mesh::synthetic::icosphere(subdiv);
     let mesh = TriMesh::try_new(v, f, &MeshOptions::default()).unwrap();
     let lap = Laplacian::new(&mesh, &LaplacianOptions::default()).unwrap();
-    eigenbasis(&lap, &EigenOptions { k, ..Default::default() }).unwrap()
+    eigenbasis(&lap, &EigenOptions { k, ..Default::default() }, None).unwrap()
 }
 
 fn tempdir(name: &str) -> std::path::PathBuf {

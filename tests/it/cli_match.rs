@@ -108,14 +108,15 @@ fn trimesh(m: &RawMesh) -> cfm::mesh::TriMesh {
 
 #[test]
 fn pipeline_rejects_bad_user_descriptors() {
-    use cfm::pipeline::{MatchError, MatchOptions, match_shapes};
+    use cfm::pipeline::{DescriptorOptions, MatchError, MatchOptions, match_shapes};
     use faer::Mat;
     let m = trimesh(&bumpy_torus());
     let n = m.n_vertices();
     let base = MatchOptions { k: 20, k_init: 10, ..Default::default() };
     let run = |f: Mat<f64>, g: Mat<f64>| {
-        let o = MatchOptions { user_descriptors: Some((f, g)), ..base.clone() };
-        match_shapes(&m, &m, &o).map(|_| ()).unwrap_err()
+        let d = DescriptorOptions { user_fields: Some((f, g)), ..Default::default() };
+        let o = MatchOptions { descriptors: d, ..base.clone() };
+        match_shapes(&m, &m, &o, None).map(|_| ()).unwrap_err()
     };
     // Mismatched column counts.
     let e = run(Mat::zeros(n, 3), Mat::zeros(n, 4));
@@ -131,13 +132,15 @@ fn pipeline_rejects_bad_user_descriptors() {
     let s = e.to_string();
     assert!(s.contains("source") && s.contains('7'), "{s}");
     // Landmark descriptors without landmarks.
-    let o = MatchOptions { descriptors: cfm::pipeline::Descriptors::Landmarks, ..base.clone() };
-    assert!(matches!(match_shapes(&m, &m, &o), Err(MatchError::NoLandmarks)));
+    let d =
+        DescriptorOptions { family: cfm::pipeline::Descriptors::Landmarks, ..Default::default() };
+    let o = MatchOptions { descriptors: d, ..base.clone() };
+    assert!(matches!(match_shapes(&m, &m, &o, None), Err(MatchError::NoLandmarks)));
     // k_init larger than k, and k beyond the mesh.
     let o = MatchOptions { k: 10, k_init: 20, ..base.clone() };
-    assert!(matches!(match_shapes(&m, &m, &o), Err(MatchError::InvalidK { .. })));
+    assert!(matches!(match_shapes(&m, &m, &o, None), Err(MatchError::InvalidK { .. })));
     let o = MatchOptions { k: n + 5, ..base };
-    assert!(matches!(match_shapes(&m, &m, &o), Err(MatchError::InvalidK { .. })));
+    assert!(matches!(match_shapes(&m, &m, &o, None), Err(MatchError::InvalidK { .. })));
 }
 
 #[test]
@@ -174,32 +177,22 @@ fn match_cli_options_and_landmark_errors() {
     }
 }
 
-/// The spectral energy is ~0 for the exact map of a permuted copy and grows for a wrong one;
-/// the two-candidate ZoomOut reports both energies and keeps the lower one.
+/// The spectral energy is small for the (almost) exact map of a permuted copy and grows for a
+/// wrong one.
 #[test]
-fn spectral_energy_and_candidate_selection() {
+fn spectral_energy_measures_the_map() {
     use cfm::pipeline::{MatchOptions, match_shapes};
     let src = bumpy_torus();
     let moved = synthetic::transform(&src, [0.3, -1.0, 2.0], 1.1, 0.4, [1.0, 0.0, -2.0]);
     let (tgt, perm) = synthetic::permute(&moved, 11);
     let (x, y) = (trimesh(&src), trimesh(&tgt));
-    let o = MatchOptions { k: 30, k_init: 12, zoomout_alt_step: 5, ..Default::default() };
-    let r = match_shapes(&x, &y, &o).unwrap();
-    let d = &r.diagnostics;
-    assert_eq!(d.candidate_energies.len(), 2);
-    let kept = d.zoomout_step_selected.expect("a step is kept");
-    let lower = if d.candidate_energies[0] <= d.candidate_energies[1] { 1 } else { 5 };
-    assert_eq!(kept, lower, "energies {:?}", d.candidate_energies);
-    // The map is (almost) the ground truth here, so its energy is far below that of the same
-    // C1 paired with a shifted (wrong) point map.
-    let n = src.0.len();
-    let correct = (0..n).filter(|&v| r.target_to_source[perm[v] as usize] as usize == v).count();
-    assert!(correct as f64 > 0.9 * n as f64, "{correct} of {n} exact");
-    assert!(d.spectral_energy.is_finite() && d.spectral_energy >= 0.0);
     let o1 = MatchOptions { k: 30, k_init: 12, ..Default::default() };
-    let r1 = match_shapes(&x, &y, &o1).unwrap();
-    assert!(r1.diagnostics.candidate_energies.is_empty());
-    assert!(r1.diagnostics.zoomout_step_selected.is_none());
+    let r1 = match_shapes(&x, &y, &o1, None).unwrap();
+    let n = src.0.len();
+    let correct = (0..n).filter(|&v| r1.target_to_source[perm[v] as usize] as usize == v).count();
+    assert!(correct as f64 > 0.9 * n as f64, "{correct} of {n} exact");
+    let d = &r1.diagnostics;
+    assert!(d.spectral_energy.is_finite() && d.spectral_energy >= 0.0);
     // Energy of the identity-numbered (wrong) map under the same C1 is much larger: the
     // energy measures the map, not only C1.
     let wrong: Vec<u32> = (0..n as u32).collect();

@@ -29,7 +29,8 @@ fn mesh(raw: &RawMesh) -> TriMesh {
 
 fn basis(raw: &RawMesh, k: usize) -> SpectralBasis {
     let lap = Laplacian::new(&mesh(raw), &LaplacianOptions::default()).unwrap();
-    eigenbasis(&lap, &EigenOptions { k, solver: SolverKind::Dense, ..Default::default() }).unwrap()
+    eigenbasis(&lap, &EigenOptions { k, solver: SolverKind::Dense, ..Default::default() }, None)
+        .unwrap()
 }
 
 fn max_abs(m: &Mat<f64>) -> f64 {

@@ -235,8 +235,8 @@ fn wolf_pair_zoomout_end_to_end() {
     let opts = EigenOptions { k, ..Default::default() };
     let lx = Laplacian::new(&mx, &LaplacianOptions::default()).unwrap();
     let ly = Laplacian::new(&my, &LaplacianOptions::default()).unwrap();
-    let bx = eigenbasis(&lx, &opts).unwrap();
-    let by = eigenbasis(&ly, &opts).unwrap();
+    let bx = eigenbasis(&lx, &opts, None).unwrap();
+    let by = eigenbasis(&ly, &opts, None).unwrap();
     let (phi, psi) = (bx.eigenvectors.as_ref(), by.eigenvectors.as_ref());
     // Ground-truth map at k0 = 15, perturbed.
     let k0 = 15;
@@ -247,7 +247,7 @@ fn wolf_pair_zoomout_end_to_end() {
             c0[(i, j)] += 0.1 * rng.next_signed();
         }
     }
-    let pi0 = pointmap_from_c1(phi, psi, c0.as_ref());
+    let pi0 = pointmap_from_c1(phi, psi, c0.as_ref(), None).unwrap();
     let z =
         zoomout(phi, psi, &by.mass, c0.as_ref(), &ZoomOutOptions { k_final: k, step: 1 }, &|| {
             false

@@ -107,25 +107,31 @@ fn wrong_length_panics() {
 
 #[test]
 fn pipeline_reports_orientation_and_descriptor_eigenpairs() {
-    use cfm::pipeline::{MatchOptions, match_shapes};
+    use cfm::pipeline::{DescriptorOptions, MatchOptions, match_shapes};
     let src = synthetic::bumpy_torus(40, 16, 0.0, 0);
     let moved = synthetic::transform(&src, [0.3, -1.0, 2.0], 1.1, 0.4, [1.0, 0.0, -2.0]);
     let (tgt, perm) = synthetic::permute(&moved, 11);
     let (x, y) = (trimesh(&src), trimesh(&tgt));
     let o = MatchOptions { k: 30, k_init: 12, ..Default::default() };
-    let r = match_shapes(&x, &y, &o).unwrap();
+    let r = match_shapes(&x, &y, &o, None).unwrap();
     let s = r.diagnostics.orientation;
     assert_eq!(s, map_orientation(&x, &y, &r.target_to_source));
     assert!(s > 0.9, "a near-exact map keeps orientation: {s}");
     // Descriptors from fewer eigenpairs still give a valid (and here still good) map; asking
     // for at least k eigenpairs is the default.
-    let o_half = MatchOptions { descr_k: 15, ..o.clone() };
-    let rh = match_shapes(&x, &y, &o_half).unwrap();
+    let o_half = MatchOptions {
+        descriptors: DescriptorOptions { band: Some(15), ..Default::default() },
+        ..o.clone()
+    };
+    let rh = match_shapes(&x, &y, &o_half, None).unwrap();
     let n = src.0.len();
     let correct = (0..n).filter(|&v| rh.target_to_source[perm[v] as usize] as usize == v).count();
     assert!(correct as f64 > 0.5 * n as f64, "{correct} of {n} exact with descr_k = 15");
-    let o_all = MatchOptions { descr_k: 30, ..o.clone() };
-    let ra = match_shapes(&x, &y, &o_all).unwrap();
+    let o_all = MatchOptions {
+        descriptors: DescriptorOptions { band: Some(30), ..Default::default() },
+        ..o.clone()
+    };
+    let ra = match_shapes(&x, &y, &o_all, None).unwrap();
     assert_eq!(ra.target_to_source, r.target_to_source);
     assert_eq!(ra.source_to_target, r.source_to_target);
 }

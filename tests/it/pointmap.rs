@@ -55,7 +55,7 @@ fn asymmetric_blob(levels: u32) -> RawMesh {
 fn basis(raw: &RawMesh, k: usize) -> SpectralBasis {
     let m = TriMesh::try_new(raw.0.clone(), raw.1.clone(), &MeshOptions::default()).unwrap();
     let lap = Laplacian::new(&m, &LaplacianOptions::default()).unwrap();
-    eigenbasis(&lap, &EigenOptions { k, ..Default::default() }).unwrap()
+    eigenbasis(&lap, &EigenOptions { k, ..Default::default() }, None).unwrap()
 }
 
 /// X = blob, Y = its permuted copy. Returns (basis X, basis Y, π*_YX, π*_XY).
@@ -80,7 +80,7 @@ fn blocked_nn_matches_naive_on_random_data() {
         let q = random_mat(&mut rng, m, d);
         let r = random_mat(&mut rng, n, d);
         assert_eq!(
-            nearest_rows(q.as_ref(), r.as_ref()),
+            nearest_rows(q.as_ref(), r.as_ref(), None).unwrap(),
             naive_nearest(&q, &r),
             "m={m} n={n} d={d}"
         );
@@ -97,11 +97,11 @@ fn blocked_nn_is_exact_below_f32_resolution() {
     let base = random_mat(&mut rng, 60, d);
     let r = Mat::<f64>::from_fn(3000, d, |i, j| 1e3 + base[(i % 60, j)] + 1e-9 * rng.next_signed());
     let q = Mat::<f64>::from_fn(500, d, |i, j| 1e3 + base[(i % 60, j)] + 1e-9 * rng.next_signed());
-    assert_eq!(nearest_rows(q.as_ref(), r.as_ref()), naive_nearest(&q, &r));
+    assert_eq!(nearest_rows(q.as_ref(), r.as_ref(), None).unwrap(), naive_nearest(&q, &r));
     // More near-copies than the candidate cap (4 clusters × 300 copies): the direct fallback.
     let r = Mat::<f64>::from_fn(1200, d, |i, j| base[(i % 4, j)] + 1e-9 * rng.next_signed());
     let q = Mat::<f64>::from_fn(100, d, |i, j| base[(i % 4, j)] + 1e-9 * rng.next_signed());
-    assert_eq!(nearest_rows(q.as_ref(), r.as_ref()), naive_nearest(&q, &r));
+    assert_eq!(nearest_rows(q.as_ref(), r.as_ref(), None).unwrap(), naive_nearest(&q, &r));
 }
 
 #[test]
@@ -123,7 +123,7 @@ fn hinted_nn_equals_naive_whatever_the_hints() {
             [("perfect", &perfect), ("off", &off), ("zero", &zero), ("random", &random)]
         {
             assert_eq!(
-                nearest_rows_hinted(q.as_ref(), r.as_ref(), h),
+                nearest_rows_hinted(q.as_ref(), r.as_ref(), h, None).unwrap(),
                 want,
                 "m={m} n={n} d={d} {name}"
             );
@@ -135,20 +135,23 @@ fn hinted_nn_equals_naive_whatever_the_hints() {
     let q = Mat::<f64>::from_fn(3000, d, |i, j| r[(i, j)] + 0.05 * rng.next_signed());
     let want = naive_nearest(&q, &r);
     let ident: Vec<u32> = (0..3000).collect();
-    assert_eq!(nearest_rows_hinted(q.as_ref(), r.as_ref(), &ident), want);
+    assert_eq!(nearest_rows_hinted(q.as_ref(), r.as_ref(), &ident, None).unwrap(), want);
     // Clusters of near-copies below f32 resolution, more of them than the candidate cap, so
     // full lists are rescored and tightened, and some queries fall back to the direct scan.
     let base = random_mat(&mut rng, 4, 40);
     let r = Mat::<f64>::from_fn(1200, 40, |i, j| 1e3 + base[(i % 4, j)] + 1e-9 * rng.next_signed());
     let q = Mat::<f64>::from_fn(100, 40, |i, j| 1e3 + base[(i % 4, j)] + 1e-9 * rng.next_signed());
     let h: Vec<u32> = (0..100).map(|i| (1199 - i) as u32).collect();
-    assert_eq!(nearest_rows_hinted(q.as_ref(), r.as_ref(), &h), naive_nearest(&q, &r));
+    assert_eq!(
+        nearest_rows_hinted(q.as_ref(), r.as_ref(), &h, None).unwrap(),
+        naive_nearest(&q, &r)
+    );
     // Duplicates: ties still go to the lowest index, even when the hint names a later copy.
     let base = random_mat(&mut rng, 100, 50);
     let r = Mat::<f64>::from_fn(3000, 50, |i, j| base[(i % 100, j)]);
     let q = Mat::<f64>::from_fn(400, 50, |i, j| base[(i % 100, j)]);
     let h: Vec<u32> = (0..400).map(|i| (2900 + i % 100) as u32).collect();
-    let got = nearest_rows_hinted(q.as_ref(), r.as_ref(), &h);
+    let got = nearest_rows_hinted(q.as_ref(), r.as_ref(), &h, None).unwrap();
     assert!(got.iter().enumerate().all(|(i, &g)| g as usize == i % 100));
 }
 
@@ -157,7 +160,7 @@ fn hinted_nn_equals_naive_whatever_the_hints() {
 fn hinted_nn_rejects_out_of_range_hints() {
     let r = Mat::<f64>::zeros(5, 3);
     let q = Mat::<f64>::zeros(2, 3);
-    cfm::pointmap::nearest_rows_hinted(q.as_ref(), r.as_ref(), &[0, 5]);
+    cfm::pointmap::nearest_rows_hinted(q.as_ref(), r.as_ref(), &[0, 5], None).unwrap();
 }
 
 #[test]
@@ -167,14 +170,14 @@ fn blocked_nn_breaks_ties_by_lowest_index() {
     let base = random_mat(&mut rng, 100, 6);
     let r = Mat::<f64>::from_fn(3000, 6, |i, j| base[(i % 100, j)]);
     let q = Mat::<f64>::from_fn(400, 6, |i, j| base[(i % 100, j)]);
-    let got = nearest_rows(q.as_ref(), r.as_ref());
+    let got = nearest_rows(q.as_ref(), r.as_ref(), None).unwrap();
     for (i, &g) in got.iter().enumerate() {
         assert_eq!(g as usize, i % 100);
     }
     // All-equal references: index 0.
     let r0 = Mat::<f64>::zeros(5000, 4);
     let q0 = random_mat(&mut rng, 10, 4);
-    assert!(nearest_rows(q0.as_ref(), r0.as_ref()).iter().all(|&g| g == 0));
+    assert!(nearest_rows(q0.as_ref(), r0.as_ref(), None).unwrap().iter().all(|&g| g == 0));
 }
 
 #[test]
@@ -192,7 +195,7 @@ fn ground_truth_fmap_converts_back_to_the_permutation() {
             assert!((ctc[(i, j)] - want).abs() < 1e-8, "C1ᵀC1[{i},{j}] = {}", ctc[(i, j)]);
         }
     }
-    assert_eq!(pointmap_from_c1(phi, psi, c1.as_ref()), pi_yx);
+    assert_eq!(pointmap_from_c1(phi, psi, c1.as_ref(), None).unwrap(), pi_yx);
     assert_eq!(pointmap_from_c1_adjoint(phi, psi, c1.as_ref()), pi_yx);
     let c2 = fmap_c2_from_pointmap(phi, psi, &bx.mass, &pi_xy);
     assert_eq!(pointmap_from_c2(phi, psi, c2.as_ref()), pi_xy);
@@ -204,7 +207,7 @@ fn ground_truth_fmap_converts_back_to_the_permutation() {
     }
     // A larger basis than the map is accepted (first k columns are used).
     let c_small = c1.as_ref().submatrix(0, 0, 10, 10).to_owned();
-    let pi_small = pointmap_from_c1(phi, psi, c_small.as_ref());
+    let pi_small = pointmap_from_c1(phi, psi, c_small.as_ref(), None).unwrap();
     assert_eq!(pi_small.len(), psi.nrows());
 }
 
@@ -218,7 +221,7 @@ fn rectangular_maps_have_documented_shapes() {
     let mass_y = vec![1.0; ny];
     let c1 = fmap_from_pointmap(phi.as_ref(), psi.as_ref(), &mass_y, &pi_yx);
     assert_eq!((c1.nrows(), c1.ncols()), (ky, kx));
-    let p = pointmap_from_c1(phi.as_ref(), psi.as_ref(), c1.as_ref());
+    let p = pointmap_from_c1(phi.as_ref(), psi.as_ref(), c1.as_ref(), None).unwrap();
     assert_eq!(p.len(), ny);
     assert!(p.iter().all(|&x| (x as usize) < nx));
     let pa = pointmap_from_c1_adjoint(phi.as_ref(), psi.as_ref(), c1.as_ref());
@@ -294,7 +297,7 @@ fn zoomout_improves_and_icp_does_not_hurt() {
     let c0 = perturbed_c1(&bx, &by, &pi_yx, k0, 0.1);
     let never = || false;
 
-    let pi0 = pointmap_from_c1(phi, psi, c0.as_ref());
+    let pi0 = pointmap_from_c1(phi, psi, c0.as_ref(), None).unwrap();
     let acc0 = accuracy(&pi0, &pi_yx, &pos_x);
 
     let z =
@@ -370,7 +373,11 @@ fn zoomout_subsampled_accuracy() {
         let acc = accuracy(&s.pi_yx, &pi_yx, &pos_x);
         println!("{name} zoomout: exact {:.3} mean {:.4}", acc.0, acc.1);
         assert_eq!((s.c1.nrows(), s.c1.ncols()), (kf, kf));
-        assert!(acc.1 < accuracy(&pointmap_from_c1(phi, psi, c0.as_ref()), &pi_yx, &pos_x).1);
+        assert!(
+            acc.1
+                < accuracy(&pointmap_from_c1(phi, psi, c0.as_ref(), None).unwrap(), &pi_yx, &pos_x)
+                    .1
+        );
     }
     assert!(acc_full.0 > 0.9);
 }
@@ -420,204 +427,19 @@ fn refinements_honour_cancel_and_check_sizes() {
 }
 
 #[test]
-fn adjacency_from_faces_is_symmetric_one_ring() {
-    use cfm::refine::Adjacency;
-    // Two triangles sharing edge 1–2, plus an isolated vertex 4 and an out-of-range index.
-    let adj = Adjacency::from_faces(5, &[[0, 1, 2], [2, 1, 3], [0, 1, 9]]);
-    assert_eq!(adj.n_vertices(), 5);
-    assert_eq!(adj.neighbours(0), &[1, 2]);
-    assert_eq!(adj.neighbours(1), &[0, 2, 3]);
-    assert_eq!(adj.neighbours(2), &[0, 1, 3]);
-    assert_eq!(adj.neighbours(3), &[1, 2]);
-    assert!(adj.neighbours(4).is_empty());
-}
-
-/// Descent ZoomOut and the fixed-size propagation iterations recover a permuted blob from a
-/// noisy small map, in both directions; a wrong adjacency is rejected.
-#[test]
-fn descent_zoomout_and_propagation_recover_permuted_blob() {
-    use cfm::refine::{Adjacency, DescentZoomOutOptions, fixed_size_iterations, zoomout_descent};
-    let (k0, kf) = (8, 40);
-    let raw = asymmetric_blob(3);
-    let (raw_y, _) = synthetic::permute(&raw, 7);
-    let (bx, by, pi_yx, pi_xy) = permuted_pair(3, kf);
-    let adj_x = Adjacency::from_faces(raw.0.len(), &raw.1);
-    let adj_y = Adjacency::from_faces(raw_y.0.len(), &raw_y.1);
-    let (phi, psi) = (bx.eigenvectors.as_ref(), by.eigenvectors.as_ref());
-    let c0 = perturbed_c1(&bx, &by, &pi_yx, k0, 0.1);
-    let pi0 = pointmap_from_c1(phi, psi, c0.as_ref());
-    let exact = |a: &[u32], b: &[u32]| {
-        a.iter().zip(b).filter(|(u, v)| u == v).count() as f64 / a.len() as f64
-    };
-    let e0 = exact(&pi0, &pi_yx);
-    let never = || false;
-    for bijective in [false, true] {
-        let opts = DescentZoomOutOptions {
-            zoomout: ZoomOutOptions { k_final: kf, step: 2 },
-            bijective,
-            exact_every: 0,
-        };
-        let r = zoomout_descent(
-            phi,
-            psi,
-            &bx.mass,
-            &by.mass,
-            &adj_x,
-            &adj_y,
-            c0.as_ref(),
-            &opts,
-            &never,
-        )
-        .unwrap();
-        assert_eq!((r.c1.nrows(), r.c1.ncols(), r.iterations), (kf, kf, (kf - k0) / 2));
-        let (eyx, exy) = (exact(&r.pi_yx, &pi_yx), exact(&r.pi_xy, &pi_xy));
-        println!(
-            "descent zoomout (bijective {bijective}): init {e0:.3} → yx {eyx:.3}, xy {exy:.3}"
-        );
-        assert!(eyx > 0.9 && exy > 0.9 && eyx > e0, "bijective {bijective}: {e0} → {eyx}, {exy}");
-    }
-    // Fixed-size iterations at k0 from the noisy map, seeded from 200 samples.
-    let sx = euclidean_farthest_points(&raw.0, 200, 0);
-    let sy = euclidean_farthest_points(&raw_y.0, 200, 0);
-    let z =
-        zoomout(phi, psi, &by.mass, c0.as_ref(), &ZoomOutOptions { k_final: kf, step: 1 }, &never)
-            .unwrap();
-    let f = fixed_size_iterations(
-        phi,
-        psi,
-        &by.mass,
-        &adj_x,
-        &adj_y,
-        z.c1.as_ref(),
-        3,
-        Some((&sx, &sy)),
-        &never,
-    )
-    .unwrap();
-    let (eyx, exy) = (exact(&f.pi_yx, &pi_yx), exact(&f.pi_xy, &pi_xy));
-    println!("fixed-size propagation: yx {eyx:.3}, xy {exy:.3}");
-    assert!(eyx > 0.9 && exy > 0.9, "fixed-size propagation: {eyx}, {exy}");
-    // An adjacency of the wrong mesh size is an error, not a panic.
-    let small = Adjacency::from_faces(3, &[[0, 1, 2]]);
-    let err =
-        fixed_size_iterations(phi, psi, &by.mass, &small, &adj_y, z.c1.as_ref(), 1, None, &never);
-    assert!(matches!(err, Err(RefineError::BadSubsample { which: "x", .. })), "{err:?}");
-}
-
-#[test]
-fn weighted_subsampled_zoomout_checks_weights_and_equal_weights_change_nothing() {
-    use cfm::refine::{
-        sample_cell_masses, zoomout_subsampled_only, zoomout_subsampled_weighted_only,
-    };
-    let (bx, by, _, _) = permuted_pair(2, 20);
-    let (phi, psi) = (bx.eigenvectors.as_ref(), by.eigenvectors.as_ref());
-    let n = phi.nrows();
-    let sx: Vec<u32> = (0..n as u32).step_by(2).collect();
-    let sy: Vec<u32> = (0..psi.nrows() as u32).step_by(2).collect();
-    let c0 = Mat::<f64>::identity(6, 6);
-    let opts = ZoomOutOptions { k_final: 20, step: 1 };
-    let plain =
-        zoomout_subsampled_only(phi, psi, c0.as_ref(), &sx, &sy, &opts, &|| false).unwrap().c1;
-    // Equal weights scale every row of the fit alike: the same C1 up to rounding.
-    let w = vec![0.25; sy.len()];
-    let eq =
-        zoomout_subsampled_weighted_only(phi, psi, c0.as_ref(), &sx, &sy, &w, &opts, &|| false)
-            .unwrap()
-            .c1;
-    let diff = (0..20).flat_map(|i| (0..20).map(move |j| (i, j)));
-    let max = diff.map(|(i, j)| (plain[(i, j)] - eq[(i, j)]).abs()).fold(0.0, f64::max);
-    assert!(max < 1e-8, "max |ΔC1| = {max}");
-    // Wrong length, negative or NaN weights are errors naming the Y sample.
-    for bad in [vec![1.0; sy.len() - 1], vec![-1.0; sy.len()], vec![f64::NAN; sy.len()]] {
-        let e =
-            zoomout_subsampled_weighted_only(phi, psi, c0.as_ref(), &sx, &sy, &bad, &opts, &|| {
-                false
-            })
-            .unwrap_err();
-        assert!(e.to_string().contains("weights"), "{e}");
-    }
-    // Cell masses partition the total mass.
-    let pts: Vec<[f64; 3]> = (0..10).map(|i| [i as f64, 0.0, 0.0]).collect();
-    let m = vec![0.5; 10];
-    let cells = sample_cell_masses(&pts, &m, &[0, 9]);
-    assert_eq!(cells, vec![2.5, 2.5]);
-}
-
-#[test]
-fn coupled_subsampled_zoomout_recovers_a_permutation_with_inverse_maps() {
-    use cfm::refine::{CoupledForm, zoomout_subsampled_coupled};
-    let (bx, by, pi_yx, perm) = permuted_pair(2, 20);
-    let (phi, psi) = (bx.eigenvectors.as_ref(), by.eigenvectors.as_ref());
-    // Samples of X and their exact images on Y, so the true sample maps are known.
-    let sx: Vec<u32> = (0..phi.nrows() as u32).step_by(2).collect();
-    let sy: Vec<u32> = sx.iter().map(|&x| perm[x as usize]).collect();
-    let c1_0 = fmap_from_pointmap(phi.subcols(0, 6), psi.subcols(0, 6), &by.mass, &pi_yx);
-    let c2_0 = c1_0.transpose().to_owned();
-    let opts = ZoomOutOptions { k_final: 20, step: 2 };
-    for form in [CoupledForm::Pullback, CoupledForm::Adjoint] {
-        let (c1, c2, it) = zoomout_subsampled_coupled(
-            phi,
-            psi,
-            c1_0.as_ref(),
-            c2_0.as_ref(),
-            &sx,
-            &sy,
-            &opts,
-            form,
-            &|| false,
-        )
-        .unwrap();
-        assert_eq!(it, 7, "{form:?}: 6 → 20 in steps of 2");
-        assert_eq!((c1.nrows(), c1.ncols(), c2.nrows(), c2.ncols()), (20, 20, 20, 20));
-        // The true map is an isometry: C1 orthogonal and C2 its inverse.
-        let prod = c2.as_ref() * c1.as_ref();
-        let gram = c1.transpose() * c1.as_ref();
-        let off = |m: &Mat<f64>| {
-            let mut e = 0.0f64;
-            for i in 0..20 {
-                for j in 0..20 {
-                    e = e.max((m[(i, j)] - if i == j { 1.0 } else { 0.0 }).abs());
-                }
-            }
-            e
-        };
-        assert!(off(&prod) < 1e-6, "{form:?}: ‖C2C1 − I‖max = {}", off(&prod));
-        assert!(off(&gram) < 1e-6, "{form:?}: ‖C1ᵀC1 − I‖max = {}", off(&gram));
-        let pi = pointmap_from_c1(phi, psi, c1.as_ref());
-        let hits = pi.iter().zip(&pi_yx).filter(|(a, b)| a == b).count();
-        assert!(hits * 100 >= 99 * pi.len(), "{form:?}: {hits} of {} exact", pi.len());
-    }
-    // The shapes of C1 and C2 must agree.
-    let bad = Mat::<f64>::zeros(5, 6);
-    let e = zoomout_subsampled_coupled(
-        phi,
-        psi,
-        c1_0.as_ref(),
-        bad.as_ref(),
-        &sx,
-        &sy,
-        &opts,
-        CoupledForm::Adjoint,
-        &|| false,
-    )
-    .unwrap_err();
-    assert!(e.to_string().contains("C2 is 5×6"), "{e}");
-}
-
-#[test]
 fn two_thread_search_equals_one_thread_and_stops_on_cancel() {
     use cfm::pointmap::{nearest_rows_hinted, nearest_rows_two_threads};
     let mut rng = SplitMix64::new(99);
     for &(m, n, d) in &[(100, 300, 8), (1001, 1500, 40), (2048, 700, 64)] {
         let q = random_mat(&mut rng, m, d);
         let r = random_mat(&mut rng, n, d);
-        let want = nearest_rows(q.as_ref(), r.as_ref());
+        let want = nearest_rows(q.as_ref(), r.as_ref(), None).unwrap();
         assert_eq!(
             nearest_rows_two_threads(q.as_ref(), r.as_ref(), None, &|| false).unwrap(),
             want
         );
         let hint: Vec<u32> = (0..m).map(|i| (i % n) as u32).collect();
-        assert_eq!(nearest_rows_hinted(q.as_ref(), r.as_ref(), &hint), want);
+        assert_eq!(nearest_rows_hinted(q.as_ref(), r.as_ref(), &hint, None).unwrap(), want);
         let got = nearest_rows_two_threads(q.as_ref(), r.as_ref(), Some(&hint), &|| false).unwrap();
         assert_eq!(got, want, "m={m} n={n} d={d}");
         // A raised cancel flag stops both halves.

@@ -5,7 +5,9 @@
 use cfm::eval::orientation::map_orientation;
 use cfm::mesh::TriMesh;
 use cfm::mesh::synthetic::{self, RawMesh};
-use cfm::pipeline::{self, MatchError, MatchOptions, RetryStart};
+use cfm::pipeline::{
+    self, DescriptorOptions, MatchError, MatchOptions, Refinement, RetryStart, ZoomOutPlan,
+};
 use cfm::spectral::SpectralBasis;
 
 fn trimesh(m: &RawMesh) -> TriMesh {
@@ -30,8 +32,13 @@ fn mirror_partner(m: &RawMesh) -> Vec<u32> {
         .collect()
 }
 
+fn with_samples(samples: usize) -> MatchOptions {
+    let plan = ZoomOutPlan { samples: Some(samples), ..Default::default() };
+    MatchOptions { k: 30, k_init: 10, refine: Refinement::ZoomOut(plan), ..Default::default() }
+}
+
 fn small_opts() -> MatchOptions {
-    MatchOptions { k: 30, k_init: 10, zoomout_samples: 400, ..Default::default() }
+    with_samples(400)
 }
 
 /// Fraction of entries of `map` equal to `truth`.
@@ -152,16 +159,16 @@ fn retry_keeps_the_best_oriented_candidate() {
         first.diagnostics.orientation,
         exact(&first.target_to_source, &truth)
     );
-    assert!(first.diagnostics.orientation >= opts.retry_below);
+    assert!(first.diagnostics.orientation >= opts.retry_below.unwrap());
     assert!(first.diagnostics.orientation_retry.is_empty());
     // Off: the same map.
-    let off = MatchOptions { retry_below: -1.0, ..small_opts() };
+    let off = MatchOptions { retry_below: None, ..small_opts() };
     let r = pipeline::match_bases(&x, &y, &bx, &by, &off, &|| false).unwrap();
     assert_eq!(r.target_to_source, first.target_to_source);
     assert!(r.diagnostics.orientation_retry.is_empty());
     // A threshold above every score forces the retry: the first run and the half-band run
     // are reported, exactly one is selected, it has the highest score, and it is returned.
-    let always = MatchOptions { retry_below: 2.0, ..small_opts() };
+    let always = MatchOptions { retry_below: Some(2.0), ..small_opts() };
     let r = pipeline::match_bases(&x, &y, &bx, &by, &always, &|| false).unwrap();
     let c = &r.diagnostics.orientation_retry;
     assert_eq!(c.len(), 2, "{c:?}");
@@ -175,13 +182,15 @@ fn retry_keeps_the_best_oriented_candidate() {
     let direct = if sel.start == RetryStart::Descriptors {
         first.target_to_source.clone()
     } else {
-        let half = MatchOptions { descr_k: 15, retry_below: -1.0, ..small_opts() };
+        let d = DescriptorOptions { band: Some(15), ..Default::default() };
+        let half = MatchOptions { descriptors: d, retry_below: None, ..small_opts() };
         pipeline::match_bases(&x, &y, &bx, &by, &half, &|| false).unwrap().target_to_source
     };
     assert_eq!(r.target_to_source, direct);
     assert!(r.seconds.iter().any(|(s, _)| *s == "orientation_retry"));
     // SHOT alone does not depend on the eigenpairs: no half-band run, only the first reported.
-    let shot = MatchOptions { descriptors: pipeline::Descriptors::Shot, ..always };
+    let d = DescriptorOptions { family: pipeline::Descriptors::Shot, ..Default::default() };
+    let shot = MatchOptions { descriptors: d, ..always };
     let r = pipeline::match_bases(&x, &y, &bx, &by, &shot, &|| false).unwrap();
     let c = &r.diagnostics.orientation_retry;
     assert_eq!(c.len(), 1, "{c:?}");
@@ -222,10 +231,10 @@ fn default_maps_do_not_depend_on_the_vertex_order() {
     let moved = synthetic::transform(&src, [0.2, 1.0, 0.3], 0.7, 1.7, [0.5, 2.0, -1.0]);
     let (y1, _) = renumbered(&moved, 21);
     let (y2, perm) = renumbered(&y1, 22);
-    let opts = MatchOptions { k: 30, k_init: 10, zoomout_samples: 300, ..Default::default() };
+    let opts = with_samples(300);
     let x = trimesh(&src);
-    let r1 = pipeline::match_shapes(&x, &trimesh(&y1), &opts).unwrap();
-    let r2 = pipeline::match_shapes(&x, &trimesh(&y2), &opts).unwrap();
+    let r1 = pipeline::match_shapes(&x, &trimesh(&y1), &opts, None).unwrap();
+    let r2 = pipeline::match_shapes(&x, &trimesh(&y2), &opts, None).unwrap();
     for (old, &new) in perm.iter().enumerate() {
         assert_eq!(r2.target_to_source[new as usize], r1.target_to_source[old], "target {old}");
     }

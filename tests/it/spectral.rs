@@ -8,7 +8,7 @@ use cfm::spectral::{EigenOptions, SolverKind, SpectralBasis, SpectralError, eige
 fn basis(raw: &RawMesh, k: usize, solver: SolverKind) -> (TriMesh, Laplacian, SpectralBasis) {
     let m = TriMesh::try_new(raw.0.clone(), raw.1.clone(), &MeshOptions::default()).unwrap();
     let lap = Laplacian::new(&m, &LaplacianOptions::default()).unwrap();
-    let b = eigenbasis(&lap, &EigenOptions { k, solver, ..Default::default() }).unwrap();
+    let b = eigenbasis(&lap, &EigenOptions { k, solver, ..Default::default() }, None).unwrap();
     (m, lap, b)
 }
 
@@ -190,12 +190,12 @@ fn invalid_k_is_an_error() {
     let m = TriMesh::try_new(raw.0, raw.1, &MeshOptions::default()).unwrap();
     let lap = Laplacian::new(&m, &LaplacianOptions::default()).unwrap();
     for k in [0, m.n_vertices(), 5000] {
-        let e = eigenbasis(&lap, &EigenOptions { k, ..Default::default() }).unwrap_err();
+        let e = eigenbasis(&lap, &EigenOptions { k, ..Default::default() }, None).unwrap_err();
         assert!(matches!(e, SpectralError::InvalidK { .. }), "{e:?}");
     }
     // k = n − 1 is allowed
-    let b =
-        eigenbasis(&lap, &EigenOptions { k: m.n_vertices() - 1, ..Default::default() }).unwrap();
+    let b = eigenbasis(&lap, &EigenOptions { k: m.n_vertices() - 1, ..Default::default() }, None)
+        .unwrap();
     assert_eq!(b.k(), m.n_vertices() - 1);
 }
 
@@ -240,7 +240,7 @@ fn cancellation_stops_the_solver() {
     let m = TriMesh::try_new(raw.0, raw.1, &MeshOptions::default()).unwrap();
     let lap = Laplacian::new(&m, &LaplacianOptions::default()).unwrap();
     let opts = EigenOptions { k: 40, solver: SolverKind::Lanczos, ..Default::default() };
-    let e = cfm::spectral::eigenbasis_cancellable(&lap, &opts, &|| true).unwrap_err();
+    let e = cfm::spectral::eigenbasis(&lap, &opts, Some(&|| true)).unwrap_err();
     assert_eq!(e, SpectralError::Cancelled);
 }
 

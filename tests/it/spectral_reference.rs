@@ -31,7 +31,7 @@ fn spectra_match_scipy_reference_at_k200() {
         let lap = Laplacian::new(&mesh, &LaplacianOptions::default()).unwrap();
         let area = entry["total_area"].as_f64().unwrap();
         assert!((lap.total_area() - area).abs() <= 1e-10 * area, "{name}: area");
-        let b = eigenbasis(&lap, &EigenOptions { k, ..Default::default() }).expect(name);
+        let b = eigenbasis(&lap, &EigenOptions { k, ..Default::default() }, None).expect(name);
         let mut worst = 0.0f64;
         for i in 1..k {
             worst = worst.max((b.eigenvalues[i] - want[i]).abs() / want[i]);

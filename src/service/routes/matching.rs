@@ -130,7 +130,7 @@ fn match_options(spec: &MatchOptionsSpec) -> MatchOptions {
         };
     }
     if let Some(d) = spec.descriptors {
-        o.descriptors = match d {
+        o.descriptors.family = match d {
             MatchDescriptors::Wks => Descriptors::Wks,
             MatchDescriptors::Hks => Descriptors::Hks,
             MatchDescriptors::Landmarks => Descriptors::Landmarks,
@@ -140,13 +140,13 @@ fn match_options(spec: &MatchOptionsSpec) -> MatchOptions {
     if let Some(r) = spec.refine {
         o.refine = match r {
             MatchRefine::None => Refinement::None,
-            MatchRefine::Zoomout => Refinement::Zoomout,
-            MatchRefine::Icp => Refinement::Icp,
+            MatchRefine::Zoomout => Refinement::ZoomOut(Default::default()),
+            MatchRefine::Icp => Refinement::Icp(Default::default()),
         };
     }
     o.landmarks = spec.landmarks.iter().map(|p| (p[0], p[1])).collect();
     if let Some(t) = spec.retry_below {
-        o.retry_below = t;
+        o.retry_below = Some(t);
     }
     o
 }

@@ -1,0 +1,296 @@
+//! The refinement stage of the pipeline ([`MatchOptions::refine`]) and the conversions of the
+//! refined functional maps to the two point maps, in the unit-area bases.
+//!
+//! Speed: every exact search after the first is hinted by the previous map
+//! ([`pointmap::nearest_rows_hinted`], the same maps bit for bit), and independent tasks run
+//! on two threads: the two samplings, the two halves of every ZoomOut search
+//! ([`pointmap::nearest_rows_two_threads`]) and the two final searches.
+
+use faer::{Mat, MatRef};
+
+use super::options::{MatchError, MatchOptions, Method, Refinement, ZoomOutPlan};
+use crate::mesh::TriMesh;
+use crate::pointmap;
+use crate::refine::{self, IcpOptions};
+use crate::spectral::UnitAreaBasis;
+
+/// The refined maps: C1 (k_Y×k_X), C2 (k_X×k_Y), `t2s` (one source vertex per target vertex)
+/// and `s2t` (one target vertex per source vertex).
+pub(crate) struct Refined {
+    pub c1: Mat<f64>,
+    pub c2: Mat<f64>,
+    pub t2s: Vec<u32>,
+    pub s2t: Vec<u32>,
+}
+
+/// Refines the initial maps `c1`, `c2` (k_init×k_init) by `opts.refine`: one direction for
+/// [`Method::Fm`] (both point maps from C1), both directions otherwise.
+pub(crate) fn refine(
+    (source, target): (&TriMesh, &TriMesh),
+    (ux, uy): (&UnitAreaBasis, &UnitAreaBasis),
+    (c1, c2): (Mat<f64>, Mat<f64>),
+    opts: &MatchOptions,
+    cancel: &dyn Fn() -> bool,
+) -> Result<Refined, MatchError> {
+    let single = opts.method == Method::Fm;
+    let ki = opts.k_init;
+    let (phi_i, psi_i) = (ux.phi(ki), uy.phi(ki));
+    match &opts.refine {
+        Refinement::None => {
+            let (t2s, s2t) = if single {
+                pointmaps_from_one(phi_i, psi_i, c1.as_ref(), cancel)?
+            } else {
+                both_pointmaps(phi_i, psi_i, c1.as_ref(), c2.as_ref(), cancel)?
+            };
+            Ok(Refined { c1, c2, t2s, s2t })
+        }
+        Refinement::ZoomOut(plan) if single => {
+            zoomout_one((source, target), (ux, uy), c1.as_ref(), plan, opts.k, cancel)
+        }
+        Refinement::ZoomOut(plan) => {
+            zoomout_both((source, target), (ux, uy), (c1, c2), plan, opts.k, cancel)
+        }
+        Refinement::Icp(io) => icp_both((ux, uy), (c1, c2), io, ki, cancel),
+    }
+}
+
+/// The single-direction ZoomOut of [`Method::Fm`]: C1 from k_init to `k` (on the plan's
+/// samples, or at full resolution), then `plan.full_iters` full-resolution iterations at size
+/// k, then both point maps from C1 (R1 both ways) and C2 induced by `source_to_target`.
+fn zoomout_one(
+    (source, target): (&TriMesh, &TriMesh),
+    (ux, uy): (&UnitAreaBasis, &UnitAreaBasis),
+    c1_init: MatRef<'_, f64>,
+    plan: &ZoomOutPlan,
+    k: usize,
+    cancel: &dyn Fn() -> bool,
+) -> Result<Refined, MatchError> {
+    let (phi, psi) = (ux.eigenvectors.as_ref(), uy.eigenvectors.as_ref());
+    let zo = plan.options(k);
+    // `seed`: for each Y vertex a guess of its X match (the match of its nearest Y sample),
+    // the hint of the first full-resolution search.
+    let (c1, seed) = match plan.sample_count(k) {
+        Some(ns) => {
+            let (sx, sy) = crate::util::join::join(
+                || samples(source.vertices(), ns),
+                || samples(target.vertices(), ns),
+            );
+            let r = refine::zoomout_subsampled_only(phi, psi, c1_init, &sx, &sy, &zo, cancel)?;
+            let seed = seed_from_samples(target.vertices(), &sx, &sy, &r.sample_map);
+            (r.c1, Some(seed))
+        }
+        None => (refine::zoomout(phi, psi, &uy.mass, c1_init, &zo, cancel)?.c1, None),
+    };
+    // Full-resolution ZoomOut iterations at size k: π_YX = R1(C1), then C1 from π (each search
+    // hinted by the previous π_YX or the sample seed, when there is one).
+    let (mut c1, mut last_pi) = (c1, seed);
+    for _ in 0..plan.full_iters {
+        let pi = pointmap_maybe_hinted(phi, psi, c1.as_ref(), last_pi.as_deref(), cancel)?;
+        c1 = pointmap::fmap_from_pointmap(phi, psi, &uy.mass, &pi);
+        last_pi = Some(pi);
+    }
+    let (t2s, s2t) = match &last_pi {
+        Some(h) => pointmaps_from_one_hinted(phi, psi, c1.as_ref(), h, source.vertices(), cancel)?,
+        None => pointmaps_from_one(phi, psi, c1.as_ref(), cancel)?,
+    };
+    let c2 = pointmap::fmap_from_pointmap(psi, phi, &ux.mass, &s2t);
+    Ok(Refined { c1, c2, t2s, s2t })
+}
+
+/// ZoomOut of C1 and of C2 on their own (the methods other than [`Method::Fm`]), each giving
+/// its point map.
+fn zoomout_both(
+    (source, target): (&TriMesh, &TriMesh),
+    (ux, uy): (&UnitAreaBasis, &UnitAreaBasis),
+    (c1, c2): (Mat<f64>, Mat<f64>),
+    plan: &ZoomOutPlan,
+    k: usize,
+    cancel: &dyn Fn() -> bool,
+) -> Result<Refined, MatchError> {
+    let (phi, psi) = (ux.eigenvectors.as_ref(), uy.eigenvectors.as_ref());
+    let zo = plan.options(k);
+    match plan.sample_count(k) {
+        Some(ns) => {
+            let (sx, sy) = crate::util::join::join(
+                || samples(source.vertices(), ns),
+                || samples(target.vertices(), ns),
+            );
+            let r1 = refine::zoomout_subsampled_only(phi, psi, c1.as_ref(), &sx, &sy, &zo, cancel)?;
+            let r2 = refine::zoomout_subsampled_only(psi, phi, c2.as_ref(), &sy, &sx, &zo, cancel)?;
+            let (t2s, s2t) = both_pointmaps(phi, psi, r1.c1.as_ref(), r2.c1.as_ref(), cancel)?;
+            Ok(Refined { c1: r1.c1, c2: r2.c1, t2s, s2t })
+        }
+        None => {
+            let r1 = refine::zoomout(phi, psi, &uy.mass, c1.as_ref(), &zo, cancel)?;
+            let r2 = refine::zoomout(psi, phi, &ux.mass, c2.as_ref(), &zo, cancel)?;
+            Ok(Refined { c1: r1.c1, c2: r2.c1, t2s: r1.pi_yx, s2t: r2.pi_yx })
+        }
+    }
+}
+
+/// ICP of C1 and of C2 at size `k` (k_init), each giving its point map.
+fn icp_both(
+    (ux, uy): (&UnitAreaBasis, &UnitAreaBasis),
+    (c1, c2): (Mat<f64>, Mat<f64>),
+    io: &IcpOptions,
+    k: usize,
+    cancel: &dyn Fn() -> bool,
+) -> Result<Refined, MatchError> {
+    let (phi, psi) = (ux.phi(k), uy.phi(k));
+    let r1 = refine::icp(phi, psi, &uy.mass, c1.as_ref(), io, cancel)?;
+    let r2 = refine::icp(psi, phi, &ux.mass, c2.as_ref(), io, cancel)?;
+    Ok(Refined { c1: r1.c1, c2: r2.c1, t2s: r1.pi_yx, s2t: r2.pi_yx })
+}
+
+/// Both point maps from one C1 (k_Y×k_X): `target_to_source[y] = argmin_x ‖Ψ[y] −
+/// (ΦC1ᵀ)[x]‖` and `source_to_target[x] = argmin_y ‖(ΦC1ᵀ)[x] − Ψ[y]‖` (R1 both ways), the
+/// two searches on two threads.
+fn pointmaps_from_one(
+    phi: MatRef<'_, f64>,
+    psi: MatRef<'_, f64>,
+    c1: MatRef<'_, f64>,
+    cancel: &dyn Fn() -> bool,
+) -> Result<(Vec<u32>, Vec<u32>), MatchError> {
+    let (ky, kx) = (c1.nrows(), c1.ncols());
+    let psi = psi.subcols(0, ky);
+    let mut emb = Mat::<f64>::zeros(phi.nrows(), ky);
+    faer::linalg::matmul::matmul(
+        emb.as_mut(),
+        faer::Accum::Replace,
+        phi.subcols(0, kx),
+        c1.transpose(),
+        1.0,
+        faer::Par::Seq,
+    );
+    let emb = emb.as_ref();
+    two_searches(
+        cancel,
+        |c| pointmap::nearest_rows(psi, emb, Some(c)),
+        |c| pointmap::nearest_rows(emb, psi, Some(c)),
+    )
+}
+
+/// As [`pointmaps_from_one`], with `hint_t2s` (one X vertex per Y vertex, e.g. the previous
+/// iteration's π_YX) as the hint of the target→source search and its inverse
+/// ([`inverse_hint`]) as the hint of the other one. The same maps as [`pointmaps_from_one`].
+fn pointmaps_from_one_hinted(
+    phi: MatRef<'_, f64>,
+    psi: MatRef<'_, f64>,
+    c1: MatRef<'_, f64>,
+    hint_t2s: &[u32],
+    points_x: &[[f64; 3]],
+    cancel: &dyn Fn() -> bool,
+) -> Result<(Vec<u32>, Vec<u32>), MatchError> {
+    let (ky, kx) = (c1.nrows(), c1.ncols());
+    let psi = psi.subcols(0, ky);
+    let emb: Mat<f64> = phi.subcols(0, kx) * c1.transpose();
+    let emb = emb.as_ref();
+    let hint_s2t = inverse_hint(points_x, hint_t2s);
+    two_searches(
+        cancel,
+        |c| pointmap::nearest_rows_hinted(psi, emb, hint_t2s, Some(c)),
+        |c| pointmap::nearest_rows_hinted(emb, psi, &hint_s2t, Some(c)),
+    )
+}
+
+/// π_YX = R1(`c1`), by a hinted search when `hint` is given (the same map either way), on two
+/// threads ([`pointmap::nearest_rows_two_threads`]).
+pub(crate) fn pointmap_maybe_hinted(
+    phi: MatRef<'_, f64>,
+    psi: MatRef<'_, f64>,
+    c1: MatRef<'_, f64>,
+    hint: Option<&[u32]>,
+    cancel: &dyn Fn() -> bool,
+) -> Result<Vec<u32>, MatchError> {
+    let (ky, kx) = (c1.nrows(), c1.ncols());
+    let emb: Mat<f64> = phi.subcols(0, kx) * c1.transpose();
+    pointmap::nearest_rows_two_threads(psi.subcols(0, ky), emb.as_ref(), hint, cancel)
+        .ok_or(MatchError::Cancelled)
+}
+
+/// For each Y vertex, the X match of its nearest Y sample (Euclidean, in 3D): `sample_map`
+/// holds, for each entry of `sy`, an index into `sx`. A guess, used only as a search hint.
+fn seed_from_samples(
+    points_y: &[[f64; 3]],
+    sx: &[u32],
+    sy: &[u32],
+    sample_map: &[u32],
+) -> Vec<u32> {
+    let centres: Vec<[f64; 3]> = sy.iter().map(|&v| points_y[v as usize]).collect();
+    let owner = pointmap::nearest_3d(&centres, points_y);
+    owner.iter().map(|&s| sx[sample_map[s as usize] as usize]).collect()
+}
+
+/// A guess of π_XY from π_YX (`pi_yx`: one X vertex per Y vertex; `points_x`: the X vertices):
+/// an X vertex hit by π_YX gets the first Y vertex that hits it, any other the guess of the
+/// nearest hit X vertex (Euclidean, in 3D). Used only as a search hint.
+fn inverse_hint(points_x: &[[f64; 3]], pi_yx: &[u32]) -> Vec<u32> {
+    let mut inv = vec![u32::MAX; points_x.len()];
+    for (y, &x) in pi_yx.iter().enumerate() {
+        if inv[x as usize] == u32::MAX {
+            inv[x as usize] = y as u32;
+        }
+    }
+    let hit: Vec<u32> =
+        (0..points_x.len() as u32).filter(|&x| inv[x as usize] != u32::MAX).collect();
+    let missing: Vec<usize> = (0..points_x.len()).filter(|&x| inv[x] == u32::MAX).collect();
+    if !missing.is_empty() && !hit.is_empty() {
+        let centres: Vec<[f64; 3]> = hit.iter().map(|&x| points_x[x as usize]).collect();
+        let queries: Vec<[f64; 3]> = missing.iter().map(|&x| points_x[x]).collect();
+        let owner = pointmap::nearest_3d(&centres, &queries);
+        for (&x, &o) in missing.iter().zip(&owner) {
+            inv[x] = inv[hit[o as usize] as usize];
+        }
+    }
+    for v in &mut inv {
+        if *v == u32::MAX {
+            *v = 0;
+        }
+    }
+    inv
+}
+
+/// Both point maps at full resolution: `target_to_source` by R1 from `c1` (for each y) and
+/// `source_to_target` by R1 from `c2` with the bases swapped (for each x), the two searches
+/// run on two threads.
+fn both_pointmaps(
+    phi: MatRef<'_, f64>,
+    psi: MatRef<'_, f64>,
+    c1: MatRef<'_, f64>,
+    c2: MatRef<'_, f64>,
+    cancel: &dyn Fn() -> bool,
+) -> Result<(Vec<u32>, Vec<u32>), MatchError> {
+    two_searches(
+        cancel,
+        |c| pointmap::pointmap_from_c1(phi, psi, c1, Some(c)),
+        |c| pointmap::pointmap_from_c1(psi, phi, c2, Some(c)),
+    )
+}
+
+/// Runs two cancellable nearest-neighbour searches, `first` here and `second` on a scoped
+/// thread, and returns `(first, second)`. `cancel` is polled by `first`; when it fires (or
+/// `first` gives up) a shared flag stops `second` too, so neither outlives the request.
+fn two_searches(
+    cancel: &dyn Fn() -> bool,
+    first: impl FnOnce(&dyn Fn() -> bool) -> Option<Vec<u32>>,
+    second: impl FnOnce(&dyn Fn() -> bool) -> Option<Vec<u32>> + Send,
+) -> Result<(Vec<u32>, Vec<u32>), MatchError> {
+    let (a, b) = crate::util::join::join_cancellable(cancel, first, second, Option::is_none);
+    match (a, b.flatten()) {
+        (Some(a), Some(b)) => Ok((a, b)),
+        _ => Err(MatchError::Cancelled),
+    }
+}
+
+/// The ZoomOut samples of a shape: `count` Euclidean farthest points
+/// ([`crate::geometry::sampling::euclidean_farthest_points`]) started at the vertex farthest
+/// from the centroid ([`crate::geometry::sampling::farthest_from_centroid`]), so that the
+/// samples, and with them the point maps, do not depend on the mesh's vertex order (a start at
+/// vertex 0 did: renumbering the FAUST target changed 30 % of the map; bench/MATCH.md).
+pub(crate) fn samples(points: &[[f64; 3]], count: usize) -> Vec<u32> {
+    crate::geometry::sampling::euclidean_farthest_points(
+        points,
+        count,
+        crate::geometry::sampling::farthest_from_centroid(points),
+    )
+}

@@ -1,0 +1,241 @@
+//! ZoomOut (Melzi et al. 2019, ALGORITHMS §7.2): at full resolution ([`zoomout`]) and on
+//! vertex subsamples ([`zoomout_subsampled`], [`zoomout_subsampled_only`]). Conventions as in
+//! the parent module.
+
+use faer::linalg::matmul::matmul;
+use faer::{Accum, Mat, MatRef, Par};
+
+use super::{RefineError, Refined, check_cols};
+use crate::pointmap::{
+    fmap_from_pointmap, nearest_rows, nearest_rows_two_threads, pointmap_from_c1,
+};
+
+/// Options of [`zoomout`] and [`zoomout_subsampled`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct ZoomOutOptions {
+    /// Final size: the output C1 is k_final×k_final (both bases need ≥ k_final columns).
+    pub k_final: usize,
+    /// Size increase per iteration (≥ 1).
+    pub step: usize,
+}
+
+impl Default for ZoomOutOptions {
+    fn default() -> Self {
+        Self { k_final: 120, step: 1 }
+    }
+}
+
+/// Sizes visited by ZoomOut after the initial one: (k_Y, k_X) grows by `step` up to k_final.
+fn next_size(k: usize, step: usize, k_final: usize) -> usize {
+    (k + step.max(1)).min(k_final).max(k)
+}
+
+/// ZoomOut: alternately converts C1 to π_YX (R1, with the current k-column embeddings) and
+/// projects π_YX back with one more basis function, `C1 ← Ψ[:, :k]ᵀ D_Y Φ[π_YX, :k]`
+/// (pyFM's mass-weighted projection), until C1 is k_final×k_final.
+///
+/// * `phi`: n_X×(≥k_final), `psi`: n_Y×(≥k_final), `mass_y`: n_Y lumped masses of Y,
+///   `c1_init`: k_Y0×k_X0 with both ≤ k_final (rectangular allowed; each side grows by `step`).
+/// * Returns C1 (k_final×k_final) and its π_YX (n_Y indices into X).
+///
+/// Cost per iteration: one n_Y×n_X×k nearest-neighbour search plus an n_Y×k×k product.
+pub fn zoomout(
+    phi: MatRef<'_, f64>,
+    psi: MatRef<'_, f64>,
+    mass_y: &[f64],
+    c1_init: MatRef<'_, f64>,
+    opts: &ZoomOutOptions,
+    cancel: &dyn Fn() -> bool,
+) -> Result<Refined, RefineError> {
+    let kf = opts.k_final.max(c1_init.nrows()).max(c1_init.ncols());
+    check_cols("phi", phi, kf)?;
+    check_cols("psi", psi, kf)?;
+    let mut c1 = c1_init.to_owned();
+    let mut iterations = 0;
+    while c1.nrows() < kf || c1.ncols() < kf {
+        let pi =
+            pointmap_from_c1(phi, psi, c1.as_ref(), Some(cancel)).ok_or(RefineError::Cancelled)?;
+        let ky = next_size(c1.nrows(), opts.step, kf);
+        let kx = next_size(c1.ncols(), opts.step, kf);
+        c1 = fmap_from_pointmap(phi.subcols(0, kx), psi.subcols(0, ky), mass_y, &pi);
+        iterations += 1;
+    }
+    let pi_yx =
+        pointmap_from_c1(phi, psi, c1.as_ref(), Some(cancel)).ok_or(RefineError::Cancelled)?;
+    Ok(Refined { c1, pi_yx, iterations })
+}
+
+/// Gathers rows `idx` of the first `k` columns of `m`: |idx|×k.
+fn gather_rows(m: MatRef<'_, f64>, idx: &[u32], k: usize) -> Mat<f64> {
+    Mat::from_fn(idx.len(), k, |i, j| m[(idx[i] as usize, j)])
+}
+
+fn check_sample(which: &'static str, s: &[u32], n: usize, k: usize) -> Result<(), RefineError> {
+    if s.len() < k {
+        return Err(RefineError::BadSubsample {
+            which,
+            reason: format!("{} points, fewer than k_final = {k}", s.len()),
+        });
+    }
+    if let Some(&v) = s.iter().find(|&&v| v as usize >= n) {
+        return Err(RefineError::BadSubsample {
+            which,
+            reason: format!("vertex {v} out of range (mesh has {n})"),
+        });
+    }
+    Ok(())
+}
+
+/// The checks of the subsampled ZoomOuts: both bases have the final size's columns and both
+/// subsamples hold at least that many in-range vertices. Returns the final size.
+fn check_sampled(
+    phi: MatRef<'_, f64>,
+    psi: MatRef<'_, f64>,
+    c1_init: MatRef<'_, f64>,
+    sample_x: &[u32],
+    sample_y: &[u32],
+    opts: &ZoomOutOptions,
+) -> Result<usize, RefineError> {
+    let kf = opts.k_final.max(c1_init.nrows()).max(c1_init.ncols());
+    check_cols("phi", phi, kf)?;
+    check_cols("psi", psi, kf)?;
+    check_sample("x", sample_x, phi.nrows(), kf)?;
+    check_sample("y", sample_y, psi.nrows(), kf)?;
+    Ok(kf)
+}
+
+/// ZoomOut on vertex subsamples (the authors' "fast" variant), with a final full-resolution
+/// conversion.
+///
+/// Each iteration matches the sampled Y vertices `sample_y` to the sampled X vertices
+/// `sample_x` (R1 restricted to the samples) and refits C1 by unweighted least squares,
+/// `C1 = Ψ[S_Y, :k]⁺ Φ[π, :k]` (the rows of Ψ restricted to a sample are not D-orthonormal).
+/// The returned π_YX is R1 from the final C1 over all vertices.
+///
+/// * `phi`: n_X×(≥k_final), `psi`: n_Y×(≥k_final), `c1_init`: k_Y0×k_X0.
+/// * `sample_x` / `sample_y`: vertex indices of X / Y, each at least k_final of them (e.g.
+///   [`crate::geometry::sampling::euclidean_farthest_points`] with 200–2000 points; the pipeline uses 2000).
+/// * Returns C1 (k_final×k_final) and π_YX (n_Y indices into X).
+pub fn zoomout_subsampled(
+    phi: MatRef<'_, f64>,
+    psi: MatRef<'_, f64>,
+    c1_init: MatRef<'_, f64>,
+    sample_x: &[u32],
+    sample_y: &[u32],
+    opts: &ZoomOutOptions,
+    cancel: &dyn Fn() -> bool,
+) -> Result<Refined, RefineError> {
+    let (c1, iterations, _) =
+        zoomout_on_samples(phi, psi, c1_init, sample_x, sample_y, opts, cancel)?;
+    let pi_yx =
+        pointmap_from_c1(phi, psi, c1.as_ref(), Some(cancel)).ok_or(RefineError::Cancelled)?;
+    Ok(Refined { c1, pi_yx, iterations })
+}
+
+/// What [`zoomout_subsampled_only`] returns: the refined map and the last map of the samples.
+#[derive(Debug, Clone)]
+pub struct SampleZoomOut {
+    /// Refined C1, k_final×k_final (X-coefficients → Y-coefficients).
+    pub c1: Mat<f64>,
+    /// The sample point map of the last iteration: for each entry of `sample_y`, an index into
+    /// `sample_x` (a cheap seed for full-resolution searches, e.g. by
+    /// [`crate::pointmap::nearest_rows_hinted`]).
+    pub sample_map: Vec<u32>,
+}
+
+/// The loop of [`zoomout_subsampled`] without the final full-resolution conversion: returns
+/// the refined C1 (k_final×k_final) and the last sample map, for callers that convert C1
+/// themselves.
+pub fn zoomout_subsampled_only(
+    phi: MatRef<'_, f64>,
+    psi: MatRef<'_, f64>,
+    c1_init: MatRef<'_, f64>,
+    sample_x: &[u32],
+    sample_y: &[u32],
+    opts: &ZoomOutOptions,
+    cancel: &dyn Fn() -> bool,
+) -> Result<SampleZoomOut, RefineError> {
+    let (c1, _, sample_map) =
+        zoomout_on_samples(phi, psi, c1_init, sample_x, sample_y, opts, cancel)?;
+    Ok(SampleZoomOut { c1, sample_map })
+}
+
+/// The iterations of the subsampled ZoomOut: the refined C1, the iteration count and the
+/// last sample map.
+fn zoomout_on_samples(
+    phi: MatRef<'_, f64>,
+    psi: MatRef<'_, f64>,
+    c1_init: MatRef<'_, f64>,
+    sample_x: &[u32],
+    sample_y: &[u32],
+    opts: &ZoomOutOptions,
+    cancel: &dyn Fn() -> bool,
+) -> Result<(Mat<f64>, usize, Vec<u32>), RefineError> {
+    let kf = check_sampled(phi, psi, c1_init, sample_x, sample_y, opts)?;
+    let phi_s = gather_rows(phi, sample_x, kf); // |S_X|×kf
+    let psi_s = gather_rows(psi, sample_y, kf); // |S_Y|×kf
+    // One thin QR of all kf columns serves every iteration: Householder QR works column by
+    // column, so Ψ_S[:, :ky] = Q[:, :ky] R[:ky, :ky] for every ky, and the least-squares fit is
+    // R[:ky, :ky]⁻¹ Q[:, :ky]ᵀ rhs.
+    let qr = psi_s.as_ref().qr();
+    let q_thin = qr.compute_thin_Q(); // |S_Y|×kf
+    let r_thin = qr.thin_R(); // kf×kf, upper triangular
+    let mut c1 = c1_init.to_owned();
+    let mut iterations = 0;
+    let mut prev: Option<Vec<u32>> = None;
+    while c1.nrows() < kf || c1.ncols() < kf {
+        if cancel() {
+            return Err(RefineError::Cancelled);
+        }
+        let (ky, kx) = (c1.nrows(), c1.ncols());
+        let mut emb_x = Mat::<f64>::zeros(sample_x.len(), ky);
+        matmul(
+            emb_x.as_mut(),
+            Accum::Replace,
+            phi_s.as_ref().subcols(0, kx),
+            c1.transpose(),
+            1.0,
+            Par::Seq,
+        );
+        // The previous iteration's sample map is the hint of this one's exact search, which
+        // runs on two threads (two halves of the queries).
+        let queries = psi_s.as_ref().subcols(0, ky);
+        let found = nearest_rows_two_threads(queries, emb_x.as_ref(), prev.as_deref(), cancel);
+        let local = found.ok_or(RefineError::Cancelled)?;
+        let ky = next_size(ky, opts.step, kf);
+        let kx = next_size(kx, opts.step, kf);
+        // Φ[π, :kx] on the Y samples, in sample order.
+        let rhs = Mat::<f64>::from_fn(sample_y.len(), kx, |i, j| phi_s[(local[i] as usize, j)]);
+        c1 = qr_solve(q_thin.as_ref(), r_thin.as_ref(), rhs.as_ref(), ky);
+        prev = Some(local);
+        iterations += 1;
+    }
+    let sample_map = match prev {
+        Some(map) => map,
+        None => {
+            let emb_x = gather_rows(phi, sample_x, c1.ncols()) * c1.transpose();
+            let queries = psi_s.as_ref().subcols(0, c1.nrows());
+            nearest_rows(queries, emb_x.as_ref(), Some(cancel)).ok_or(RefineError::Cancelled)?
+        }
+    };
+    Ok((c1, iterations, sample_map))
+}
+
+/// `R[:rows, :rows]⁻¹ Q[:, :rows]ᵀ rhs`: the least-squares solution X (rows×c) of
+/// `B[:, :rows] X ≈ rhs` (rhs m×c) from the thin QR `B = Q R` (Q m×k, R k×k, rows ≤ k). Valid for
+/// every column prefix, since Householder QR of a prefix of B is the prefix of its QR.
+fn qr_solve(
+    q_thin: MatRef<'_, f64>,
+    r_thin: MatRef<'_, f64>,
+    rhs: MatRef<'_, f64>,
+    rows: usize,
+) -> Mat<f64> {
+    let mut x = Mat::<f64>::zeros(rows, rhs.ncols());
+    matmul(x.as_mut(), Accum::Replace, q_thin.subcols(0, rows).transpose(), rhs, 1.0, Par::Seq);
+    faer::linalg::triangular_solve::solve_upper_triangular_in_place(
+        r_thin.submatrix(0, 0, rows, rows),
+        x.as_mut(),
+        Par::Seq,
+    );
+    x
+}
