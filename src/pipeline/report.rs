@@ -219,7 +219,7 @@ impl MatchReport {
             n_source: r.source_to_target.len(),
             n_target: r.target_to_source.len(),
             method: serde_name(&opts.method),
-            refine: serde_name(&opts.refine),
+            refine: opts.refine.name().to_owned(),
             k: opts.k,
             k_init: opts.k_init,
             c1: Matrix::new(r.c1.as_ref(), Some(C1_DIRECTION)),

@@ -14,6 +14,7 @@ mod experiment;
 mod experiment_report;
 mod fmap;
 mod geodesic;
+mod invariance;
 mod mesh_bad_input;
 mod mesh_fuzz;
 mod mesh_parse;

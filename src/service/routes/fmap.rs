@@ -565,16 +565,16 @@ pub(crate) async fn pointmap(
         let m = Mat::from_fn(rows, cols, |i, j| data[i * cols + j]);
         let (ux, uy) = (unit_area(&bx, kx), unit_area(&by, ky));
         let (phi, psi) = (ux.eigenvectors.as_ref(), uy.eigenvectors.as_ref());
-        let cancel = || c.is_set();
+        let cancel: &dyn Fn() -> bool = &|| c.is_set();
         match (dir, adjoint) {
             (MapDirection::SourceToTarget, false) => {
-                pointmap::pointmap_from_c1_cancellable(phi, psi, m.as_ref(), &cancel)
+                pointmap::pointmap_from_c1(phi, psi, m.as_ref(), Some(cancel))
             }
             (MapDirection::SourceToTarget, true) => {
                 Some(pointmap::pointmap_from_c1_adjoint(phi, psi, m.as_ref()))
             }
             (MapDirection::TargetToSource, false) => {
-                pointmap::pointmap_from_c1_cancellable(psi, phi, m.as_ref(), &cancel)
+                pointmap::pointmap_from_c1(psi, phi, m.as_ref(), Some(cancel))
             }
             (MapDirection::TargetToSource, true) => {
                 Some(pointmap::pointmap_from_c2_adjoint(phi, psi, m.as_ref()))
