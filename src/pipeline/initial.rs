@@ -51,12 +51,9 @@ pub(crate) fn from_start_map(
 /// Descriptors, their coefficients and the initial maps (k_init×k_init) by `opts.method`,
 /// from the bases `bx`, `by` of the meshes and their unit-area copies; pushes the
 /// "descriptors" and "initial_maps" stage times.
-#[allow(clippy::too_many_arguments)]
 pub(crate) fn initial_maps(
-    source: &TriMesh,
-    target: &TriMesh,
-    bx: &SpectralBasis,
-    by: &SpectralBasis,
+    (source, target): (&TriMesh, &TriMesh),
+    (bx, by): (&SpectralBasis, &SpectralBasis),
     (ux, uy): (&UnitAreaBasis, &UnitAreaBasis),
     opts: &MatchOptions,
     seconds: &mut Vec<(&'static str, f64)>,

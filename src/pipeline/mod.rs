@@ -203,8 +203,8 @@ fn run_once(
             init
         }
         None => {
-            let units = (&ux, &uy);
-            initial::initial_maps(source, target, bx, by, units, opts, &mut seconds, cancel)?
+            let (meshes, bases, units) = ((source, target), (bx, by), (&ux, &uy));
+            initial::initial_maps(meshes, bases, units, opts, &mut seconds, cancel)?
         }
     };
     let coupling_residual_initial = fmap::coupling_residual(init.c1.as_ref(), init.c2.as_ref());
