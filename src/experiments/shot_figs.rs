@@ -314,7 +314,7 @@ pub fn run_shot(
                 &pair.basis_x,
                 &pair.basis_y,
                 &po,
-                &|| false,
+                None,
             )
             .map_err(|e| ExperimentError::InvalidOption {
                 what: "pipeline",

@@ -10,7 +10,7 @@
 //!    when landmarks are given, plus user fields), turned into coefficients on the first
 //!    `k_init` = 20 eigenvectors by [`crate::descriptors::coefficients`]; the initial map by
 //!    [`Method::Fm`]: the pyFM-style energy with descriptor commutativity and the
-//!    orientation-preserving term (ALGORITHMS §4.3; operators from
+//!    orientation-preserving term (docs/MATH.md §4.3; operators from
 //!    [`crate::descriptors::multiplication_operators`] and
 //!    [`crate::descriptors::orientation_operators`]), pyFM 1.3.1 weight normalisation, L-BFGS.
 //! 3. `refinement::refine`: ZoomOut from `k_init` to `k` (step 1) on 2000 farthest-point
@@ -73,11 +73,11 @@ pub fn basis(
     mesh: &TriMesh,
     k: usize,
     which: &'static str,
-    cancel: &dyn Fn() -> bool,
+    cancel: Option<&dyn Fn() -> bool>,
 ) -> Result<SpectralBasis, MatchError> {
     let lap = Laplacian::new(mesh, &LaplacianOptions::default())
         .map_err(|source| MatchError::Operator { which, source })?;
-    spectral::eigenbasis(&lap, &EigenOptions { k, ..Default::default() }, Some(cancel)).map_err(
+    spectral::eigenbasis(&lap, &EigenOptions { k, ..Default::default() }, cancel).map_err(
         |source| match source {
             SpectralError::Cancelled => MatchError::Cancelled,
             source => MatchError::Spectral { which, source },
@@ -100,14 +100,14 @@ pub fn match_shapes(
     // The two eigenbases on two threads, stopped together.
     let (bx, by) = crate::util::join::join_cancellable(
         cancel,
-        |c| basis(source, opts.k, "source", c),
-        |c| basis(target, opts.k, "target", c),
+        |c| basis(source, opts.k, "source", Some(c)),
+        |c| basis(target, opts.k, "target", Some(c)),
         Result::is_err,
     );
     let by = by.unwrap_or(Err(MatchError::Cancelled));
     let (bx, by) = (bx?, by?);
     let secs = t.elapsed().as_secs_f64();
-    let mut r = match_bases(source, target, &bx, &by, opts, cancel)?;
+    let mut r = match_bases(source, target, &bx, &by, opts, Some(cancel))?;
     r.seconds.insert(0, ("eigenbases", secs));
     Ok(r)
 }
@@ -117,15 +117,17 @@ pub fn match_shapes(
 /// `opts.k` pairs are used. The result's `seconds` has no "eigenbases" stage; when the
 /// orientation retry ([`MatchOptions::retry_below`]) runs, they are the first run's stages plus
 /// an "orientation_retry" stage with the time of the extra runs, and the returned maps and
-/// diagnostics are those of the kept candidate.
+/// diagnostics are those of the kept candidate. `cancel` as in [`match_shapes`].
 pub fn match_bases(
     source: &TriMesh,
     target: &TriMesh,
     bx: &SpectralBasis,
     by: &SpectralBasis,
     opts: &MatchOptions,
-    cancel: &dyn Fn() -> bool,
+    cancel: Option<&dyn Fn() -> bool>,
 ) -> Result<MatchResult, MatchError> {
+    let never = || false;
+    let cancel = cancel.unwrap_or(&never);
     options::check_inputs(source, target, bx, by, opts)?;
     let (tx, ty);
     let (bx, by) = if bx.k() > opts.k || by.k() > opts.k {
@@ -155,8 +157,10 @@ pub fn match_bases_from(
     by: &SpectralBasis,
     start: &[u32],
     opts: &MatchOptions,
-    cancel: &dyn Fn() -> bool,
+    cancel: Option<&dyn Fn() -> bool>,
 ) -> Result<MatchResult, MatchError> {
+    let never = || false;
+    let cancel = cancel.unwrap_or(&never);
     let (nx, ny) = (source.n_vertices(), target.n_vertices());
     if start.len() != ny {
         return Err(MatchError::StartMap(format!(
@@ -191,7 +195,7 @@ fn run_once(
     cancel: &dyn Fn() -> bool,
 ) -> Result<MatchResult, MatchError> {
     let mut seconds = Vec::new();
-    // Everything below works on unit-area copies (ALGORITHMS §1.1), so that C1 is orthogonal
+    // Everything below works on unit-area copies (docs/MATH.md §1.1), so that C1 is orthogonal
     // for an isometry whatever the two shapes' units, and the spectral embeddings of both
     // shapes have the same scale for nearest neighbours.
     let t = Instant::now();

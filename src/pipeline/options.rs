@@ -18,7 +18,7 @@ use crate::spectral::{self, SpectralBasis, SpectralError};
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Method {
-    /// Functional maps with the pyFM-style energy (ALGORITHMS §4.3): descriptor
+    /// Functional maps with the pyFM-style energy (docs/MATH.md §4.3): descriptor
     /// preservation, Laplacian and descriptor commutativity and the orientation-preserving
     /// term ([`MatchOptions::pyfm`]), minimised by L-BFGS. The default, and the only
     /// single-direction method: only C1 is solved and refined, both point maps come from the

@@ -52,7 +52,7 @@ pub(crate) fn run_with_retry(
         candidates.push((RetryStart::HalfBand, band / 2, r));
     }
     if score < 0.0 && mirror_repair_applies(opts) {
-        let s = reflective_self_map(source, bx, opts, cancel)?;
+        let s = reflective_self_map(source, bx, opts, Some(cancel))?;
         let t2s0: Vec<u32> =
             candidates[0].2.target_to_source.iter().map(|&x| s[x as usize]).collect();
         let r = super::run_once(source, target, bx, by, opts, Some(&t2s0), cancel)?;
@@ -120,8 +120,10 @@ pub fn reflective_self_map(
     mesh: &TriMesh,
     basis: &SpectralBasis,
     opts: &MatchOptions,
-    cancel: &dyn Fn() -> bool,
+    cancel: Option<&dyn Fn() -> bool>,
 ) -> Result<Vec<u32>, MatchError> {
+    let never = || false;
+    let cancel = cancel.unwrap_or(&never);
     let max = spectral::max_k(mesh.n_vertices()).min(basis.k());
     if opts.k_init < 2 || opts.k_init > opts.k || opts.k > max {
         return Err(MatchError::InvalidK { k_init: opts.k_init, k: opts.k, max });

@@ -297,7 +297,7 @@ impl BasisCache {
                         }
                     }
                     let t0 = Instant::now();
-                    let r = pipeline::basis(&mesh, k, which, &|| c.is_set());
+                    let r = pipeline::basis(&mesh, k, which, Some(&|| c.is_set()));
                     if let (Ok(b), Some(t)) = (&r, &tier) {
                         t.save(b);
                     }

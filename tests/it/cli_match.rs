@@ -196,8 +196,8 @@ fn spectral_energy_measures_the_map() {
     // Energy of the identity-numbered (wrong) map under the same C1 is much larger: the
     // energy measures the map, not only C1.
     let wrong: Vec<u32> = (0..n as u32).collect();
-    let bx = cfm::pipeline::basis(&x, 30, "source", &|| false).unwrap();
-    let by = cfm::pipeline::basis(&y, 30, "target", &|| false).unwrap();
+    let bx = cfm::pipeline::basis(&x, 30, "source", None).unwrap();
+    let by = cfm::pipeline::basis(&y, 30, "target", None).unwrap();
     let e_right = cfm::pipeline::spectral_energy_of(&bx, &by, r1.c1.as_ref(), &r1.target_to_source);
     assert!((e_right - r1.diagnostics.spectral_energy).abs() <= 1e-9 * (1.0 + e_right));
     let e_wrong = cfm::pipeline::spectral_energy_of(&bx, &by, r1.c1.as_ref(), &wrong);

@@ -155,11 +155,10 @@ fn library_match_is_invariant() {
     let rm = pipeline::match_shapes(&xm, &y, &opts, None).unwrap();
     check_match("match_shapes", &r, &rm, &f.perm);
 
-    let no = || false;
-    let bases = |m: &TriMesh, which| pipeline::basis(m, K, which, &no).unwrap();
+    let bases = |m: &TriMesh, which| pipeline::basis(m, K, which, None).unwrap();
     let (bx, bxm, by) = (bases(&x, "source"), bases(&xm, "source"), bases(&y, "target"));
-    let r = pipeline::match_bases(&x, &y, &bx, &by, &opts, &no).unwrap();
-    let rm = pipeline::match_bases(&xm, &y, &bxm, &by, &opts, &no).unwrap();
+    let r = pipeline::match_bases(&x, &y, &bx, &by, &opts, None).unwrap();
+    let rm = pipeline::match_bases(&xm, &y, &bxm, &by, &opts, None).unwrap();
     check_match("match_bases", &r, &rm, &f.perm);
 }
 
@@ -169,7 +168,7 @@ fn library_coefficients_and_solvers_are_invariant() {
     let f = fixture();
     let (x, xm, y) = (mesh(&f.x), mesh(&f.moved), mesh(&f.y));
     let no = || false;
-    let basis = |m: &TriMesh| pipeline::basis(m, K, "shape", &no).unwrap();
+    let basis = |m: &TriMesh| pipeline::basis(m, K, "shape", None).unwrap();
     let (bx, bxm, by) = (basis(&x), basis(&xm), basis(&y));
     let wks = |b: &SpectralBasis| descriptors::wks(b, &WksOptions::default()).unwrap();
     let uy = UnitAreaBasis::new(&by);

@@ -73,8 +73,8 @@ fn pair() -> Pair {
     let (tgt, truth) = moved_copy(&src);
     let (x, y) = (trimesh(&src), trimesh(&tgt));
     let k = small_opts().k;
-    let bx = pipeline::basis(&x, k, "source", &|| false).unwrap();
-    let by = pipeline::basis(&y, k, "target", &|| false).unwrap();
+    let bx = pipeline::basis(&x, k, "source", None).unwrap();
+    let by = pipeline::basis(&y, k, "target", None).unwrap();
     Pair { src, x, y, truth, bx, by }
 }
 
@@ -98,8 +98,8 @@ fn reflective_self_map_is_the_mirror_symmetry() {
     );
     let x = trimesh(&raw);
     let opts = small_opts();
-    let bx = pipeline::basis(&x, opts.k, "source", &|| false).unwrap();
-    let s = pipeline::reflective_self_map(&x, &bx, &opts, &|| false).unwrap();
+    let bx = pipeline::basis(&x, opts.k, "source", None).unwrap();
+    let s = pipeline::reflective_self_map(&x, &bx, &opts, None).unwrap();
     assert_eq!(s.len(), raw.0.len());
     let o = map_orientation(&x, &x, &s);
     // Mean distance of each image from the true mirror partner, relative to the shape's size.
@@ -126,12 +126,12 @@ fn refinement_from_a_mirrored_start_is_repaired_by_the_self_map() {
     let opts = small_opts();
     let partner = mirror_partner(&src);
     // From the truth, the refinement stays on the truth.
-    let r = pipeline::match_bases_from(&x, &y, &bx, &by, &truth, &opts, &|| false).unwrap();
+    let r = pipeline::match_bases_from(&x, &y, &bx, &by, &truth, &opts, None).unwrap();
     assert!(exact(&r.target_to_source, &truth) > 0.95);
     assert!(r.diagnostics.orientation > 0.95);
     // The mirror map (truth then x → −x) is a fixed point too, and the score says so.
     let mirrored: Vec<u32> = truth.iter().map(|&v| partner[v as usize]).collect();
-    let r = pipeline::match_bases_from(&x, &y, &bx, &by, &mirrored, &opts, &|| false).unwrap();
+    let r = pipeline::match_bases_from(&x, &y, &bx, &by, &mirrored, &opts, None).unwrap();
     println!(
         "from the mirror map: orientation {:.3}, exact {:.3}",
         r.diagnostics.orientation,
@@ -139,9 +139,9 @@ fn refinement_from_a_mirrored_start_is_repaired_by_the_self_map() {
     );
     assert!(r.diagnostics.orientation < -0.9);
     // Composed with the self-map found without ground truth, it refines back to the truth.
-    let s = pipeline::reflective_self_map(&x, &bx, &opts, &|| false).unwrap();
+    let s = pipeline::reflective_self_map(&x, &bx, &opts, None).unwrap();
     let repaired: Vec<u32> = r.target_to_source.iter().map(|&v| s[v as usize]).collect();
-    let r = pipeline::match_bases_from(&x, &y, &bx, &by, &repaired, &opts, &|| false).unwrap();
+    let r = pipeline::match_bases_from(&x, &y, &bx, &by, &repaired, &opts, None).unwrap();
     let e = exact(&r.target_to_source, &truth);
     println!("repaired: orientation {:.3}, exact {e:.3}", r.diagnostics.orientation);
     assert!(e > 0.95, "exact fraction after the repair {e}");
@@ -153,7 +153,7 @@ fn retry_keeps_the_best_oriented_candidate() {
     let Pair { x, y, truth, bx, by, .. } = pair();
     // The default threshold: a good map is not retried.
     let opts = small_opts();
-    let first = pipeline::match_bases(&x, &y, &bx, &by, &opts, &|| false).unwrap();
+    let first = pipeline::match_bases(&x, &y, &bx, &by, &opts, None).unwrap();
     println!(
         "default: orientation {:.3}, exact {:.3}",
         first.diagnostics.orientation,
@@ -163,13 +163,13 @@ fn retry_keeps_the_best_oriented_candidate() {
     assert!(first.diagnostics.orientation_retry.is_empty());
     // Off: the same map.
     let off = MatchOptions { retry_below: None, ..small_opts() };
-    let r = pipeline::match_bases(&x, &y, &bx, &by, &off, &|| false).unwrap();
+    let r = pipeline::match_bases(&x, &y, &bx, &by, &off, None).unwrap();
     assert_eq!(r.target_to_source, first.target_to_source);
     assert!(r.diagnostics.orientation_retry.is_empty());
     // A threshold above every score forces the retry: the first run and the half-band run
     // are reported, exactly one is selected, it has the highest score, and it is returned.
     let always = MatchOptions { retry_below: Some(2.0), ..small_opts() };
-    let r = pipeline::match_bases(&x, &y, &bx, &by, &always, &|| false).unwrap();
+    let r = pipeline::match_bases(&x, &y, &bx, &by, &always, None).unwrap();
     let c = &r.diagnostics.orientation_retry;
     assert_eq!(c.len(), 2, "{c:?}");
     assert_eq!((c[0].start, c[0].descr_k), (RetryStart::Descriptors, 30));
@@ -184,14 +184,14 @@ fn retry_keeps_the_best_oriented_candidate() {
     } else {
         let d = DescriptorOptions { band: Some(15), ..Default::default() };
         let half = MatchOptions { descriptors: d, retry_below: None, ..small_opts() };
-        pipeline::match_bases(&x, &y, &bx, &by, &half, &|| false).unwrap().target_to_source
+        pipeline::match_bases(&x, &y, &bx, &by, &half, None).unwrap().target_to_source
     };
     assert_eq!(r.target_to_source, direct);
     assert!(r.seconds.iter().any(|(s, _)| *s == "orientation_retry"));
     // SHOT alone does not depend on the eigenpairs: no half-band run, only the first reported.
     let d = DescriptorOptions { family: pipeline::Descriptors::Shot, ..Default::default() };
     let shot = MatchOptions { descriptors: d, ..always };
-    let r = pipeline::match_bases(&x, &y, &bx, &by, &shot, &|| false).unwrap();
+    let r = pipeline::match_bases(&x, &y, &bx, &by, &shot, None).unwrap();
     let c = &r.diagnostics.orientation_retry;
     assert_eq!(c.len(), 1, "{c:?}");
     assert!(c[0].selected && c[0].start == RetryStart::Descriptors);
@@ -202,18 +202,18 @@ fn bad_start_maps_are_named() {
     let src = one_plane_shape();
     let x = trimesh(&src);
     let opts = small_opts();
-    let bx = pipeline::basis(&x, opts.k, "source", &|| false).unwrap();
+    let bx = pipeline::basis(&x, opts.k, "source", None).unwrap();
     let n = src.0.len();
     let short = vec![0u32; n - 1];
-    let e = pipeline::match_bases_from(&x, &x, &bx, &bx, &short, &opts, &|| false).unwrap_err();
+    let e = pipeline::match_bases_from(&x, &x, &bx, &bx, &short, &opts, None).unwrap_err();
     assert!(matches!(e, MatchError::StartMap(_)), "{e}");
     assert!(e.to_string().contains(&format!("{} entries", n - 1)), "{e}");
     let mut bad: Vec<u32> = (0..n as u32).collect();
     bad[7] = n as u32;
-    let e = pipeline::match_bases_from(&x, &x, &bx, &bx, &bad, &opts, &|| false).unwrap_err();
+    let e = pipeline::match_bases_from(&x, &x, &bx, &bx, &bad, &opts, None).unwrap_err();
     assert!(e.to_string().contains("entry 7"), "{e}");
-    let e = pipeline::reflective_self_map(&x, &bx, &MatchOptions { k: 40, ..opts }, &|| false)
-        .unwrap_err();
+    let e =
+        pipeline::reflective_self_map(&x, &bx, &MatchOptions { k: 40, ..opts }, None).unwrap_err();
     assert!(matches!(e, MatchError::InvalidK { .. }), "{e}");
 }
 

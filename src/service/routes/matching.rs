@@ -314,7 +314,7 @@ pub(crate) async fn match_shapes(State(state): Shared, req: Request) -> Result<R
     let (src, tgt) = (input.source.clone(), input.target.clone());
     let o2 = opts.clone();
     let r = compute(&state, move |c| {
-        pipeline::match_bases(&src.mesh, &tgt.mesh, &bx, &by, &o2, &|| c.is_set())
+        pipeline::match_bases(&src.mesh, &tgt.mesh, &bx, &by, &o2, Some(&|| c.is_set()))
     })
     .await??;
     let report = MatchReport::new(
