@@ -1,9 +1,34 @@
 //! # cfm — dense correspondences between deformable shapes
 //!
-//! The numerical core of the `cfm` service and command-line tool: mesh import and validation,
-//! the cotangent Laplacian, its eigenbasis, and (in later modules) functional maps, coupled
-//! functional maps (Eynard, Rodolà, Glashoff, Bronstein, 3DV 2016), point maps and evaluation.
-//! Nothing here depends on HTTP; the service and the CLI are thin shells over these modules.
+//! The numerical library behind the `cfm` command-line tool and REST service: functional maps
+//! and coupled functional maps (Eynard, Rodolà, Glashoff, Bronstein, 3DV 2016) between
+//! triangle meshes, from mesh import to evaluated point maps. Nothing but the `service` module
+//! depends on HTTP; with `default-features = false` the crate builds without the service and
+//! plot dependencies (features `service`, `plots`, `cli`).
+//!
+//! ## Layers
+//! Each module uses only the ones above it in this list.
+//! * [`util`]: a seeded random generator, two-thread joins.
+//! * [`mesh`]: import (OFF, PLY, OBJ), validation, topology, content hash; generated shapes
+//!   ([`mesh::synthetic`], e.g. the demo pair).
+//! * [`geometry`]: per-face quantities from edge lengths; vertex samples
+//!   ([`geometry::sampling`]).
+//! * [`spectral`]: the cotangent Laplacian ([`spectral::laplacian`], paper eq. 13), its
+//!   eigenbasis, the unit-area basis ([`spectral::UnitAreaBasis`]), the basis file format.
+//! * [`descriptors`] (HKS, WKS, landmark kernels, blobs, SHOT, and the one recipe from fields
+//!   to coefficients, [`descriptors::coefficients`]) and [`geodesic`] (heat method, edge graph).
+//! * [`fmap`]: the functional-map solvers: FM baselines (eq. 4), CFM (eq. 10), FMN (eq. 11),
+//!   the funnel weight (eq. 14), the optimisers.
+//! * [`pointmap`] (functional ↔ point maps, exact nearest neighbours) and [`refine`] (ZoomOut,
+//!   ICP).
+//! * [`eval`]: geodesic error curves, coverage, orientation of a point map.
+//! * [`pipeline`]: the default matching path behind `cfm match` and `POST /match`.
+//! * [`experiments`]: the paper's Figs. 3 and 5–7.
+//! * `service` (feature `service`): the REST shell over all of it.
+//!
+//! `§x.y` in these docs refers to the sections of `docs/MATH.md` in the repository, the
+//! statement of the mathematics and conventions; `docs/ARCHITECTURE.md` maps the layers to
+//! files and follows one request through them.
 //!
 //! ## Conventions
 //! * Indices are 0-based. Faces are triangles `[i, j, k]` (CCW for outward normals); polygons
@@ -18,8 +43,26 @@
 //!   zero eigenvalue per connected component. See [`spectral`].
 //! * Coefficient vectors are columns: a functional map `C1` from shape X to shape Y is
 //!   `k_Y×k_X` and maps X-coefficients to Y-coefficients (`C1 A ≈ B`).
+//! * A point map `target_to_source` has one source vertex per target vertex.
 //!
-//! ## Example
+//! ## Example: match two shapes
+//! ```
+//! use cfm::mesh::{MeshOptions, TriMesh, synthetic};
+//! use cfm::pipeline::{self, MatchOptions};
+//!
+//! // Two shapes with a known correspondence (the `cfm demo` pair, small).
+//! let pair = synthetic::demo_pair(3, 1);
+//! let opts = MeshOptions::default();
+//! let x = TriMesh::try_new(pair.source.0, pair.source.1, &opts)?;
+//! let y = TriMesh::try_new(pair.target.0, pair.target.1, &opts)?;
+//! let m = MatchOptions { k: 40, k_init: 15, ..Default::default() };
+//! let r = pipeline::match_shapes(&x, &y, &m, None)?;
+//! assert_eq!(r.target_to_source.len(), y.n_vertices());
+//! assert_eq!((r.c1.nrows(), r.c1.ncols()), (40, 40));
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
+//!
+//! ## Example: an eigenbasis
 //! ```
 //! use cfm::mesh::{MeshOptions, TriMesh};
 //! use cfm::spectral::laplacian::{Laplacian, LaplacianOptions};

@@ -45,7 +45,7 @@ pub struct Fig3Args {
     /// Number of landmarks (blobs) q.
     #[arg(long, default_value_t = 50)]
     landmarks: usize,
-    /// Landmark sampling on the source: euclidean (the ALGORITHMS §5.5 prototype) or geodesic.
+    /// Landmark sampling on the source: euclidean (the docs/MATH.md §5.5 prototype) or geodesic.
     #[arg(long, value_enum, default_value = "euclidean")]
     sampling: SamplingArg,
     /// Seed of the target's vertex permutation.

@@ -34,9 +34,8 @@ pub struct ServeArgs {
     #[arg(long, env = "CFM_DEADLINE", default_value_t = 120.0)]
     deadline: f64,
     /// Threads of the dense kernels (faer's shared pool, 0 = all cores). The default, 1, keeps
-    /// every job's kernels sequential, so the parallelism comes from concurrent jobs; splitting
-    /// a job's kernels was measured 1.7–2× slower on the 2-core development VM (see
-    /// `cfm match --help`).
+    /// every job's kernels sequential, so the parallelism comes from concurrent jobs (splitting
+    /// one job's kernels measured slower; bench/MATCH.md).
     #[arg(long, env = "CFM_THREADS", default_value_t = 1)]
     threads: usize,
     /// Requests handled at once (probes excluded); beyond that 503 at once.

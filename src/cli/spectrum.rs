@@ -17,8 +17,8 @@ pub struct Args {
     #[arg(long, default_value_t = 100)]
     k: usize,
     /// Threads offered to faer's parallel kernels (0 = all cores). The tall-and-thin products
-    /// and small block solves of the Lanczos loop stay sequential: on the 2-core development
-    /// machine splitting them was measured slower, and `--threads 1` is the fastest setting.
+    /// and small block solves of the Lanczos loop stay sequential (splitting them measured
+    /// slower; bench/SPECTRUM.md).
     #[arg(long, default_value_t = 0)]
     threads: usize,
     /// Write the eigenvectors as an |V|×k float64 .npy file (row v = vertex v).

@@ -1,4 +1,4 @@
-//! The one recipe from descriptor fields to spectral coefficients (ALGORITHMS §3), shared by
+//! The one recipe from descriptor fields to spectral coefficients (docs/MATH.md §3), shared by
 //! the matching pipeline, the reflective self-map, the service and the paper experiments.
 
 use faer::Mat;

@@ -1,4 +1,4 @@
-//! Descriptor fields on a mesh and their spectral coefficients (ALGORITHMS §3).
+//! Descriptor fields on a mesh and their spectral coefficients (docs/MATH.md §3).
 //!
 //! # Conventions
 //! * A descriptor field is a dense `n×q` matrix (`n` = |V|): **column `p` is the `p`-th

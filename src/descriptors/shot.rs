@@ -1,5 +1,5 @@
 //! SHOT descriptors (Signatures of Histograms of OrienTations; Tombari, Salti, Di Stefano,
-//! ECCV 2010), as specified in ALGORITHMS §3.5.
+//! ECCV 2010), as specified in docs/MATH.md §3.5.
 //!
 //! For every vertex `p`, with `R = radius_rel·√area` (mesh units) and the neighbours
 //! `N(p) = {q : 0 < ‖q − p‖ ≤ R}` found with a k-d tree (kiddo):
@@ -47,7 +47,7 @@ use crate::mesh::TriMesh;
 /// Options of [`shot`].
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ShotOptions {
-    /// Support radius relative to √(total area). Default 0.05 (ALGORITHMS §3.5).
+    /// Support radius relative to √(total area). Default 0.05 (docs/MATH.md §3.5).
     pub radius_rel: f64,
     /// Number `nb` of cosine bins (the histogram has `nb + 1`). Default 10 (q = 352).
     pub bins: usize,

@@ -1,4 +1,4 @@
-//! Evaluation of point maps (ALGORITHMS §8): geodesic error against a ground truth (Princeton
+//! Evaluation of point maps (docs/MATH.md §8): geodesic error against a ground truth (Princeton
 //! protocol, Kim et al. 2011), cumulative curves, AUC, coverage, symmetry-aware scoring and
 //! cycle consistency of the two CFM point maps; a parser for the ground-truth files of the
 //! development data; and an edge-graph Dijkstra as a fallback distance.
@@ -241,11 +241,11 @@ pub struct ErrorSummary {
     /// `P(r_i)`: fraction of errors `≤ r_i` (NaN errors never count).
     pub curve: Vec<f64>,
     /// Area under the curve normalised to [0, 1]: the mean of `curve` over the thresholds
-    /// (ALGORITHMS §8.1). 1 for a perfect map.
+    /// (docs/MATH.md §8.1). 1 for a perfect map.
     pub auc: f64,
 }
 
-/// Cumulative curve, mean and AUC of `errors` (ALGORITHMS §8.1).
+/// Cumulative curve, mean and AUC of `errors` (docs/MATH.md §8.1).
 pub fn summarize(errors: &[f64], opts: &CurveOptions) -> ErrorSummary {
     let steps = opts.steps.max(2);
     let mut sorted: Vec<f64> = errors.iter().copied().filter(|e| !e.is_nan()).collect();
@@ -275,7 +275,7 @@ pub fn coverage_vertices(pi_yx: &[u32], n_x: usize) -> f64 {
     hit.iter().filter(|&&h| h).count() as f64 / n_x as f64
 }
 
-/// Area coverage (ALGORITHMS §8.3, pyFM `coverage`): `Σ_{x ∈ image(π_YX)} a_x / Σ_x a_x`, with
+/// Area coverage (docs/MATH.md §8.3, pyFM `coverage`): `Σ_{x ∈ image(π_YX)} a_x / Σ_x a_x`, with
 /// `mass_x` the n_X lumped masses of X (entries of `pi_yx` ≥ n_X are ignored).
 pub fn coverage_area(pi_yx: &[u32], mass_x: &[f64]) -> f64 {
     let total: f64 = mass_x.iter().sum();
@@ -315,7 +315,7 @@ pub fn cycle_exact_fraction(pi_xy: &[u32], pi_yx: &[u32]) -> Result<f64, EvalErr
 }
 
 /// Fraction of X vertices whose round trip `π_YX(π_XY(x))` is `x` or one of its mesh
-/// neighbours (the "within one ring" diagnostic of ALGORITHMS §7.1). `mesh_x` is X.
+/// neighbours (the "within one ring" diagnostic of docs/MATH.md §7.1). `mesh_x` is X.
 pub fn cycle_one_ring_fraction(
     pi_xy: &[u32],
     pi_yx: &[u32],
@@ -354,7 +354,7 @@ pub fn cycle_errors(
         .collect()
 }
 
-/// Geodesic diameter by double sweep (ALGORITHMS §8.2): from vertex 0 find the farthest a,
+/// Geodesic diameter by double sweep (docs/MATH.md §8.2): from vertex 0 find the farthest a,
 /// from a the farthest b, then from b once more; returns the largest distance seen (a lower
 /// bound, exact on most shapes). `n` is the vertex count; 0 when n = 0.
 pub fn diameter_double_sweep(n: usize, dist_from: &dyn Fn(usize) -> Vec<f64>) -> f64 {

@@ -6,7 +6,7 @@
 //! everywhere, and a map of which only a part flips (a leg sent to the other leg, mirrored)
 //! reverses it on that part. ZoomOut's objective, `Σ_y ‖Ψ_y − (Φ C1ᵀ)_{π(y)}‖²`, does not see
 //! orientation at all: only the initial functional map's orientation-preserving term does
-//! (ALGORITHMS §4.3). So the fraction of small triangles whose image keeps its orientation is a
+//! (docs/MATH.md §4.3). So the fraction of small triangles whose image keeps its orientation is a
 //! check of a map that needs no ground truth and no parameter.
 //!
 //! The score below is in [−1, 1]: +1 when every non-degenerate image triangle keeps its

@@ -2,7 +2,7 @@
 //! (`cfm experiment fig3`): accuracy of FM, FMN and CFM against the basis size k at a fixed
 //! number q of Gaussian-blob descriptors.
 //!
-//! # Protocol (ALGORITHMS.md §3.4, §4.1, §5, §6, §8.1; the prototype settings of §5.5)
+//! # Protocol (docs/MATH.md §3.4, §4.1, §5, §6, §8.1; the prototype settings of §5.5)
 //! 1. **Pair.** Shape A is the source X, shape B the target Y. B's vertices are renumbered by a
 //!    seeded permutation ([`crate::mesh::synthetic::permute`]) before anything else, and the ground
 //!    truth rows `(b, a)` become `(perm[b], a)`, so nothing can profit from shared numbering.
@@ -886,7 +886,7 @@ fn coupled_icp(
     Ok((c1, c2, it))
 }
 
-/// Geodesic errors of several point maps at once (ALGORITHMS §8.1): for every map and every
+/// Geodesic errors of several point maps at once (docs/MATH.md §8.1): for every map and every
 /// ground-truth row `(y, x)`, `d_X(map[y], x) / √area_X`, with heat-method distances from the
 /// ground-truth vertices, computed `chunk` sources at a time (memory `n_X × chunk`).
 /// Returns one error vector per map, in truth order.

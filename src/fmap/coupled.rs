@@ -1,4 +1,4 @@
-//! Coupled Functional Maps (Eynard, Rodolà, Glashoff, Bronstein, 3DV 2016), ALGORITHMS.md §5.
+//! Coupled Functional Maps (Eynard, Rodolà, Glashoff, Bronstein, 3DV 2016), docs/MATH.md §5.
 //!
 //! Energy (paper eq. 10 in our column convention, §5.1):
 //! ```text
@@ -540,7 +540,7 @@ pub fn cfm(
 /// Largest accepted `‖C1‖_F·‖C1⁻¹‖_F / k` (a cheap condition-number bound) in [`cfm_exact`].
 pub const EXACT_MAX_COND: f64 = 1e8;
 
-/// CFM with **exact** coupling (ALGORITHMS.md §5.7, the paper's "biorthogonal manifold"):
+/// CFM with **exact** coupling (docs/MATH.md §5.7, the paper's "biorthogonal manifold"):
 /// minimises over invertible `C1` (square, k×k) with `C2 := C1⁻¹`
 /// ```text
 /// Ẽ(C1) = ‖C1 A − B‖_{2,1,ε} + ‖A − C1⁻¹ B‖_{2,1,ε} + μ2 (‖C1∘W‖² + ‖C1⁻¹∘W‖²)

@@ -1,4 +1,4 @@
-//! Functional-map baselines (ALGORITHMS.md §4): least squares (FM-LS), the row-decoupled
+//! Functional-map baselines (docs/MATH.md §4): least squares (FM-LS), the row-decoupled
 //! regularised closed form (FM-Reg) and the pyFM-style energy minimised by L-BFGS (FM-pyFM).
 //!
 //! All maps returned here are `C1`-shaped: k_Y×k_X, mapping X-coefficient columns to Y

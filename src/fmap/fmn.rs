@@ -1,4 +1,4 @@
-//! FMN for two shapes (paper eq. 11, ALGORITHMS.md §6): nuclear-norm coupling by ADMM with
+//! FMN for two shapes (paper eq. 11, docs/MATH.md §6): nuclear-norm coupling by ADMM with
 //! singular value thresholding.
 //!
 //! ```text

@@ -1,4 +1,4 @@
-//! The funnel weight `W` (paper eq. 14, ALGORITHMS.md §5.3) and the masks of §4.2.
+//! The funnel weight `W` (paper eq. 14, docs/MATH.md §5.3) and the masks of §4.2.
 
 use super::{FmapError, check_finite_slice, check_nonneg};
 use faer::Mat;

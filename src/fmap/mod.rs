@@ -1,6 +1,6 @@
 //! Spectral functional maps: baselines (FM), Coupled Functional Maps (CFM) and FMN.
 //!
-//! Conventions (ALGORITHMS.md §0): coefficient vectors are **columns**. Descriptor
+//! Conventions (docs/MATH.md §0): coefficient vectors are **columns**. Descriptor
 //! coefficients are `A` (k_X×q, on the source X) and `B` (k_Y×q, on the target Y), one column per
 //! descriptor. `C1` is k_Y×k_X and maps X-coefficients to Y (`C1 A ≈ B`); `C2` is k_X×k_Y and maps
 //! Y-coefficients to X (`C2 B ≈ A`). Coupling means `C2 C1 = I_{k_X}`.

@@ -1,5 +1,5 @@
 //! Smooth unconstrained optimisers shared by [`crate::fmap::fm`] and [`crate::fmap::coupled`]:
-//! nonlinear conjugate gradients (Polak–Ribière+ or Hestenes–Stiefel+, ALGORITHMS.md §5.6),
+//! nonlinear conjugate gradients (Polak–Ribière+ or Hestenes–Stiefel+, docs/MATH.md §5.6),
 //! L-BFGS (two-loop recursion), and a strong-Wolfe line search (bracketing + zoom with
 //! safeguarded cubic interpolation, Nocedal–Wright Alg. 3.5/3.6).
 //!
@@ -85,7 +85,7 @@ pub struct OptimOptions {
 }
 
 impl Default for OptimOptions {
-    /// NCG defaults of ALGORITHMS.md §5.6.
+    /// NCG defaults of docs/MATH.md §5.6.
     fn default() -> Self {
         Self {
             max_iter: 1000,
@@ -332,7 +332,7 @@ fn start<F: FnMut(&[f64], &mut [f64]) -> f64>(f: &mut F, x: &[f64], opts: &Optim
     }
 }
 
-/// Nonlinear conjugate gradients (ALGORITHMS.md §5.6) minimising `f` from `x` (overwritten with
+/// Nonlinear conjugate gradients (docs/MATH.md §5.6) minimising `f` from `x` (overwritten with
 /// the last iterate). `f(x, g)` returns `E(x)` and writes `∇E(x)` into `g`. `cancel` is polled
 /// once per iteration.
 ///

@@ -1,5 +1,5 @@
 //! Geodesic distances on triangle meshes: the heat method (Crane, Weischedel, Wardetzky 2013)
-//! with prefactored solvers, plus Dijkstra on the edge graph (ALGORITHMS §8.4).
+//! with prefactored solvers, plus Dijkstra on the edge graph (docs/MATH.md §8.4).
 //!
 //! # Heat method, as implemented by [`HeatGeodesics`]
 //! For a set of source vertices (one column of the right-hand side per query):

@@ -1,6 +1,6 @@
-//! Point maps from functional maps and back (ALGORITHMS §7.1), and exact nearest neighbours.
+//! Point maps from functional maps and back (docs/MATH.md §7.1), and exact nearest neighbours.
 //!
-//! Conventions (ALGORITHMS §0): `Φ` is n_X×k_X (source X), `Ψ` is n_Y×k_Y (target Y), both
+//! Conventions (docs/MATH.md §0): `Φ` is n_X×k_X (source X), `Ψ` is n_Y×k_Y (target Y), both
 //! D-orthonormal, rows are the spectral embeddings of the vertices. `C1` is k_Y×k_X and maps
 //! X-coefficients to Y-coefficients; `C2` is k_X×k_Y and maps Y-coefficients to X-coefficients.
 //! A point map `π_YX` has one entry per Y vertex, an X vertex index; `π_XY` the other way.

@@ -1,4 +1,4 @@
-//! ICP on functional maps (Ovsjanikov et al. 2012, ALGORITHMS §7.3). Conventions as in the
+//! ICP on functional maps (Ovsjanikov et al. 2012, docs/MATH.md §7.3). Conventions as in the
 //! parent module.
 
 use faer::linalg::matmul::matmul;

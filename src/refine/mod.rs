@@ -1,4 +1,4 @@
-//! Refinement of a functional map: ZoomOut (Melzi et al. 2019, ALGORITHMS §7.2; in `zoomout.rs`,
+//! Refinement of a functional map: ZoomOut (Melzi et al. 2019, docs/MATH.md §7.2; in `zoomout.rs`,
 //! at full resolution and on vertex subsamples) and ICP on functional maps (Ovsjanikov et al.
 //! 2012, §7.3; in `icp.rs`).
 //!

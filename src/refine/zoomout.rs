@@ -1,4 +1,4 @@
-//! ZoomOut (Melzi et al. 2019, ALGORITHMS §7.2): at full resolution ([`zoomout`]) and on
+//! ZoomOut (Melzi et al. 2019, docs/MATH.md §7.2): at full resolution ([`zoomout`]) and on
 //! vertex subsamples ([`zoomout_subsampled`], [`zoomout_subsampled_only`]). Conventions as in
 //! the parent module.
 

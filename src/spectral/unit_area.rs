@@ -1,4 +1,4 @@
-//! The unit-area copy of an eigenbasis (ALGORITHMS §1.1): the one basis type in which
+//! The unit-area copy of an eigenbasis (docs/MATH.md §1.1): the one basis type in which
 //! descriptors, functional maps and point maps are computed, so that nothing depends on the
 //! units of the meshes.
 //!

@@ -1,4 +1,4 @@
-//! Descriptor fields and projections (ALGORITHMS §3): shapes, normalisation, projection,
+//! Descriptor fields and projections (docs/MATH.md §3): shapes, normalisation, projection,
 //! scale and permutation invariance, blobs, validation errors, farthest point sampling.
 
 use cfm::descriptors::{

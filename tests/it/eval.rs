@@ -1,4 +1,4 @@
-//! Evaluation (ALGORITHMS §8): errors, curves, AUC, coverage, cycles, ground-truth parsing.
+//! Evaluation (docs/MATH.md §8): errors, curves, AUC, coverage, cycles, ground-truth parsing.
 
 use cfm::eval::{
     CurveOptions, EvalError, best_of_symmetric, coverage_area, coverage_vertices, cycle_errors,
@@ -177,7 +177,7 @@ fn parse_errors_are_typed() {
 
 #[test]
 fn shared_ground_truth_files_parse() {
-    // The development data (ALGORITHMS §8, data README); skipped when absent.
+    // The development data (docs/MATH.md §8, data README); skipped when absent.
     let test = "eval::shared_ground_truth_files_parse";
     if crate::support::data_dir_or_skip(test).is_none() {
         return;

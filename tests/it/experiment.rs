@@ -1,6 +1,6 @@
 //! The Fig. 3 experiment (`cfm::experiments::fig3`): end to end on synthetic meshes, the identity on
 //! an exactly permuted mesh, the batched evaluator, the exact-coupling energy; and, when the
-//! development data is present, agreement with the ALGORITHMS §5.5 prototype on the wolf pair.
+//! development data is present, agreement with the docs/MATH.md §5.5 prototype on the wolf pair.
 
 use cfm::eval;
 use cfm::experiments::fig3::{
@@ -149,7 +149,7 @@ fn exact_coupling_gradient_matches_finite_differences() {
     assert!(coupled::cfm_exact(a.as_ref(), b.as_ref(), z.as_ref(), &opts, &|| false).is_err());
 }
 
-/// ALGORITHMS §5.5 prototype, wolf, σ_b = 0.05, k = 80: FM 0.973, CFM from the funnel FM 0.978.
+/// docs/MATH.md §5.5 prototype, wolf, σ_b = 0.05, k = 80: FM 0.973, CFM from the funnel FM 0.978.
 #[test]
 fn wolf_agrees_with_the_prototype_at_k80() {
     let test = "experiment::wolf_agrees_with_the_prototype_at_k80";

@@ -1,4 +1,4 @@
-//! Heat-method geodesics (ALGORITHMS §8.4) against closed forms, Dijkstra and invariances.
+//! Heat-method geodesics (docs/MATH.md §8.4) against closed forms, Dijkstra and invariances.
 
 use cfm::geodesic::{
     BoundaryCondition, GeodesicError, HeatGeodesics, HeatOptions, dijkstra_edge_graph,

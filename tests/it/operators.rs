@@ -1,4 +1,4 @@
-//! Invariants of the cotangent stiffness and the mass matrices (ALGORITHMS §1).
+//! Invariants of the cotangent stiffness and the mass matrices (docs/MATH.md §1).
 
 use cfm::mesh::synthetic::{self, RawMesh};
 use cfm::mesh::{MeshOptions, TriMesh};

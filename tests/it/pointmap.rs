@@ -1,4 +1,4 @@
-//! Point-map conversions (ALGORITHMS §7.1), exact nearest neighbours, and refinement (§7.2–7.3).
+//! Point-map conversions (docs/MATH.md §7.1), exact nearest neighbours, and refinement (§7.2–7.3).
 
 use cfm::mesh::synthetic::{self, RawMesh};
 use cfm::mesh::{MeshOptions, TriMesh};
@@ -248,7 +248,7 @@ fn nearest_3d_matches_brute_force() {
 }
 
 // ---------------------------------------------------------------------------------------------
-// Refinement (ALGORITHMS §7.2, §7.3)
+// Refinement (docs/MATH.md §7.2, §7.3)
 
 use cfm::geometry::sampling::{euclidean_farthest_points, random_sample};
 use cfm::refine::{IcpOptions, RefineError, ZoomOutOptions, icp, zoomout, zoomout_subsampled};

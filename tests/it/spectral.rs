@@ -1,4 +1,4 @@
-//! Eigenbasis tests against identities and closed forms (ALGORITHMS §2). Always run; no data.
+//! Eigenbasis tests against identities and closed forms (docs/MATH.md §2). Always run; no data.
 
 use cfm::mesh::synthetic::{self, RawMesh};
 use cfm::mesh::{MeshOptions, TriMesh};
