@@ -3,18 +3,16 @@
 //! do not depend on the meshes' units.
 
 use std::sync::Arc;
-use std::time::Instant;
 
 use axum::Json;
-use axum::body::Bytes;
 use axum::extract::State;
-use axum::extract::rejection::BytesRejection;
-use axum::http::HeaderMap;
 use faer::Mat;
 use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
-use super::{Shared, check_k, compute, pair_bases, parse_json, stored};
+use super::{
+    JsonProblems, JsonRequest, ParamProblems, Shared, check_k, compute, pair_bases, stored,
+};
 use crate::descriptors::shot::{self, ShotOptions};
 use crate::descriptors::{self, HksOptions, WksOptions};
 use crate::fmap;
@@ -23,6 +21,7 @@ use crate::pipeline::report::{C1_DIRECTION, C2_DIRECTION, Matrix};
 use crate::pointmap;
 use crate::service::AppState;
 use crate::service::cache::CacheStatus;
+use crate::service::pool::Cancel;
 use crate::service::problem::Problem;
 use crate::service::store::StoredMesh;
 use crate::spectral::{SpectralBasis, UnitAreaBasis};
@@ -359,7 +358,7 @@ impl Pair {
         target: &str,
         k: usize,
         spec: &DescriptorSpec,
-    ) -> Result<Pair, Problem> {
+    ) -> Result<Arc<Pair>, Problem> {
         let sx = stored(state, "source", source)?;
         let sy = stored(state, "target", target)?;
         let (nx, ny) = (sx.mesh.n_vertices(), sy.mesh.n_vertices());
@@ -367,7 +366,7 @@ impl Pair {
         check_descriptors(spec, nx, ny)?;
         let ((bx, cx), (by, cy)) = pair_bases(state, &sx, &sy, k, k).await?;
         let cache = PairCache { source: cx, target: cy };
-        Ok(Pair { sx, sy, cache, k, spec: spec.clone(), bx, by })
+        Ok(Arc::new(Pair { sx, sy, cache, k, spec: spec.clone(), bx, by }))
     }
 
     /// The unit-area bases and the coefficients (on a compute worker).
@@ -383,6 +382,42 @@ impl Pair {
         let coef = descriptors::coefficients(&ux, &uy, f, g, k)?;
         Ok((ux, uy, coef))
     }
+
+    /// Runs `solve` on the compute pool with the unit-area bases, the coefficients and the
+    /// cancel flag; returns its answer and the number of descriptor columns used.
+    async fn solve<T, F>(
+        self: &Arc<Self>,
+        state: &AppState,
+        solve: F,
+    ) -> Result<(T, usize), Problem>
+    where
+        T: Send + 'static,
+        F: FnOnce(
+                &UnitAreaBasis,
+                &UnitAreaBasis,
+                &descriptors::Coefficients,
+                &Cancel,
+            ) -> Result<T, Problem>
+            + Send
+            + 'static,
+    {
+        let p = self.clone();
+        compute(state, move |c| {
+            let (ux, uy, coef) = p.coefficients()?;
+            Ok((solve(&ux, &uy, &coef, c)?, coef.q()))
+        })
+        .await?
+    }
+}
+
+/// 422 on the first of `weights` (name, value) that is not finite and ≥ 0.
+fn check_weights(weights: &[(&str, f64)]) -> Result<(), Problem> {
+    for &(name, v) in weights {
+        if !(v.is_finite() && v >= 0.0) {
+            return Err(Problem::invalid(name, format!("{name} = {v} must be finite and ≥ 0")));
+        }
+    }
+    Ok(())
 }
 
 // ---------------------------------------------------------------- handlers
@@ -395,40 +430,28 @@ impl Pair {
     request_body = FmapRequest,
     responses(
         (status = 200, description = "C1 with its shape and direction", body = FmapResponse),
-        (status = 400, description = "Malformed JSON", body = Problem, content_type = "application/problem+json"),
-        (status = 404, description = "Unknown mesh id", body = Problem, content_type = "application/problem+json"),
-        (status = 413, description = "Body larger than the limit", body = Problem, content_type = "application/problem+json"),
-        (status = 415, description = "Not JSON", body = Problem, content_type = "application/problem+json"),
-        (status = 422, description = "Invalid parameter (names it)", body = Problem, content_type = "application/problem+json"),
-        (status = 503, description = "Overloaded", body = Problem, content_type = "application/problem+json"),
-        (status = 504, description = "Deadline exceeded: the request was cancelled", body = Problem, content_type = "application/problem+json"),
+        ParamProblems,
     )
 )]
 pub(crate) async fn fmap(
     State(state): Shared,
-    headers: HeaderMap,
-    body: Result<Bytes, BytesRejection>,
+    JsonRequest(t, r): JsonRequest<FmapRequest>,
 ) -> Result<Json<FmapResponse>, Problem> {
-    let t = Instant::now();
-    let r: FmapRequest = parse_json(&headers, body)?;
-    if !(r.mu.is_finite() && r.mu >= 0.0) {
-        return Err(Problem::invalid("mu", format!("mu = {} must be finite and ≥ 0", r.mu)));
-    }
-    let pair = Arc::new(Pair::new(&state, &r.source, &r.target, r.k, &r.descriptors).await?);
-    let (p, method, mu) = (pair.clone(), r.method, r.mu);
-    let (c1, q) = compute(&state, move |_| {
-        let (ux, uy, coef) = p.coefficients()?;
-        let (a, b) = (coef.a.as_ref(), coef.b.as_ref());
-        let c1 = match method {
-            FmapMethod::LeastSquares => fmap::fm_least_squares(a, b)?,
-            FmapMethod::Fm => {
-                let mask = fmap::laplacian_mask(&ux.eigenvalues, &uy.eigenvalues)?;
-                fmap::fm_regularized(a, b, mask.as_ref(), mu)?
-            }
-        };
-        Ok::<_, Problem>((c1, coef.q()))
-    })
-    .await??;
+    check_weights(&[("mu", r.mu)])?;
+    let pair = Pair::new(&state, &r.source, &r.target, r.k, &r.descriptors).await?;
+    let (method, mu) = (r.method, r.mu);
+    let (c1, q) = pair
+        .solve(&state, move |ux, uy, coef, _| {
+            let (a, b) = (coef.a.as_ref(), coef.b.as_ref());
+            Ok(match method {
+                FmapMethod::LeastSquares => fmap::fm_least_squares(a, b)?,
+                FmapMethod::Fm => {
+                    let mask = fmap::laplacian_mask(&ux.eigenvalues, &uy.eigenvalues)?;
+                    fmap::fm_regularized(a, b, mask.as_ref(), mu)?
+                }
+            })
+        })
+        .await?;
     Ok(Json(FmapResponse {
         source: pair.sx.info.id.clone(),
         target: pair.sy.info.id.clone(),
@@ -450,43 +473,28 @@ pub(crate) async fn fmap(
     request_body = CfmRequest,
     responses(
         (status = 200, description = "C1, C2 and diagnostics", body = CfmResponse),
-        (status = 400, description = "Malformed JSON", body = Problem, content_type = "application/problem+json"),
-        (status = 404, description = "Unknown mesh id", body = Problem, content_type = "application/problem+json"),
-        (status = 413, description = "Body larger than the limit", body = Problem, content_type = "application/problem+json"),
-        (status = 415, description = "Not JSON", body = Problem, content_type = "application/problem+json"),
-        (status = 422, description = "Invalid parameter (names it)", body = Problem, content_type = "application/problem+json"),
-        (status = 503, description = "Overloaded", body = Problem, content_type = "application/problem+json"),
-        (status = 504, description = "Deadline exceeded: the request was cancelled", body = Problem, content_type = "application/problem+json"),
+        ParamProblems,
     )
 )]
 pub(crate) async fn cfm(
     State(state): Shared,
-    headers: HeaderMap,
-    body: Result<Bytes, BytesRejection>,
+    JsonRequest(t, r): JsonRequest<CfmRequest>,
 ) -> Result<Json<CfmResponse>, Problem> {
-    let t = Instant::now();
-    let r: CfmRequest = parse_json(&headers, body)?;
-    for (name, v) in [("mu1", r.mu1), ("mu2", r.mu2)] {
-        if !(v.is_finite() && v >= 0.0) {
-            return Err(Problem::invalid(name, format!("{name} = {v} must be finite and ≥ 0")));
-        }
-    }
+    check_weights(&[("mu1", r.mu1), ("mu2", r.mu2)])?;
     if r.iterations == 0 || r.iterations > 100_000 {
         return Err(Problem::invalid(
             "iterations",
             format!("iterations = {} must be between 1 and 100000", r.iterations),
         ));
     }
-    let pair = Arc::new(Pair::new(&state, &r.source, &r.target, r.k, &r.descriptors).await?);
+    let pair = Pair::new(&state, &r.source, &r.target, r.k, &r.descriptors).await?;
     let mut opts = fmap::CfmOptions { mu1: r.mu1, mu2: r.mu2, ..Default::default() };
     opts.optim.max_iter = r.iterations;
-    let p = pair.clone();
-    let (res, q) = compute(&state, move |c| {
-        let (_, _, coef) = p.coefficients()?;
-        let res = fmap::cfm(coef.a.as_ref(), coef.b.as_ref(), &opts, &|| c.is_set())?;
-        Ok::<_, Problem>((res, coef.q()))
-    })
-    .await??;
+    let (res, q) = pair
+        .solve(&state, move |_, _, coef, c| {
+            Ok(fmap::cfm(coef.a.as_ref(), coef.b.as_ref(), &opts, &|| c.is_set())?)
+        })
+        .await?;
     Ok(Json(CfmResponse {
         source: pair.sx.info.id.clone(),
         target: pair.sy.info.id.clone(),
@@ -515,22 +523,14 @@ pub(crate) async fn cfm(
     request_body = PointmapRequest,
     responses(
         (status = 200, description = "`target_to_source` (from C1) or `source_to_target` (from C2)", body = PointmapResponse),
-        (status = 400, description = "Malformed JSON", body = Problem, content_type = "application/problem+json"),
-        (status = 404, description = "Unknown mesh id", body = Problem, content_type = "application/problem+json"),
-        (status = 413, description = "Body larger than the limit", body = Problem, content_type = "application/problem+json"),
-        (status = 415, description = "Not JSON", body = Problem, content_type = "application/problem+json"),
         (status = 422, description = "Invalid parameter (names it, e.g. map.data[12])", body = Problem, content_type = "application/problem+json"),
-        (status = 503, description = "Overloaded", body = Problem, content_type = "application/problem+json"),
-        (status = 504, description = "Deadline exceeded: the request was cancelled", body = Problem, content_type = "application/problem+json"),
+        JsonProblems,
     )
 )]
 pub(crate) async fn pointmap(
     State(state): Shared,
-    headers: HeaderMap,
-    body: Result<Bytes, BytesRejection>,
+    JsonRequest(t, r): JsonRequest<PointmapRequest>,
 ) -> Result<Json<PointmapResponse>, Problem> {
-    let t = Instant::now();
-    let r: PointmapRequest = parse_json(&headers, body)?;
     let sx = stored(&state, "source", &r.source)?;
     let sy = stored(&state, "target", &r.target)?;
     let mm = &r.map;

@@ -13,7 +13,7 @@ use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
 use super::meshes::{format_hint, import};
-use super::{Shared, compute, json_problem, pair_bases, parse_json, stored};
+use super::{BusyProblems, JsonRequest, Shared, compute, json_problem, pair_bases, stored};
 use crate::mesh::Format;
 use crate::pipeline::report::MatchReport;
 use crate::pipeline::{self, Descriptors, MatchOptions, Method, Refinement};
@@ -279,11 +279,9 @@ fn cache_tag(c: CacheStatus) -> &'static str {
             headers(("x-cfm-basis-cache" = String, description = "e.g. `source=hit, target=miss`"))),
         (status = 400, description = "Malformed JSON or multipart", body = Problem, content_type = "application/problem+json"),
         (status = 404, description = "Unknown mesh id", body = Problem, content_type = "application/problem+json"),
-        (status = 413, description = "Body larger than the limit", body = Problem, content_type = "application/problem+json"),
         (status = 415, description = "Neither JSON nor multipart, or an unknown mesh format", body = Problem, content_type = "application/problem+json"),
         (status = 422, description = "Invalid mesh or parameter (names it)", body = Problem, content_type = "application/problem+json"),
-        (status = 503, description = "Overloaded", body = Problem, content_type = "application/problem+json"),
-        (status = 504, description = "Deadline exceeded: the request was cancelled", body = Problem, content_type = "application/problem+json"),
+        BusyProblems,
     )
 )]
 pub(crate) async fn match_shapes(State(state): Shared, req: Request) -> Result<Response, Problem> {
@@ -292,9 +290,7 @@ pub(crate) async fn match_shapes(State(state): Shared, req: Request) -> Result<R
     let input = if ct.trim_start().to_ascii_lowercase().starts_with("multipart/form-data") {
         match_input_multipart(&state, req).await?
     } else {
-        let headers = req.headers().clone();
-        let body = Bytes::from_request(req, &()).await;
-        let r: MatchJsonRequest = parse_json(&headers, body)?;
+        let JsonRequest(_, r) = JsonRequest::<MatchJsonRequest>::from_request(req, &()).await?;
         let s = stored(&state, "source", &r.source)?;
         let t = stored(&state, "target", &r.target)?;
         MatchInput {

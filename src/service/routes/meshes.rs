@@ -8,7 +8,7 @@ use axum::extract::{FromRequest, Path, Request, State};
 use axum::http::{HeaderValue, StatusCode, header};
 use axum::response::{IntoResponse, Response};
 
-use super::{Shared, bytes_rejection, compute, parse_id, stored};
+use super::{BusyProblems, Shared, bytes_rejection, compute, parse_id, stored};
 use crate::mesh::{self, Format, MeshOptions};
 use crate::service::AppState;
 use crate::service::problem::Problem;
@@ -102,11 +102,9 @@ pub(crate) async fn import(
         (status = 201, description = "Stored (the same content always gets the same id)", body = MeshInfo,
             headers(("location" = String, description = "/meshes/{id}"))),
         (status = 400, description = "Malformed query", body = Problem, content_type = "application/problem+json"),
-        (status = 413, description = "Body larger than the limit", body = Problem, content_type = "application/problem+json"),
         (status = 415, description = "Unknown format", body = Problem, content_type = "application/problem+json"),
         (status = 422, description = "Invalid mesh (names the face, vertex or line)", body = Problem, content_type = "application/problem+json"),
-        (status = 503, description = "Overloaded", body = Problem, content_type = "application/problem+json"),
-        (status = 504, description = "Deadline exceeded: the request was cancelled", body = Problem, content_type = "application/problem+json"),
+        BusyProblems,
     )
 )]
 pub(crate) async fn upload_mesh(State(state): Shared, req: Request) -> Result<Response, Problem> {

@@ -8,7 +8,8 @@
 //!
 //! A handler parses and validates its request, calls the library on the compute pool and
 //! serialises the answer; errors become problems by `?` ([`super::problem`]). This module has
-//! the steps they share.
+//! the steps they share, and the problem answers they document alike ([`BusyProblems`],
+//! [`JsonProblems`], [`ParamProblems`]).
 
 pub(crate) mod fmap;
 pub(crate) mod health;
@@ -16,13 +17,17 @@ pub(crate) mod matching;
 pub(crate) mod meshes;
 pub(crate) mod spectrum;
 
+use std::collections::BTreeMap;
 use std::sync::Arc;
+use std::time::Instant;
 
 use axum::body::Bytes;
-use axum::extract::State;
 use axum::extract::rejection::BytesRejection;
+use axum::extract::{FromRequest, Request, State};
 use axum::http::{HeaderMap, StatusCode, header};
 use serde::de::DeserializeOwned;
+use utoipa::openapi::{ContentBuilder, Ref, RefOr, Response, ResponseBuilder};
+use utoipa::{IntoResponses, ToSchema};
 
 use super::AppState;
 use super::cache::CacheStatus;
@@ -89,7 +94,7 @@ pub(crate) fn json_problem(
 
 /// Parses a JSON body: 415 unless the Content-Type is JSON, 413 past the body limit, 400 for
 /// malformed JSON, 422 (naming the field) for well-formed JSON of the wrong shape.
-pub(crate) fn parse_json<T: DeserializeOwned>(
+fn parse_json<T: DeserializeOwned>(
     headers: &HeaderMap,
     body: Result<Bytes, BytesRejection>,
 ) -> Result<T, Problem> {
@@ -104,6 +109,22 @@ pub(crate) fn parse_json<T: DeserializeOwned>(
     let body = body.map_err(bytes_rejection)?;
     let de = &mut serde_json::Deserializer::from_slice(&body);
     serde_path_to_error::deserialize(de).map_err(|e| json_problem(e, ""))
+}
+
+/// A JSON request body, parsed by [`parse_json`] (its problems are the extractor's
+/// rejection), and the instant it was read at, from which an answer's `seconds` count.
+pub(crate) struct JsonRequest<T>(pub Instant, pub T);
+
+impl<S: Send + Sync, T: DeserializeOwned> FromRequest<S> for JsonRequest<T> {
+    type Rejection = Problem;
+
+    /// Reads the body, then parses it by the request's headers.
+    async fn from_request(req: Request, state: &S) -> Result<Self, Problem> {
+        let headers = req.headers().clone();
+        let body = Bytes::from_request(req, state).await;
+        let started = Instant::now();
+        Ok(JsonRequest(started, parse_json(&headers, body)?))
+    }
 }
 
 /// For errors at the top level ("missing field `k`"), the name between backticks.
@@ -188,6 +209,67 @@ pub(crate) async fn pair_bases(
     ky: usize,
 ) -> Result<((Arc<SpectralBasis>, CacheStatus), (Arc<SpectralBasis>, CacheStatus)), Problem> {
     tokio::try_join!(basis_of(state, sx, kx, "source"), basis_of(state, sy, ky, "target"))
+}
+
+/// The documented answers of `problems` (status, description): each an RFC 9457 body
+/// ([`Problem`]) of type `application/problem+json`.
+fn problem_responses(problems: &[(u16, &str)]) -> BTreeMap<String, RefOr<Response>> {
+    let content =
+        ContentBuilder::new().schema(Some(Ref::from_schema_name(Problem::name()))).build();
+    problems
+        .iter()
+        .map(|&(status, description)| {
+            let response = ResponseBuilder::new()
+                .description(description)
+                .content("application/problem+json", content.clone())
+                .build();
+            (status.to_string(), response.into())
+        })
+        .collect()
+}
+
+/// The problems of a request that the pool computes on: 413, 503 and 504.
+const BUSY: [(u16, &str); 3] = [
+    (413, "Body larger than the limit"),
+    (503, "Overloaded"),
+    (504, "Deadline exceeded: the request was cancelled"),
+];
+
+/// The problems of a JSON request naming stored meshes, besides [`BUSY`]: 400, 404 and 415.
+const JSON: [(u16, &str); 3] =
+    [(400, "Malformed JSON"), (404, "Unknown mesh id"), (415, "Not JSON")];
+
+/// The documented problems of an endpoint that computes on the pool ([`BUSY`]); an endpoint
+/// lists its other problems itself.
+pub(crate) struct BusyProblems;
+
+impl IntoResponses for BusyProblems {
+    /// 413, 503 and 504.
+    fn responses() -> BTreeMap<String, RefOr<Response>> {
+        problem_responses(&BUSY)
+    }
+}
+
+/// The documented problems of a JSON request on stored meshes ([`JSON`] and [`BUSY`]) but its
+/// 422.
+pub(crate) struct JsonProblems;
+
+impl IntoResponses for JsonProblems {
+    /// 400, 404, 413, 415, 503 and 504.
+    fn responses() -> BTreeMap<String, RefOr<Response>> {
+        problem_responses(&[JSON.as_slice(), &BUSY].concat())
+    }
+}
+
+/// [`JsonProblems`] with a 422 that names the invalid parameter.
+pub(crate) struct ParamProblems;
+
+impl IntoResponses for ParamProblems {
+    /// 400, 404, 413, 415, 422, 503 and 504.
+    fn responses() -> BTreeMap<String, RefOr<Response>> {
+        let invalid = [(422, "Invalid parameter (names it)")];
+        problem_responses(&[JSON.as_slice(), &invalid, &BUSY].concat())
+    }
 }
 
 #[cfg(test)]

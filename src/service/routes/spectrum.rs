@@ -1,16 +1,11 @@
 //! `POST /spectrum`: the eigenpairs of a stored mesh's Laplacian.
 
-use std::time::Instant;
-
 use axum::Json;
-use axum::body::Bytes;
 use axum::extract::State;
-use axum::extract::rejection::BytesRejection;
-use axum::http::HeaderMap;
 use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
-use super::{Shared, basis_of, check_k, parse_json, stored};
+use super::{JsonRequest, ParamProblems, Shared, basis_of, check_k, stored};
 use crate::pipeline::report::Matrix;
 use crate::service::cache::CacheStatus;
 use crate::service::problem::Problem;
@@ -61,22 +56,13 @@ pub(crate) struct SpectrumResponse {
     request_body = SpectrumRequest,
     responses(
         (status = 200, description = "The eigenpairs; `cache` says whether the basis came from the cache", body = SpectrumResponse),
-        (status = 400, description = "Malformed JSON", body = Problem, content_type = "application/problem+json"),
-        (status = 404, description = "Unknown mesh id", body = Problem, content_type = "application/problem+json"),
-        (status = 413, description = "Body larger than the limit", body = Problem, content_type = "application/problem+json"),
-        (status = 415, description = "Not JSON", body = Problem, content_type = "application/problem+json"),
-        (status = 422, description = "Invalid parameter (names it)", body = Problem, content_type = "application/problem+json"),
-        (status = 503, description = "Overloaded", body = Problem, content_type = "application/problem+json"),
-        (status = 504, description = "Deadline exceeded: the request was cancelled", body = Problem, content_type = "application/problem+json"),
+        ParamProblems,
     )
 )]
 pub(crate) async fn spectrum(
     State(state): Shared,
-    headers: HeaderMap,
-    body: Result<Bytes, BytesRejection>,
+    JsonRequest(t, r): JsonRequest<SpectrumRequest>,
 ) -> Result<Json<SpectrumResponse>, Problem> {
-    let t = Instant::now();
-    let r: SpectrumRequest = parse_json(&headers, body)?;
     let m = stored(&state, "mesh", &r.mesh)?;
     check_k(&state, "k", r.k, m.mesh.n_vertices())?;
     let (b, cache) = basis_of(&state, &m, r.k, "mesh").await?;
