@@ -296,11 +296,7 @@ pub fn prepare_pair(
         return Err(ExperimentError::Eval(EvalError::EmptyTruth));
     }
     let prep = |mesh: &TriMesh, which: &'static str| {
-        let lap = Laplacian::new(mesh, &LaplacianOptions::default())
-            .map_err(|source| ExperimentError::Operator { which, source })?;
-        let basis =
-            spectral::eigenbasis(&lap, &EigenOptions { k: opts.k_max, ..Default::default() }, None)
-                .map_err(|source| ExperimentError::Spectral { which, source })?;
+        let (lap, basis) = laplacian_basis(mesh, opts.k_max, which)?;
         let geo = HeatGeodesics::new(mesh, &lap, &HeatOptions::default())?;
         Ok::<_, ExperimentError>((UnitAreaBasis::new(&basis), geo))
     };
@@ -697,22 +693,10 @@ pub fn run_fig3(
             }
         }
     }
-    let t = Instant::now();
-    let maps: Vec<&[u32]> = cells.iter().map(|c| c.1.as_slice()).collect();
-    let errors = batched_geodesic_errors(&pair.geo_x, &maps, &pair.truth, opts.eval_chunk)?;
-    let seconds_eval = t.elapsed().as_secs_f64();
-    let curve_opts = CurveOptions::default();
-    let records = cells
-        .into_iter()
-        .zip(errors)
-        .map(|((mut rec, _), e)| {
-            let s = eval::summarize(&e, &curve_opts);
-            rec.auc = s.auc;
-            rec.mean_error = s.mean;
-            rec.curve = s.curve;
-            rec
-        })
-        .collect();
+    let (records, seconds_eval) =
+        score_cells(cells, &pair.geo_x, &pair.truth, opts.eval_chunk, |rec, s| {
+            (rec.auc, rec.mean_error, rec.curve) = (s.auc, s.mean, s.curve);
+        })?;
     Ok(Fig3PairReport {
         pair: pair.id.clone(),
         n_x: pair.mesh_x.n_vertices(),
@@ -884,6 +868,47 @@ fn coupled_icp(
         }
     }
     Ok((c1, c2, it))
+}
+
+/// Scores the point maps of `cells` (each a record and its target→source map, n_Y indices
+/// into X) against `truth`: geodesic errors on X by [`batched_geodesic_errors`] (`chunk` maps
+/// at a time), summarised by [`eval::summarize`] with the default [`CurveOptions`] and stored
+/// into each record by `set`. Returns the records in order and the seconds the scoring took.
+pub(crate) fn score_cells<R>(
+    cells: Vec<(R, Vec<u32>)>,
+    geo_x: &HeatGeodesics,
+    truth: &[(usize, usize)],
+    chunk: usize,
+    set: impl Fn(&mut R, eval::ErrorSummary),
+) -> Result<(Vec<R>, f64), ExperimentError> {
+    let t = Instant::now();
+    let maps: Vec<&[u32]> = cells.iter().map(|c| c.1.as_slice()).collect();
+    let errors = batched_geodesic_errors(geo_x, &maps, truth, chunk)?;
+    let seconds = t.elapsed().as_secs_f64();
+    let curve_opts = CurveOptions::default();
+    let records = cells
+        .into_iter()
+        .zip(errors)
+        .map(|((mut rec, _), e)| {
+            set(&mut rec, eval::summarize(&e, &curve_opts));
+            rec
+        })
+        .collect();
+    Ok((records, seconds))
+}
+
+/// The default Laplacian of `mesh` (cotangent S, lumped mass) and its `k` smallest eigenpairs
+/// (default [`EigenOptions`], no cancel poll); `which` ("X" or "Y") names the shape in errors.
+pub(crate) fn laplacian_basis(
+    mesh: &TriMesh,
+    k: usize,
+    which: &'static str,
+) -> Result<(Laplacian, spectral::SpectralBasis), ExperimentError> {
+    let lap = Laplacian::new(mesh, &LaplacianOptions::default())
+        .map_err(|source| ExperimentError::Operator { which, source })?;
+    let basis = spectral::eigenbasis(&lap, &EigenOptions { k, ..Default::default() }, None)
+        .map_err(|source| ExperimentError::Spectral { which, source })?;
+    Ok((lap, basis))
 }
 
 /// Geodesic errors of several point maps at once (docs/MATH.md §8.1): for every map and every

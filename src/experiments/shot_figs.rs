@@ -27,15 +27,14 @@ use serde::Serialize;
 
 use crate::descriptors;
 use crate::descriptors::shot::{self, ShotOptions};
-use crate::eval::{self, CurveOptions};
+use crate::eval;
 use crate::experiments::fig3::{self, ExperimentError, Fig3Options, Method, PairSpec};
 use crate::fmap;
 use crate::geodesic::{HeatGeodesics, HeatOptions};
 use crate::mesh::{self, MeshOptions, TriMesh};
 use crate::pipeline::{self, Descriptors, MatchOptions};
 use crate::pointmap;
-use crate::spectral::laplacian::{Laplacian, LaplacianOptions};
-use crate::spectral::{self, EigenOptions, SpectralBasis, UnitAreaBasis};
+use crate::spectral::{self, SpectralBasis, UnitAreaBasis};
 
 /// The SHOT setting of one pair (module docs, step 2).
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -132,15 +131,8 @@ pub fn prepare(
     if truth.is_empty() {
         return Err(ExperimentError::Eval(eval::EvalError::EmptyTruth));
     }
-    let basis = |mesh: &TriMesh, which: &'static str| {
-        let lap = Laplacian::new(mesh, &LaplacianOptions::default())
-            .map_err(|source| ExperimentError::Operator { which, source })?;
-        let b = spectral::eigenbasis(&lap, &EigenOptions { k: k_max, ..Default::default() }, None)
-            .map_err(|source| ExperimentError::Spectral { which, source })?;
-        Ok::<_, ExperimentError>((lap, b))
-    };
-    let (lap_x, basis_x) = basis(&mesh_x, "X")?;
-    let (_, basis_y) = basis(&mesh_y, "Y")?;
+    let (lap_x, basis_x) = fig3::laplacian_basis(&mesh_x, k_max, "X")?;
+    let (_, basis_y) = fig3::laplacian_basis(&mesh_y, k_max, "Y")?;
     let geo_x = HeatGeodesics::new(&mesh_x, &lap_x, &HeatOptions::default())?;
     Ok(ShotPair {
         id: id.to_string(),
@@ -337,23 +329,11 @@ pub fn run_shot(
             cells.push((rec, r.target_to_source));
         }
     }
-    let t = Instant::now();
-    let maps: Vec<&[u32]> = cells.iter().map(|c| c.1.as_slice()).collect();
-    let errors =
-        fig3::batched_geodesic_errors(&pair.geo_x, &maps, &pair.truth, opts.solvers.eval_chunk)?;
-    let seconds_eval = t.elapsed().as_secs_f64();
-    let co = CurveOptions::default();
-    let mut all: Vec<MapRecord> = cells
-        .into_iter()
-        .zip(errors)
-        .map(|((mut rec, _), e)| {
-            let s = eval::summarize(&e, &co);
-            rec.auc = s.auc;
-            rec.mean_error = s.mean;
-            rec.curve = s.curve;
-            rec
-        })
-        .collect();
+    let chunk = opts.solvers.eval_chunk;
+    let (mut all, seconds_eval) =
+        fig3::score_cells(cells, &pair.geo_x, &pair.truth, chunk, |rec: &mut MapRecord, s| {
+            (rec.auc, rec.mean_error, rec.curve) = (s.auc, s.mean, s.curve);
+        })?;
     let references = all.split_off(n_methods);
     Ok(ShotPairReport {
         pair: pair.id.clone(),

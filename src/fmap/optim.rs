@@ -314,7 +314,13 @@ impl Common {
     }
 }
 
-fn start<F: FnMut(&[f64], &mut [f64]) -> f64>(f: &mut F, x: &[f64], opts: &OptimOptions) -> Common {
+/// The first evaluation of `f` at `x`: the state both solvers start from, or (`Err`) the
+/// report of a start with a non-finite value or gradient.
+fn start<F: FnMut(&[f64], &mut [f64]) -> f64>(
+    f: &mut F,
+    x: &[f64],
+    opts: &OptimOptions,
+) -> Result<Common, OptimReport> {
     let n = x.len();
     let mut g = vec![0.0; n];
     let fx = f(x, &mut g);
@@ -322,14 +328,18 @@ fn start<F: FnMut(&[f64], &mut [f64]) -> f64>(f: &mut F, x: &[f64], opts: &Optim
     if opts.record_history {
         history.push(fx);
     }
-    Common {
+    let c = Common {
         f: fx,
         g,
         trial: Trial { x: vec![0.0; n], g: vec![0.0; n] },
         evals: 1,
         history,
         stall: 0,
+    };
+    if !c.f.is_finite() || c.g.iter().any(|v| !v.is_finite()) {
+        return Err(c.report(0, StopReason::NonFinite));
     }
+    Ok(c)
 }
 
 /// Nonlinear conjugate gradients (docs/MATH.md §5.6) minimising `f` from `x` (overwritten with
@@ -346,10 +356,10 @@ pub fn ncg<F: FnMut(&[f64], &mut [f64]) -> f64>(
     cancel: &dyn Fn() -> bool,
 ) -> OptimReport {
     let n = x.len();
-    let mut c = start(&mut f, x, opts);
-    if !c.f.is_finite() || c.g.iter().any(|v| !v.is_finite()) {
-        return c.report(0, StopReason::NonFinite);
-    }
+    let mut c = match start(&mut f, x, opts) {
+        Ok(c) => c,
+        Err(report) => return report,
+    };
     let g0 = norm(&c.g, opts.grad_norm);
     let mut d: Vec<f64> = c.g.iter().map(|v| -v).collect();
     let mut gd_prev = 0.0f64;
@@ -435,10 +445,10 @@ pub fn lbfgs<F: FnMut(&[f64], &mut [f64]) -> f64>(
 ) -> OptimReport {
     let n = x.len();
     let m = opts.lbfgs_memory.max(1);
-    let mut c = start(&mut f, x, opts);
-    if !c.f.is_finite() || c.g.iter().any(|v| !v.is_finite()) {
-        return c.report(0, StopReason::NonFinite);
-    }
+    let mut c = match start(&mut f, x, opts) {
+        Ok(c) => c,
+        Err(report) => return report,
+    };
     let g0 = norm(&c.g, opts.grad_norm);
     let mut s_hist = vec![vec![0.0; n]; m];
     let mut y_hist = vec![vec![0.0; n]; m];

@@ -93,8 +93,7 @@ pub fn match_shapes(
     opts: &MatchOptions,
     cancel: Option<&dyn Fn() -> bool>,
 ) -> Result<MatchResult, MatchError> {
-    let never = || false;
-    let cancel = cancel.unwrap_or(&never);
+    let cancel = crate::util::cancel_or_never(cancel);
     options::check_options(source, target, opts)?;
     let t = Instant::now();
     // The two eigenbases on two threads, stopped together.
@@ -126,8 +125,7 @@ pub fn match_bases(
     opts: &MatchOptions,
     cancel: Option<&dyn Fn() -> bool>,
 ) -> Result<MatchResult, MatchError> {
-    let never = || false;
-    let cancel = cancel.unwrap_or(&never);
+    let cancel = crate::util::cancel_or_never(cancel);
     options::check_inputs(source, target, bx, by, opts)?;
     let (tx, ty);
     let (bx, by) = if bx.k() > opts.k || by.k() > opts.k {
@@ -159,8 +157,7 @@ pub fn match_bases_from(
     opts: &MatchOptions,
     cancel: Option<&dyn Fn() -> bool>,
 ) -> Result<MatchResult, MatchError> {
-    let never = || false;
-    let cancel = cancel.unwrap_or(&never);
+    let cancel = crate::util::cancel_or_never(cancel);
     let (nx, ny) = (source.n_vertices(), target.n_vertices());
     if start.len() != ny {
         return Err(MatchError::StartMap(format!(

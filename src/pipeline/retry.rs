@@ -122,8 +122,7 @@ pub fn reflective_self_map(
     opts: &MatchOptions,
     cancel: Option<&dyn Fn() -> bool>,
 ) -> Result<Vec<u32>, MatchError> {
-    let never = || false;
-    let cancel = cancel.unwrap_or(&never);
+    let cancel = crate::util::cancel_or_never(cancel);
     let max = spectral::max_k(mesh.n_vertices()).min(basis.k());
     if opts.k_init < 2 || opts.k_init > opts.k || opts.k > max {
         return Err(MatchError::InvalidK { k_init: opts.k_init, k: opts.k, max });

@@ -4,8 +4,8 @@
 use faer::linalg::matmul::matmul;
 use faer::{Accum, Mat, MatRef, Par};
 
-use super::{RefineError, Refined, check_cols};
-use crate::pointmap::{fmap_from_pointmap, pointmap_from_c1};
+use super::{RefineError, Refined, check_cols, r1};
+use crate::pointmap::fmap_from_pointmap;
 
 /// Options of [`icp`].
 #[derive(Debug, Clone, PartialEq)]
@@ -42,8 +42,7 @@ pub fn icp(
     check_cols("psi", psi, ky)?;
     let (phi, psi) = (phi.subcols(0, kx), psi.subcols(0, ky));
     let mut c1 = c1_init.to_owned();
-    let mut pi =
-        pointmap_from_c1(phi, psi, c1.as_ref(), Some(cancel)).ok_or(RefineError::Cancelled)?;
+    let mut pi = r1(phi, psi, c1.as_ref(), cancel)?;
     let mut iterations = 0;
     for _ in 0..opts.max_iter {
         let m = fmap_from_pointmap(phi, psi, mass_y, &pi);
@@ -58,7 +57,7 @@ pub fn icp(
         }
         c1 = c_new;
         iterations += 1;
-        pi = pointmap_from_c1(phi, psi, c1.as_ref(), Some(cancel)).ok_or(RefineError::Cancelled)?;
+        pi = r1(phi, psi, c1.as_ref(), cancel)?;
         if change < opts.tol {
             break;
         }

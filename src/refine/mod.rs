@@ -16,6 +16,8 @@ mod zoomout;
 
 use faer::{Mat, MatRef};
 
+use crate::pointmap::pointmap_from_c1;
+
 pub use icp::{IcpOptions, icp};
 pub use zoomout::{
     SampleZoomOut, ZoomOutOptions, zoomout, zoomout_subsampled, zoomout_subsampled_only,
@@ -68,4 +70,15 @@ fn check_cols(which: &'static str, m: MatRef<'_, f64>, need: usize) -> Result<()
         return Err(RefineError::BasisTooSmall { which, have: m.ncols(), need });
     }
     Ok(())
+}
+
+/// π_YX = R1(C1) (n_Y indices into X) from `phi` (n_X×k_X), `psi` (n_Y×k_Y) and `c1`
+/// (k_Y×k_X), polling `cancel`; [`RefineError::Cancelled`] when it says so.
+fn r1(
+    phi: MatRef<'_, f64>,
+    psi: MatRef<'_, f64>,
+    c1: MatRef<'_, f64>,
+    cancel: &dyn Fn() -> bool,
+) -> Result<Vec<u32>, RefineError> {
+    pointmap_from_c1(phi, psi, c1, Some(cancel)).ok_or(RefineError::Cancelled)
 }

@@ -5,10 +5,8 @@
 use faer::linalg::matmul::matmul;
 use faer::{Accum, Mat, MatRef, Par};
 
-use super::{RefineError, Refined, check_cols};
-use crate::pointmap::{
-    fmap_from_pointmap, nearest_rows, nearest_rows_two_threads, pointmap_from_c1,
-};
+use super::{RefineError, Refined, check_cols, r1};
+use crate::pointmap::{fmap_from_pointmap, nearest_rows, nearest_rows_two_threads};
 
 /// Options of [`zoomout`] and [`zoomout_subsampled`].
 #[derive(Debug, Clone, PartialEq)]
@@ -47,22 +45,32 @@ pub fn zoomout(
     opts: &ZoomOutOptions,
     cancel: &dyn Fn() -> bool,
 ) -> Result<Refined, RefineError> {
-    let kf = opts.k_final.max(c1_init.nrows()).max(c1_init.ncols());
-    check_cols("phi", phi, kf)?;
-    check_cols("psi", psi, kf)?;
+    let kf = final_size(phi, psi, c1_init, opts)?;
     let mut c1 = c1_init.to_owned();
     let mut iterations = 0;
     while c1.nrows() < kf || c1.ncols() < kf {
-        let pi =
-            pointmap_from_c1(phi, psi, c1.as_ref(), Some(cancel)).ok_or(RefineError::Cancelled)?;
+        let pi = r1(phi, psi, c1.as_ref(), cancel)?;
         let ky = next_size(c1.nrows(), opts.step, kf);
         let kx = next_size(c1.ncols(), opts.step, kf);
         c1 = fmap_from_pointmap(phi.subcols(0, kx), psi.subcols(0, ky), mass_y, &pi);
         iterations += 1;
     }
-    let pi_yx =
-        pointmap_from_c1(phi, psi, c1.as_ref(), Some(cancel)).ok_or(RefineError::Cancelled)?;
+    let pi_yx = r1(phi, psi, c1.as_ref(), cancel)?;
     Ok(Refined { c1, pi_yx, iterations })
+}
+
+/// The final size, `k_final` or the larger side of `c1_init`; both bases must have that many
+/// columns.
+fn final_size(
+    phi: MatRef<'_, f64>,
+    psi: MatRef<'_, f64>,
+    c1_init: MatRef<'_, f64>,
+    opts: &ZoomOutOptions,
+) -> Result<usize, RefineError> {
+    let kf = opts.k_final.max(c1_init.nrows()).max(c1_init.ncols());
+    check_cols("phi", phi, kf)?;
+    check_cols("psi", psi, kf)?;
+    Ok(kf)
 }
 
 /// Gathers rows `idx` of the first `k` columns of `m`: |idx|×k.
@@ -96,9 +104,7 @@ fn check_sampled(
     sample_y: &[u32],
     opts: &ZoomOutOptions,
 ) -> Result<usize, RefineError> {
-    let kf = opts.k_final.max(c1_init.nrows()).max(c1_init.ncols());
-    check_cols("phi", phi, kf)?;
-    check_cols("psi", psi, kf)?;
+    let kf = final_size(phi, psi, c1_init, opts)?;
     check_sample("x", sample_x, phi.nrows(), kf)?;
     check_sample("y", sample_y, psi.nrows(), kf)?;
     Ok(kf)
@@ -125,10 +131,9 @@ pub fn zoomout_subsampled(
     opts: &ZoomOutOptions,
     cancel: &dyn Fn() -> bool,
 ) -> Result<Refined, RefineError> {
-    let (c1, iterations, _) =
-        zoomout_on_samples(phi, psi, c1_init, sample_x, sample_y, opts, cancel)?;
-    let pi_yx =
-        pointmap_from_c1(phi, psi, c1.as_ref(), Some(cancel)).ok_or(RefineError::Cancelled)?;
+    let SampleZoomOut { c1, iterations, .. } =
+        zoomout_subsampled_only(phi, psi, c1_init, sample_x, sample_y, opts, cancel)?;
+    let pi_yx = r1(phi, psi, c1.as_ref(), cancel)?;
     Ok(Refined { c1, pi_yx, iterations })
 }
 
@@ -141,11 +146,13 @@ pub struct SampleZoomOut {
     /// `sample_x` (a cheap seed for full-resolution searches, e.g. by
     /// [`crate::pointmap::nearest_rows_hinted`]).
     pub sample_map: Vec<u32>,
+    /// Iterations run (size increases).
+    pub iterations: usize,
 }
 
 /// The loop of [`zoomout_subsampled`] without the final full-resolution conversion: returns
-/// the refined C1 (k_final×k_final) and the last sample map, for callers that convert C1
-/// themselves.
+/// the refined C1 (k_final×k_final), the last sample map and the iteration count, for callers
+/// that convert C1 themselves.
 pub fn zoomout_subsampled_only(
     phi: MatRef<'_, f64>,
     psi: MatRef<'_, f64>,
@@ -155,22 +162,6 @@ pub fn zoomout_subsampled_only(
     opts: &ZoomOutOptions,
     cancel: &dyn Fn() -> bool,
 ) -> Result<SampleZoomOut, RefineError> {
-    let (c1, _, sample_map) =
-        zoomout_on_samples(phi, psi, c1_init, sample_x, sample_y, opts, cancel)?;
-    Ok(SampleZoomOut { c1, sample_map })
-}
-
-/// The iterations of the subsampled ZoomOut: the refined C1, the iteration count and the
-/// last sample map.
-fn zoomout_on_samples(
-    phi: MatRef<'_, f64>,
-    psi: MatRef<'_, f64>,
-    c1_init: MatRef<'_, f64>,
-    sample_x: &[u32],
-    sample_y: &[u32],
-    opts: &ZoomOutOptions,
-    cancel: &dyn Fn() -> bool,
-) -> Result<(Mat<f64>, usize, Vec<u32>), RefineError> {
     let kf = check_sampled(phi, psi, c1_init, sample_x, sample_y, opts)?;
     let phi_s = gather_rows(phi, sample_x, kf); // |S_X|×kf
     let psi_s = gather_rows(psi, sample_y, kf); // |S_Y|×kf
@@ -218,7 +209,7 @@ fn zoomout_on_samples(
             nearest_rows(queries, emb_x.as_ref(), Some(cancel)).ok_or(RefineError::Cancelled)?
         }
     };
-    Ok((c1, iterations, sample_map))
+    Ok(SampleZoomOut { c1, sample_map, iterations })
 }
 
 /// `R[:rows, :rows]⁻¹ Q[:, :rows]ᵀ rhs`: the least-squares solution X (rows×c) of

@@ -252,8 +252,7 @@ pub fn eigenbasis(
     opts: &EigenOptions,
     cancel: Option<&dyn Fn() -> bool>,
 ) -> Result<SpectralBasis, SpectralError> {
-    let never = || false;
-    let cancel = cancel.unwrap_or(&never);
+    let cancel = crate::util::cancel_or_never(cancel);
     let n = lap.n();
     let k = opts.k;
     if k == 0 || k > max_k(n) {
