@@ -140,7 +140,8 @@ fn bench_zoomout() {
     ] {
         let t = Instant::now();
         let s = zoomout_subsampled(phi, psi, c0.as_ref(), &sx, &sy, &zo, &never).unwrap();
-        println!("    {name}: {:.4}, {:.1} ms", error(&s.pi_yx), t.elapsed().as_secs_f64() * 1e3);
+        let pi = cfm::pointmap::pointmap_from_c1(phi, psi, s.c1.as_ref(), None).unwrap();
+        println!("    {name}: {:.4}, {:.1} ms", error(&pi), t.elapsed().as_secs_f64() * 1e3);
     }
 }
 

@@ -44,10 +44,11 @@ use crate::fmap::{self, FmapError};
 use crate::geodesic::{GeodesicError, HeatGeodesics, HeatOptions};
 use crate::mesh::synthetic;
 use crate::mesh::{self, MeshError, MeshOptions, TriMesh};
+use crate::pipeline::MatchError;
 use crate::pointmap;
 use crate::refine::{self, IcpOptions, RefineError};
-use crate::spectral::laplacian::{Laplacian, LaplacianOptions, OperatorError};
-use crate::spectral::{self, EigenOptions, SpectralError, UnitAreaBasis};
+use crate::spectral::laplacian::{Laplacian, LaplacianOptions};
+use crate::spectral::{self, EigenOptions, UnitAreaBasis};
 
 /// Errors of the experiment, naming the file, pair or option at fault.
 #[derive(Debug, Error)]
@@ -103,22 +104,10 @@ pub enum ExperimentError {
         /// Why.
         detail: String,
     },
-    /// Operator construction failed.
-    #[error("{which}: {source}")]
-    Operator {
-        /// "X" or "Y".
-        which: &'static str,
-        /// Cause.
-        source: OperatorError,
-    },
-    /// The eigensolver failed.
-    #[error("{which}: {source}")]
-    Spectral {
-        /// "X" or "Y".
-        which: &'static str,
-        /// Cause.
-        source: SpectralError,
-    },
+    /// The Laplacian or the eigenbasis of a shape failed (the pipeline's error, naming the
+    /// shape "X" or "Y").
+    #[error(transparent)]
+    Basis(#[from] MatchError),
     /// The geodesic engine failed.
     #[error("geodesics: {0}")]
     Geodesic(#[from] GeodesicError),
@@ -905,9 +894,9 @@ pub(crate) fn laplacian_basis(
     which: &'static str,
 ) -> Result<(Laplacian, spectral::SpectralBasis), ExperimentError> {
     let lap = Laplacian::new(mesh, &LaplacianOptions::default())
-        .map_err(|source| ExperimentError::Operator { which, source })?;
+        .map_err(|source| MatchError::Operator { which, source })?;
     let basis = spectral::eigenbasis(&lap, &EigenOptions { k, ..Default::default() }, None)
-        .map_err(|source| ExperimentError::Spectral { which, source })?;
+        .map_err(|source| MatchError::Spectral { which, source })?;
     Ok((lap, basis))
 }
 

@@ -6,6 +6,7 @@
 
 use std::path::Path;
 
+use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 use thiserror::Error;
 
@@ -41,51 +42,34 @@ fn colour(i: usize) -> RGBColor {
 
 const SIZE: (u32, u32) = (640, 440);
 
-/// Princeton curves: for each named series, the cumulative fraction of correspondences
-/// (values in [0, 1], equally spaced thresholds from 0 to `t_max`) against the threshold.
-pub fn princeton_curves(
+/// The chart every plot draws into: f64 axes on an SVG string.
+type Chart<'a, 'b> = ChartContext<'a, SVGBackend<'b>, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
+
+/// One plot: a white `size` canvas with `title`, axes over `x` × `y`, what `draw` adds, then
+/// the series legend at `legend`; returns the SVG document.
+fn render(
     title: &str,
-    series: &[(String, Vec<f64>)],
-    t_max: f64,
+    size: (u32, u32),
+    (x, y): (std::ops::Range<f64>, std::ops::Range<f64>),
+    legend: SeriesLabelPosition,
+    draw: impl FnOnce(&mut Chart<'_, '_>) -> Result<(), PlotError>,
 ) -> Result<String, PlotError> {
     let e = perr(title);
     let mut svg = String::new();
     {
-        let root = SVGBackend::with_string(&mut svg, SIZE).into_drawing_area();
+        let root = SVGBackend::with_string(&mut svg, size).into_drawing_area();
         root.fill(&WHITE).map_err(&e)?;
         let mut chart = ChartBuilder::on(&root)
             .caption(title, ("sans-serif", 18))
             .margin(12)
             .x_label_area_size(40)
             .y_label_area_size(50)
-            .build_cartesian_2d(0.0..t_max, 0.0..100.0)
+            .build_cartesian_2d(x, y)
             .map_err(&e)?;
-        chart
-            .configure_mesh()
-            .x_desc("geodesic error / sqrt(area)")
-            .y_desc("% correspondences")
-            .draw()
-            .map_err(&e)?;
-        for (i, (name, curve)) in series.iter().enumerate() {
-            let n = curve.len().max(2) - 1;
-            let c = colour(i);
-            let pts: Vec<(f64, f64)> = curve
-                .iter()
-                .enumerate()
-                .filter(|(_, y)| y.is_finite())
-                .map(|(j, y)| (t_max * j as f64 / n as f64, 100.0 * y))
-                .collect();
-            chart
-                .draw_series(LineSeries::new(pts, c.stroke_width(2)))
-                .map_err(&e)?
-                .label(name.as_str())
-                .legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(2))
-                });
-        }
+        draw(&mut chart)?;
         chart
             .configure_series_labels()
-            .position(SeriesLabelPosition::LowerRight)
+            .position(legend)
             .background_style(WHITE.mix(0.85))
             .border_style(BLACK)
             .draw()
@@ -93,6 +77,51 @@ pub fn princeton_curves(
         root.present().map_err(&e)?;
     }
     Ok(svg)
+}
+
+/// Draws `pts` as a line of colour `c` labelled `name` in the legend.
+fn line(
+    chart: &mut Chart<'_, '_>,
+    title: &str,
+    name: &str,
+    pts: Vec<(f64, f64)>,
+    c: RGBColor,
+) -> Result<(), PlotError> {
+    chart
+        .draw_series(LineSeries::new(pts, c.stroke_width(2)))
+        .map_err(perr(title))?
+        .label(name)
+        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(2)));
+    Ok(())
+}
+
+/// Princeton curves: for each named series, the cumulative fraction of correspondences
+/// (values in [0, 1], equally spaced thresholds from 0 to `t_max`) against the threshold.
+pub fn princeton_curves(
+    title: &str,
+    series: &[(String, Vec<f64>)],
+    t_max: f64,
+) -> Result<String, PlotError> {
+    let axes = (0.0..t_max, 0.0..100.0);
+    render(title, SIZE, axes, SeriesLabelPosition::LowerRight, |chart| {
+        chart
+            .configure_mesh()
+            .x_desc("geodesic error / sqrt(area)")
+            .y_desc("% correspondences")
+            .draw()
+            .map_err(perr(title))?;
+        for (i, (name, curve)) in series.iter().enumerate() {
+            let n = curve.len().max(2) - 1;
+            let pts: Vec<(f64, f64)> = curve
+                .iter()
+                .enumerate()
+                .filter(|(_, y)| y.is_finite())
+                .map(|(j, y)| (t_max * j as f64 / n as f64, 100.0 * y))
+                .collect();
+            line(chart, title, name, pts, colour(i))?;
+        }
+        Ok(())
+    })
 }
 
 /// A line per named series of `(x, y)` points (e.g. AUC against k), y axis `y_range`.
@@ -103,7 +132,6 @@ pub fn lines(
     series: &[(String, Vec<(f64, f64)>)],
     y_range: (f64, f64),
 ) -> Result<String, PlotError> {
-    let e = perr(title);
     let xs = series.iter().flat_map(|s| s.1.iter().map(|p| p.0)).filter(|x| x.is_finite());
     let (mut x0, mut x1) =
         xs.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| (a.min(x), b.max(x)));
@@ -111,41 +139,20 @@ pub fn lines(
         (x0, x1) = if x0.is_finite() { (x0 - 1.0, x0 + 1.0) } else { (0.0, 1.0) };
     }
     let pad = 0.04 * (x1 - x0);
-    let mut svg = String::new();
-    {
-        let root = SVGBackend::with_string(&mut svg, SIZE).into_drawing_area();
-        root.fill(&WHITE).map_err(&e)?;
-        let mut chart = ChartBuilder::on(&root)
-            .caption(title, ("sans-serif", 18))
-            .margin(12)
-            .x_label_area_size(40)
-            .y_label_area_size(50)
-            .build_cartesian_2d((x0 - pad)..(x1 + pad), y_range.0..y_range.1)
-            .map_err(&e)?;
-        chart.configure_mesh().x_desc(x_desc).y_desc(y_desc).draw().map_err(&e)?;
+    let axes = ((x0 - pad)..(x1 + pad), y_range.0..y_range.1);
+    render(title, SIZE, axes, SeriesLabelPosition::LowerLeft, |chart| {
+        chart.configure_mesh().x_desc(x_desc).y_desc(y_desc).draw().map_err(perr(title))?;
         for (i, (name, pts)) in series.iter().enumerate() {
             let c = colour(i);
             let pts: Vec<(f64, f64)> =
                 pts.iter().copied().filter(|p| p.0.is_finite() && p.1.is_finite()).collect();
+            line(chart, title, name, pts.clone(), c)?;
             chart
-                .draw_series(LineSeries::new(pts.clone(), c.stroke_width(2)))
-                .map_err(&e)?
-                .label(name.as_str())
-                .legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(2))
-                });
-            chart.draw_series(pts.iter().map(|&p| Circle::new(p, 3, c.filled()))).map_err(&e)?;
+                .draw_series(pts.iter().map(|&p| Circle::new(p, 3, c.filled())))
+                .map_err(perr(title))?;
         }
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::LowerLeft)
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .draw()
-            .map_err(&e)?;
-        root.present().map_err(&e)?;
-    }
-    Ok(svg)
+        Ok(())
+    })
 }
 
 /// Grouped bars: one group per entry of `groups`, one bar per named series inside each
@@ -157,20 +164,10 @@ pub fn grouped_bars(
     series: &[(String, Vec<f64>)],
     y_max: f64,
 ) -> Result<String, PlotError> {
-    let e = perr(title);
     let ng = groups.len().max(1);
     let ns = series.len().max(1);
-    let mut svg = String::new();
-    {
-        let root = SVGBackend::with_string(&mut svg, (720, 440)).into_drawing_area();
-        root.fill(&WHITE).map_err(&e)?;
-        let mut chart = ChartBuilder::on(&root)
-            .caption(title, ("sans-serif", 18))
-            .margin(12)
-            .x_label_area_size(40)
-            .y_label_area_size(50)
-            .build_cartesian_2d(0.0..ng as f64, 0.0..y_max)
-            .map_err(&e)?;
+    let axes = (0.0..ng as f64, 0.0..y_max);
+    render(title, (720, 440), axes, SeriesLabelPosition::UpperRight, |chart| {
         let names: Vec<String> = groups.to_vec();
         chart
             .configure_mesh()
@@ -186,7 +183,7 @@ pub fn grouped_bars(
             })
             .y_desc(y_desc)
             .draw()
-            .map_err(&e)?;
+            .map_err(perr(title))?;
         let width = 0.8 / ns as f64;
         for (s, (name, vals)) in series.iter().enumerate() {
             let c = colour(s);
@@ -196,20 +193,12 @@ pub fn grouped_bars(
             });
             chart
                 .draw_series(bars)
-                .map_err(&e)?
+                .map_err(perr(title))?
                 .label(name.as_str())
                 .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 12, y + 5)], c.filled()));
         }
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::UpperRight)
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .draw()
-            .map_err(&e)?;
-        root.present().map_err(&e)?;
-    }
-    Ok(svg)
+        Ok(())
+    })
 }
 
 /// Writes an SVG document to `path`.

@@ -71,11 +71,8 @@ fn zoomout_one(
     // the hint of the first full-resolution search.
     let (c1, seed) = match plan.sample_count(k) {
         Some(ns) => {
-            let (sx, sy) = crate::util::join::join(
-                || samples(source.vertices(), ns),
-                || samples(target.vertices(), ns),
-            );
-            let r = refine::zoomout_subsampled_only(phi, psi, c1_init, &sx, &sy, &zo, cancel)?;
+            let (sx, sy) = samples_of_both(source, target, ns);
+            let r = refine::zoomout_subsampled(phi, psi, c1_init, &sx, &sy, &zo, cancel)?;
             let seed = seed_from_samples(target.vertices(), &sx, &sy, &r.sample_map);
             (r.c1, Some(seed))
         }
@@ -111,12 +108,9 @@ fn zoomout_both(
     let zo = plan.options(k);
     match plan.sample_count(k) {
         Some(ns) => {
-            let (sx, sy) = crate::util::join::join(
-                || samples(source.vertices(), ns),
-                || samples(target.vertices(), ns),
-            );
-            let r1 = refine::zoomout_subsampled_only(phi, psi, c1.as_ref(), &sx, &sy, &zo, cancel)?;
-            let r2 = refine::zoomout_subsampled_only(psi, phi, c2.as_ref(), &sy, &sx, &zo, cancel)?;
+            let (sx, sy) = samples_of_both(source, target, ns);
+            let r1 = refine::zoomout_subsampled(phi, psi, c1.as_ref(), &sx, &sy, &zo, cancel)?;
+            let r2 = refine::zoomout_subsampled(psi, phi, c2.as_ref(), &sy, &sx, &zo, cancel)?;
             let (t2s, s2t) = both_pointmaps(phi, psi, r1.c1.as_ref(), r2.c1.as_ref(), cancel)?;
             Ok(Refined { c1: r1.c1, c2: r2.c1, t2s, s2t })
         }
@@ -292,5 +286,13 @@ pub(crate) fn samples(points: &[[f64; 3]], count: usize) -> Vec<u32> {
         points,
         count,
         crate::geometry::sampling::farthest_from_centroid(points),
+    )
+}
+
+/// The ZoomOut samples ([`samples`]) of both shapes, on two threads.
+fn samples_of_both(source: &TriMesh, target: &TriMesh, count: usize) -> (Vec<u32>, Vec<u32>) {
+    crate::util::join::join(
+        || samples(source.vertices(), count),
+        || samples(target.vertices(), count),
     )
 }

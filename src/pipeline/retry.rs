@@ -201,8 +201,7 @@ fn self_zoomout(
         Some(ns) => {
             let sx = samples(mesh.vertices(), ns);
             let c =
-                refine::zoomout_subsampled_only(phi, phi, c_init.as_ref(), &sx, &sx, &zo, cancel)?
-                    .c1;
+                refine::zoomout_subsampled(phi, phi, c_init.as_ref(), &sx, &sx, &zo, cancel)?.c1;
             pointmap_maybe_hinted(phi, phi, c.as_ref(), None, cancel)
         }
         None => Ok(refine::zoomout(phi, phi, &u.mass, c_init.as_ref(), &zo, cancel)?.pi_yx),

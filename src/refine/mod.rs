@@ -19,9 +19,7 @@ use faer::{Mat, MatRef};
 use crate::pointmap::pointmap_from_c1;
 
 pub use icp::{IcpOptions, icp};
-pub use zoomout::{
-    SampleZoomOut, ZoomOutOptions, zoomout, zoomout_subsampled, zoomout_subsampled_only,
-};
+pub use zoomout::{SampleZoomOut, ZoomOutOptions, zoomout, zoomout_subsampled};
 
 /// Errors of the refinements.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]

@@ -1,5 +1,5 @@
 //! ZoomOut (Melzi et al. 2019, docs/MATH.md §7.2): at full resolution ([`zoomout`]) and on
-//! vertex subsamples ([`zoomout_subsampled`], [`zoomout_subsampled_only`]). Conventions as in
+//! vertex subsamples ([`zoomout_subsampled`]). Conventions as in
 //! the parent module.
 
 use faer::linalg::matmul::matmul;
@@ -78,6 +78,8 @@ fn gather_rows(m: MatRef<'_, f64>, idx: &[u32], k: usize) -> Mat<f64> {
     Mat::from_fn(idx.len(), k, |i, j| m[(idx[i] as usize, j)])
 }
 
+/// [`RefineError::BadSubsample`] unless the subsample `s` of a mesh of `n` vertices holds at
+/// least `k` vertices, all in range.
 fn check_sample(which: &'static str, s: &[u32], n: usize, k: usize) -> Result<(), RefineError> {
     if s.len() < k {
         return Err(RefineError::BadSubsample {
@@ -94,50 +96,7 @@ fn check_sample(which: &'static str, s: &[u32], n: usize, k: usize) -> Result<()
     Ok(())
 }
 
-/// The checks of the subsampled ZoomOuts: both bases have the final size's columns and both
-/// subsamples hold at least that many in-range vertices. Returns the final size.
-fn check_sampled(
-    phi: MatRef<'_, f64>,
-    psi: MatRef<'_, f64>,
-    c1_init: MatRef<'_, f64>,
-    sample_x: &[u32],
-    sample_y: &[u32],
-    opts: &ZoomOutOptions,
-) -> Result<usize, RefineError> {
-    let kf = final_size(phi, psi, c1_init, opts)?;
-    check_sample("x", sample_x, phi.nrows(), kf)?;
-    check_sample("y", sample_y, psi.nrows(), kf)?;
-    Ok(kf)
-}
-
-/// ZoomOut on vertex subsamples (the authors' "fast" variant), with a final full-resolution
-/// conversion.
-///
-/// Each iteration matches the sampled Y vertices `sample_y` to the sampled X vertices
-/// `sample_x` (R1 restricted to the samples) and refits C1 by unweighted least squares,
-/// `C1 = Ψ[S_Y, :k]⁺ Φ[π, :k]` (the rows of Ψ restricted to a sample are not D-orthonormal).
-/// The returned π_YX is R1 from the final C1 over all vertices.
-///
-/// * `phi`: n_X×(≥k_final), `psi`: n_Y×(≥k_final), `c1_init`: k_Y0×k_X0.
-/// * `sample_x` / `sample_y`: vertex indices of X / Y, each at least k_final of them (e.g.
-///   [`crate::geometry::sampling::euclidean_farthest_points`] with 200–2000 points; the pipeline uses 2000).
-/// * Returns C1 (k_final×k_final) and π_YX (n_Y indices into X).
-pub fn zoomout_subsampled(
-    phi: MatRef<'_, f64>,
-    psi: MatRef<'_, f64>,
-    c1_init: MatRef<'_, f64>,
-    sample_x: &[u32],
-    sample_y: &[u32],
-    opts: &ZoomOutOptions,
-    cancel: &dyn Fn() -> bool,
-) -> Result<Refined, RefineError> {
-    let SampleZoomOut { c1, iterations, .. } =
-        zoomout_subsampled_only(phi, psi, c1_init, sample_x, sample_y, opts, cancel)?;
-    let pi_yx = r1(phi, psi, c1.as_ref(), cancel)?;
-    Ok(Refined { c1, pi_yx, iterations })
-}
-
-/// What [`zoomout_subsampled_only`] returns: the refined map and the last map of the samples.
+/// What [`zoomout_subsampled`] returns: the refined map and the last map of the samples.
 #[derive(Debug, Clone)]
 pub struct SampleZoomOut {
     /// Refined C1, k_final×k_final (X-coefficients → Y-coefficients).
@@ -150,10 +109,20 @@ pub struct SampleZoomOut {
     pub iterations: usize,
 }
 
-/// The loop of [`zoomout_subsampled`] without the final full-resolution conversion: returns
-/// the refined C1 (k_final×k_final), the last sample map and the iteration count, for callers
-/// that convert C1 themselves.
-pub fn zoomout_subsampled_only(
+/// ZoomOut on vertex subsamples (the authors' "fast" variant).
+///
+/// Each iteration matches the sampled Y vertices `sample_y` to the sampled X vertices
+/// `sample_x` (R1 restricted to the samples) and refits C1 by unweighted least squares,
+/// `C1 = Ψ[S_Y, :k]⁺ Φ[π, :k]` (the rows of Ψ restricted to a sample are not D-orthonormal).
+/// The caller converts the final C1 at full resolution, e.g. by
+/// [`crate::pointmap::pointmap_from_c1`], or seeds a hinted search with the last sample map.
+///
+/// * `phi`: n_X×(≥k_final), `psi`: n_Y×(≥k_final), `c1_init`: k_Y0×k_X0.
+/// * `sample_x` / `sample_y`: vertex indices of X / Y, each at least k_final of them (e.g.
+///   [`crate::geometry::sampling::euclidean_farthest_points`] with 200–2000 points; the
+///   pipeline uses 2000).
+/// * Returns C1 (k_final×k_final), the last sample map and the iteration count.
+pub fn zoomout_subsampled(
     phi: MatRef<'_, f64>,
     psi: MatRef<'_, f64>,
     c1_init: MatRef<'_, f64>,
@@ -162,7 +131,9 @@ pub fn zoomout_subsampled_only(
     opts: &ZoomOutOptions,
     cancel: &dyn Fn() -> bool,
 ) -> Result<SampleZoomOut, RefineError> {
-    let kf = check_sampled(phi, psi, c1_init, sample_x, sample_y, opts)?;
+    let kf = final_size(phi, psi, c1_init, opts)?;
+    check_sample("x", sample_x, phi.nrows(), kf)?;
+    check_sample("y", sample_y, psi.nrows(), kf)?;
     let phi_s = gather_rows(phi, sample_x, kf); // |S_X|×kf
     let psi_s = gather_rows(psi, sample_y, kf); // |S_Y|×kf
     // One thin QR of all kf columns serves every iteration: Householder QR works column by

@@ -295,7 +295,8 @@ fn wolf_pair_zoomout_end_to_end() {
         &|| false,
     )
     .unwrap();
-    let es = geodesic_errors(&zs.pi_yx, &sub, &|a| g.distances(a), scale).unwrap();
+    let zs_pi = cfm::pointmap::pointmap_from_c1(phi, psi, zs.c1.as_ref(), None).unwrap();
+    let es = geodesic_errors(&zs_pi, &sub, &|a| g.distances(a), scale).unwrap();
     let ss = summarize(&es, &CurveOptions::default());
     println!("  subsampled zoomout (1000 FPS): mean {:.4} auc {:.3}", ss.mean, ss.auc);
     assert!(ss.mean < s0.mean);

@@ -370,7 +370,8 @@ fn zoomout_subsampled_accuracy() {
         ("random 500", random_sample(pos_x.len(), 500, 1), random_sample(pos_y.len(), 500, 2)),
     ] {
         let s = zoomout_subsampled(phi, psi, c0.as_ref(), &sx, &sy, &opts, &never).unwrap();
-        let acc = accuracy(&s.pi_yx, &pi_yx, &pos_x);
+        let s_pi = pointmap_from_c1(phi, psi, s.c1.as_ref(), None).unwrap();
+        let acc = accuracy(&s_pi, &pi_yx, &pos_x);
         println!("{name} zoomout: exact {:.3} mean {:.4}", acc.0, acc.1);
         assert_eq!((s.c1.nrows(), s.c1.ncols()), (kf, kf));
         assert!(
