@@ -53,7 +53,8 @@ if [ -n "${CFM_BENCH_DATA:-}" ]; then
 elif [ -d "$REPO/../shared/data/faust" ]; then
     DATA="$(cd "$REPO/../shared/data" && pwd)"
 else
-    DATA=/work/shared/data
+    echo "error: no data folder (set CFM_BENCH_DATA, or place it at ../shared/data)" >&2
+    exit 1
 fi
 
 VENV="${CFM_BENCH_VENV:-/tmp/cfm-bench-venv}"
