@@ -3,7 +3,6 @@
 
 mod support;
 
-mod basis_store;
 mod cli_match;
 mod cli_spectrum;
 mod demo;
@@ -28,3 +27,4 @@ mod service;
 mod shot;
 mod spectral;
 mod spectral_reference;
+mod spectral_store;
