@@ -602,7 +602,10 @@ pub fn multiplication_operators(
 
 /// Sign of the enclosed volume `Σ_t p_i·(p_j × p_k)/6` (about the centroid) of a triangle
 /// list: +1 when the faces are wound with outward normals (or the volume is zero), −1 when
-/// inward. Used to make the orientation operators independent of each file's winding.
+/// inward. One sign for the whole list: it assumes the faces already wind consistently, and
+/// an open surface or several components may get the wrong one. The orientation score and
+/// the orientation operators of the pipeline do not use it any more: they take the faces
+/// rewound consistently and outward per component ([`crate::mesh::orient`]).
 pub fn winding_sign(vertices: &[[f64; 3]], faces: &[[u32; 3]]) -> f64 {
     let n = vertices.len().max(1) as f64;
     let mut c = [0.0; 3];
@@ -627,9 +630,11 @@ pub fn winding_sign(vertices: &[[f64; 3]], faces: &[[u32; 3]]) -> f64 {
 /// Orientation operators (§4.3, pyFM's construction; Ren et al. 2018): for every column
 /// `f_p` of `f` (n×q), the k×k matrix `R_p = Φᵀ D O_p Φ`, where
 /// `(O_p g)(v) = (1/D_v) Σ_{t∋v} (A_t/3) ⟨n_t × ∇f_p, ∇g⟩_t` with per-face gradients and
-/// per-face unit normals `n_t` from the winding. `phi` is n×k (D-orthonormal), `vertices` /
-/// `faces` the mesh. The result is multiplied by `sign` (pass [`winding_sign`] so that
-/// normals point outwards whatever the file's winding). Face gradients are invariant to
+/// per-face unit normals `n_t` from the winding of `faces`. `phi` is n×k (D-orthonormal),
+/// `vertices` / `faces` the mesh. The result is multiplied by `sign`. For normals that point
+/// outwards whatever the file's windings, pass the faces of
+/// [`crate::mesh::TriMesh::outward_orientation`] (rewound consistently and outward per
+/// component) and `sign = 1`, as the pipeline does. Face gradients are invariant to
 /// scaling the mesh, and `A_t ⟨·,·⟩` too, so `R_p` depends on the basis and `f` only.
 /// Degenerate faces (zero area) contribute nothing. Cost O(q·m·k²) for m faces.
 pub fn orientation_operators(

@@ -12,7 +12,8 @@
 //! 2. **Grid.** 32 volumes in frame coordinates: 8 azimuth sectors of 45° (sector 0 starts at
 //!    −180°), 2 elevations (`z > 0` and `z ≤ 0`), 2 radial shells split at `R/2`. Volume
 //!    index `(sector·2 + elevation)·2 + shell`, elevation 0 = upper.
-//! 3. **Histogram** per volume of `cos θ_q = n_q · z_p` (area-weighted vertex normals), with
+//! 3. **Histogram** per volume of `cos θ_q = n_q · z_p` (area-weighted vertex normals of the
+//!    faces wound consistently outward, [`outward_vertex_normals`]), with
 //!    `t = (1 + cos θ)·nb/2 ∈ [0, nb]` rounded to the nearest integer: `nb + 1` bins, so the
 //!    descriptor has `32·(nb + 1)` entries (nb = 9 → 320, nb = 10 → 352, as in the paper).
 //!    Entry `volume·(nb + 1) + bin`.
@@ -29,9 +30,9 @@
 //! 5. The vector is scaled to unit L2 norm. A vertex with fewer than `min_neighbors`
 //!    neighbours gets the zero vector.
 //!
-//! Extrinsic: invariant to rigid motions, uniform scale (R follows √area) and vertex order;
-//! not to reflections (a mirror image flips the frame's handedness), which is what lets SHOT
-//! tell left from right.
+//! Extrinsic: invariant to rigid motions, uniform scale (R follows √area), vertex order and
+//! the faces' windings; not to reflections (a mirror image flips the frame's handedness),
+//! which is what lets SHOT tell left from right.
 //!
 //! Output: |V|×32(nb + 1), row `v` is vertex `v` (the layout of every descriptor field in
 //! [`crate::descriptors`]).
@@ -94,11 +95,22 @@ pub enum ShotError {
 }
 
 /// Area-weighted unit vertex normals (sum of the faces' area vectors, normalised; a vertex
-/// whose area vectors cancel gets the zero vector). Orientation follows the faces' winding.
+/// whose area vectors cancel gets the zero vector). Orientation follows the faces' winding as
+/// the file has it; [`outward_vertex_normals`] does not depend on it.
 pub fn vertex_normals(mesh: &TriMesh) -> Vec<[f64; 3]> {
-    let v = mesh.vertices();
+    normals_of_faces(mesh.vertices(), mesh.faces())
+}
+
+/// [`vertex_normals`] of the faces wound consistently and outward per component
+/// ([`TriMesh::outward_orientation`]): the same whatever the file's windings. SHOT uses these.
+pub fn outward_vertex_normals(mesh: &TriMesh) -> Vec<[f64; 3]> {
+    normals_of_faces(mesh.vertices(), &mesh.outward_orientation().faces)
+}
+
+/// [`vertex_normals`] of `faces` (triangles of indices into `v`), |V| entries.
+pub(crate) fn normals_of_faces(v: &[[f64; 3]], faces: &[[u32; 3]]) -> Vec<[f64; 3]> {
     let mut n = vec![[0.0f64; 3]; v.len()];
-    for f in mesh.faces() {
+    for f in faces {
         let [a, b, c] = f.map(|i| v[i as usize]);
         let e1 = sub(b, a);
         let e2 = sub(c, a);
@@ -141,7 +153,7 @@ pub fn shot(mesh: &TriMesh, opts: &ShotOptions) -> Result<Mat<f64>, ShotError> {
     }
     let radius = opts.radius_rel * area.sqrt();
     let pts = mesh.vertices();
-    let normals = vertex_normals(mesh);
+    let normals = outward_vertex_normals(mesh);
     let n = pts.len();
     let len = opts.len();
 

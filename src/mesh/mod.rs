@@ -1,10 +1,13 @@
-//! Triangle meshes: import from bytes (OFF, PLY, OBJ), validation, topology, content hash.
+//! Triangle meshes: import from bytes (OFF, PLY, OBJ), validation, topology, consistent outward
+//! windings ([`orient`]), content hash.
 //!
 //! # Conventions
 //!
 //! * Vertices are `[x, y, z]` in `f64`; faces are triangles of three 0-based vertex indices
 //!   (`u32`), in the order given by the file. Vertex numbering of the input is never changed:
-//!   ground truth given per vertex index stays valid.
+//!   ground truth given per vertex index stays valid. Windings are kept as the file has them,
+//!   consistent or not; [`orient_outward`] derives consistent outward ones per component where
+//!   an outward side is needed.
 //! * Polygons with `n > 3` vertices `v0 .. v(n-1)` are fan-triangulated into
 //!   `(v0, v_i, v_(i+1))` for `i = 1 .. n-2`, in order. Face numbers in errors refer to the
 //!   faces of the input (before triangulation), counted from 0.
@@ -19,6 +22,7 @@ mod format;
 mod hash;
 mod obj;
 mod off;
+pub mod orient;
 mod ply;
 pub mod synthetic;
 mod text;
@@ -31,6 +35,7 @@ use thiserror::Error;
 
 pub use format::Format;
 pub use hash::MeshId;
+pub use orient::{ConsistentOrientation, orient_outward};
 pub use topology::Topology;
 
 /// Errors of mesh import and validation. Every variant names the offender.

@@ -258,7 +258,8 @@ pub(crate) fn spectral_signature(
 pub(crate) type Operators = Vec<Mat<f64>>;
 
 /// The descriptor-commutativity operators of one shape and, when `w_orient > 0`, its
-/// orientation operators (outward normals by [`descriptors::winding_sign`]), for `fields`
+/// orientation operators (on the faces rewound consistently and outward per component,
+/// [`TriMesh::outward_orientation`], whatever the file's windings), for `fields`
 /// (n×q) in `basis` (n×k, D-orthonormal in `mass`): the shape half of a [`PyFmProblem`].
 pub(crate) fn fm_operators(
     mesh: &TriMesh,
@@ -269,8 +270,8 @@ pub(crate) fn fm_operators(
 ) -> Result<(Operators, Operators), MatchError> {
     let dops = descriptors::multiplication_operators(basis, mass, fields)?;
     let rops = if w_orient > 0.0 {
-        let sign = descriptors::winding_sign(mesh.vertices(), mesh.faces());
-        descriptors::orientation_operators(mesh.vertices(), mesh.faces(), basis, fields, sign)?
+        let faces = mesh.outward_orientation().faces;
+        descriptors::orientation_operators(mesh.vertices(), &faces, basis, fields, 1.0)?
     } else {
         Vec::new()
     };

@@ -28,3 +28,4 @@ mod shot;
 mod spectral;
 mod spectral_reference;
 mod spectral_store;
+mod windings;
