@@ -5,11 +5,15 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use cfm::eval::{self, CurveOptions};
-use cfm::geodesic::{HeatGeodesics, HeatOptions};
+use cfm::fmap;
+use cfm::geodesic::{GeodesicError, HeatGeodesics, HeatOptions};
 use cfm::mesh::{self, MeshOptions};
+use cfm::pipeline::report::Matrix;
 use cfm::pipeline::{
     self, DescriptorOptions, Descriptors, MatchOptions, Method, Refinement, ZoomOutPlan,
 };
+use cfm::spectral::laplacian::{Laplacian, LaplacianOptions};
+use faer::Mat;
 use serde_json::{Value, json};
 
 #[derive(Debug, clap::Args)]
@@ -64,6 +68,11 @@ pub struct MatchArgs {
     /// after the ZoomOut.
     #[arg(long, default_value_t = 1)]
     zoomout_full_iters: usize,
+    /// `--refine zoomout` with `--method fm` and samples: bijective ZoomOut of both
+    /// directions from size K_START on, as `K_START,STEP,FINAL_ITERS,FULL_ITERS` (see
+    /// `BijectivePlan`); `off` for none.
+    #[arg(long, default_value = "off")]
+    bijective: String,
     /// Eigenpairs the spectral descriptors are computed from (0 = all k).
     #[arg(long, default_value_t = 0)]
     descr_k: usize,
@@ -142,6 +151,24 @@ fn read_landmarks(path: &PathBuf) -> Result<Vec<(usize, usize)>, String> {
     Ok(out)
 }
 
+/// `off` or `K_START,STEP,FINAL_ITERS,FULL_ITERS`.
+fn parse_bijective(s: &str) -> Result<Option<cfm::pipeline::BijectivePlan>, String> {
+    if s == "off" {
+        return Ok(None);
+    }
+    let v: Vec<usize> = s
+        .split(',')
+        .map(|t| t.trim().parse::<usize>())
+        .collect::<Result<_, _>>()
+        .map_err(|_| format!("--bijective: '{s}' is not 'off' or four counts"))?;
+    match v[..] {
+        [k_start, step, final_iters, full_iters] => {
+            Ok(Some(cfm::pipeline::BijectivePlan { k_start, step, final_iters, full_iters }))
+        }
+        _ => Err(format!("--bijective: '{s}' is not 'off' or four counts")),
+    }
+}
+
 pub fn run_match(a: MatchArgs) -> Result<(), String> {
     let t_start = Instant::now();
     super::parallelism(a.threads);
@@ -165,6 +192,7 @@ pub fn run_match(a: MatchArgs) -> Result<(), String> {
             samples: (a.zoomout_samples > 0).then_some(a.zoomout_samples),
             step: a.zoomout_step,
             full_iters: a.zoomout_full_iters,
+            bijective: parse_bijective(&a.bijective)?,
         }),
         RefineArg::Icp => Refinement::Icp(Default::default()),
     };
@@ -238,31 +266,71 @@ pub struct EvalArgs {
     source: PathBuf,
     /// Ground truth: lines `target_vertex source_vertex`, or one source vertex per target line.
     truth: PathBuf,
-    /// Output of `cfm match` (its `target_to_source` is evaluated).
+    /// Output of `cfm match` (its `target_to_source` is evaluated), or any JSON object with a
+    /// `target_to_source` array and optionally `source_to_target`, `c1` and `c2`.
     map: PathBuf,
     /// Largest threshold of the curve, in units of sqrt(area).
     #[arg(long, default_value_t = 0.25)]
     t_max: f64,
+    /// Target mesh Y (as given to `cfm match`): also report `orientation`, `coverage_area`,
+    /// `round_trip_within_0_01` (with `source_to_target`) and `coupling_residual` (with `c1`
+    /// and `c2`).
+    #[arg(long)]
+    target: Option<PathBuf>,
+}
+
+/// The vertex-index array `map[key]`: `None` when the key is absent or null, an error when it
+/// is something else or an entry is not a `u32`.
+fn index_array(map: &Value, key: &str, path: &std::path::Path) -> Result<Option<Vec<u32>>, String> {
+    let v = &map[key];
+    if v.is_null() {
+        return Ok(None);
+    }
+    let arr = v.as_array().ok_or_else(|| format!("{}: '{key}' is not an array", path.display()))?;
+    arr.iter()
+        .enumerate()
+        .map(|(i, v)| {
+            v.as_u64()
+                .and_then(|x| u32::try_from(x).ok())
+                .ok_or_else(|| format!("{}: {key}[{i}] is not a vertex index", path.display()))
+        })
+        .collect::<Result<_, _>>()
+        .map(Some)
+}
+
+/// The matrix `map[key]` in the layout of `cfm match` (`{rows, cols, order, data}`, see
+/// `pipeline::report::Matrix`): `None` when the key is absent or null.
+fn matrix(map: &Value, key: &str, path: &std::path::Path) -> Result<Option<Mat<f64>>, String> {
+    let v = &map[key];
+    if v.is_null() {
+        return Ok(None);
+    }
+    let m: Matrix = serde_json::from_value(v.clone()).map_err(|e| {
+        format!("{}: '{key}' is not a matrix {{rows, cols, data}}: {e}", path.display())
+    })?;
+    if m.order != "row-major" || m.rows.checked_mul(m.cols) != Some(m.data.len()) {
+        return Err(format!(
+            "{}: '{key}' needs {} × {} row-major entries, has {} ({})",
+            path.display(),
+            m.rows,
+            m.cols,
+            m.data.len(),
+            m.order
+        ));
+    }
+    Ok(Some(Mat::from_fn(m.rows, m.cols, |i, j| m.data[i * m.cols + j])))
 }
 
 pub fn run_eval(a: EvalArgs) -> Result<(), String> {
-    let src = mesh::read(&a.source, None, &MeshOptions::default())
-        .map_err(|e| format!("{}: {e}", a.source.display()))?;
+    let mopts = MeshOptions::default();
+    let src =
+        mesh::read(&a.source, None, &mopts).map_err(|e| format!("{}: {e}", a.source.display()))?;
     let map_text =
         std::fs::read_to_string(&a.map).map_err(|e| format!("{}: {e}", a.map.display()))?;
     let map: Value =
         serde_json::from_str(&map_text).map_err(|e| format!("{}: {e}", a.map.display()))?;
-    let t2s: Vec<u32> = map["target_to_source"]
-        .as_array()
-        .ok_or_else(|| format!("{}: no 'target_to_source' array", a.map.display()))?
-        .iter()
-        .enumerate()
-        .map(|(i, v)| {
-            v.as_u64().and_then(|x| u32::try_from(x).ok()).ok_or_else(|| {
-                format!("{}: target_to_source[{i}] is not a vertex index", a.map.display())
-            })
-        })
-        .collect::<Result<_, _>>()?;
+    let t2s = index_array(&map, "target_to_source", &a.map)?
+        .ok_or_else(|| format!("{}: no 'target_to_source' array", a.map.display()))?;
     if let Some(&bad) = t2s.iter().find(|&&x| x as usize >= src.n_vertices()) {
         return Err(format!(
             "{}: target_to_source refers to source vertex {bad}, but the source has {} vertices",
@@ -274,13 +342,15 @@ pub fn run_eval(a: EvalArgs) -> Result<(), String> {
         std::fs::read_to_string(&a.truth).map_err(|e| format!("{}: {e}", a.truth.display()))?;
     let truth = eval::parse_truth(&truth_text, t2s.len(), src.n_vertices())
         .map_err(|e| format!("{}: {e}", a.truth.display()))?;
-    let geo = HeatGeodesics::from_mesh(&src, &HeatOptions::default()).map_err(|e| e.to_string())?;
+    let lap = Laplacian::new(&src, &LaplacianOptions::default())
+        .map_err(|e| GeodesicError::from(e).to_string())?;
+    let geo = HeatGeodesics::new(&src, &lap, &HeatOptions::default()).map_err(|e| e.to_string())?;
     let dist =
         |s: usize| geo.distances_from(&[s]).unwrap_or_else(|_| vec![f64::NAN; src.n_vertices()]);
     let scale = src.total_area().sqrt();
     let errors = eval::geodesic_errors(&t2s, &truth, &dist, scale).map_err(|e| e.to_string())?;
     let s = eval::summarize(&errors, &CurveOptions { t_max: a.t_max, steps: 101 });
-    let out = json!({
+    let mut out = json!({
         "n_truth_rows": truth.len(),
         "mean_error": s.mean,
         "auc": s.auc,
@@ -290,5 +360,83 @@ pub fn run_eval(a: EvalArgs) -> Result<(), String> {
         "coverage": eval::coverage_vertices(&t2s, src.n_vertices()),
         "distance": "heat-method geodesic on the source / sqrt(source area)",
     });
+    if let Some(target) = &a.target {
+        let tgt =
+            mesh::read(target, None, &mopts).map_err(|e| format!("{}: {e}", target.display()))?;
+        let extra = target_fields(&a.map, &map, &src, &tgt, &t2s, &lap.mass)?;
+        if let (Some(o), Value::Object(extra)) = (out.as_object_mut(), extra) {
+            o.extend(extra);
+        }
+    }
     print_json(&out)
+}
+
+/// The fields of `cfm eval --target`: `orientation` and `coverage_area` of `t2s`, and, when
+/// `map` has their inputs, `round_trip_within_0_01` and `coupling_residual` (else `null`).
+/// `mass_x`: the lumped masses of the source.
+fn target_fields(
+    path: &std::path::Path,
+    map: &Value,
+    src: &mesh::TriMesh,
+    tgt: &mesh::TriMesh,
+    t2s: &[u32],
+    mass_x: &[f64],
+) -> Result<Value, String> {
+    let (nx, ny) = (src.n_vertices(), tgt.n_vertices());
+    if t2s.len() != ny {
+        return Err(format!(
+            "{}: target_to_source has {} entries, but the target has {ny} vertices",
+            path.display(),
+            t2s.len()
+        ));
+    }
+    let s2t = index_array(map, "source_to_target", path)?;
+    if let Some(s2t) = &s2t {
+        if s2t.len() != nx {
+            return Err(format!(
+                "{}: source_to_target has {} entries, but the source has {nx} vertices",
+                path.display(),
+                s2t.len()
+            ));
+        }
+        if let Some(&bad) = s2t.iter().find(|&&y| y as usize >= ny) {
+            return Err(format!(
+                "{}: source_to_target refers to target vertex {bad}, but the target has {ny} \
+                 vertices",
+                path.display()
+            ));
+        }
+    }
+    let round_trip = match &s2t {
+        Some(s2t) => Some(
+            eval::round_trip_share(tgt, t2s, s2t, 0.01 * tgt.total_area().sqrt())
+                .map_err(|e| format!("{}: {e}", path.display()))?,
+        ),
+        None => None,
+    };
+    let coupling = match (matrix(map, "c1", path)?, matrix(map, "c2", path)?) {
+        (Some(c1), Some(c2)) => {
+            if c2.nrows() != c1.ncols() || c2.ncols() != c1.nrows() {
+                return Err(format!(
+                    "{}: c1 is {}×{} and c2 {}×{}; C2·C1 needs c1 k_Y×k_X and c2 k_X×k_Y",
+                    path.display(),
+                    c1.nrows(),
+                    c1.ncols(),
+                    c2.nrows(),
+                    c2.ncols()
+                ));
+            }
+            Some(fmap::coupling_residual(c1.as_ref(), c2.as_ref()))
+        }
+        _ => None,
+    };
+    let orientation = eval::orientation::map_orientation(src, tgt, t2s);
+    Ok(json!({
+        "orientation": orientation.is_finite().then_some(orientation),
+        "coverage_area": eval::coverage_area(t2s, mass_x),
+        "round_trip_within_0_01": round_trip,
+        "round_trip_distance": "edge-graph distance on the target <= 0.01 sqrt(target area)",
+        "coupling_residual": coupling.filter(|c| c.is_finite()),
+        "coupling_residual_norm": "Frobenius: ||C2 C1 - I||_F",
+    }))
 }

@@ -1,7 +1,8 @@
 //! Evaluation of point maps (docs/MATH.md §8): geodesic error against a ground truth (Princeton
 //! protocol, Kim et al. 2011), cumulative curves, AUC, coverage, symmetry-aware scoring and
-//! cycle consistency of the two CFM point maps; a parser for the ground-truth files of the
-//! development data; and an edge-graph Dijkstra as a fallback distance.
+//! cycle consistency of the two CFM point maps (on X, and the round-trip share on Y); a parser
+//! for the ground-truth files of the development data; and an edge-graph Dijkstra as a fallback
+//! distance.
 //!
 //! Directions: a point map `π_YX` has one X vertex per Y vertex and is evaluated on X:
 //! `e(y) = d_X(π_YX(y), π*_YX(y)) / scale`, with `scale = sqrt(area_X)` (Princeton) or
@@ -352,6 +353,53 @@ pub fn cycle_errors(
         .enumerate()
         .map(|(x, &b)| if x == b { Ok(0.0) } else { Ok(lookup(&dist_from(x), x, b)? / scale) })
         .collect()
+}
+
+/// Round-trip share on the target: the fraction of Y vertices `y` whose round trip
+/// `y' = π_XY(π_YX(y))` lies within `radius` of `y` along the edge graph of Y.
+///
+/// * `target`: the mesh Y; `t2s` (π_YX): n_Y indices into X; `s2t` (π_XY): n_X indices into
+///   Y; `radius`: in Y's units (for instance `0.01 · sqrt(area_Y)`).
+/// * Edge-graph distances are at least the geodesic ones, so the share is a lower bound of
+///   the share within `radius` geodesically. Each `y` costs a Dijkstra truncated at `radius`
+///   ([`EdgeGraph::distances_within`]), not a distance field; `y' = y` costs nothing.
+/// * A NaN or negative `radius` counts no vertex. An empty Y gives 1.
+/// * Errors ([`EvalError::Compose`]): `t2s` does not have n_Y entries, an entry of `t2s` is
+///   not below `s2t.len()`, or an entry of `s2t` it reaches is not below n_Y.
+///
+/// [`EdgeGraph::distances_within`]: crate::geodesic::EdgeGraph::distances_within
+pub fn round_trip_share(
+    target: &TriMesh,
+    t2s: &[u32],
+    s2t: &[u32],
+    radius: f64,
+) -> Result<f64, EvalError> {
+    let n_y = target.n_vertices();
+    if t2s.len() != n_y {
+        return Err(EvalError::Compose {
+            detail: format!("t2s has {} entries, the target has {n_y} vertices", t2s.len()),
+        });
+    }
+    let pairs: Vec<(usize, usize)> = t2s
+        .iter()
+        .enumerate()
+        .map(|(y, &x)| {
+            let back = *s2t.get(x as usize).ok_or_else(|| EvalError::Compose {
+                detail: format!("t2s[{y}] = {x}, s2t has {} entries", s2t.len()),
+            })? as usize;
+            if back >= n_y {
+                return Err(EvalError::Compose {
+                    detail: format!("s2t[{x}] = {back}, the target has {n_y} vertices"),
+                });
+            }
+            Ok((y, back))
+        })
+        .collect::<Result<_, _>>()?;
+    if n_y == 0 {
+        return Ok(1.0);
+    }
+    let within = crate::geodesic::EdgeGraph::new(target).distances_within(&pairs, radius);
+    Ok(within.iter().filter(|d| d.is_some()).count() as f64 / n_y as f64)
 }
 
 /// Geodesic diameter by double sweep (docs/MATH.md §8.2): from vertex 0 find the farthest a,

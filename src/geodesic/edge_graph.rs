@@ -7,7 +7,8 @@ use std::collections::BinaryHeap;
 use super::GeodesicError;
 use crate::mesh::TriMesh;
 
-/// Edge graph of a mesh with Euclidean edge lengths, for repeated [`EdgeGraph::distances`].
+/// Edge graph of a mesh with Euclidean edge lengths, for repeated [`EdgeGraph::distances`]
+/// and [`EdgeGraph::distances_within`].
 #[derive(Debug, Clone)]
 pub struct EdgeGraph {
     offsets: Vec<usize>,
@@ -15,7 +16,7 @@ pub struct EdgeGraph {
     lengths: Vec<f64>,
 }
 
-#[derive(PartialEq)]
+#[derive(Debug, PartialEq)]
 struct Item(f64, u32);
 impl Eq for Item {}
 impl PartialOrd for Item {
@@ -28,6 +29,17 @@ impl Ord for Item {
     fn cmp(&self, other: &Self) -> Ordering {
         other.0.total_cmp(&self.0).then_with(|| other.1.cmp(&self.1))
     }
+}
+
+/// Buffers of the truncated searches of [`EdgeGraph::distances_within`], reused from one
+/// pair to the next so that each search costs only the vertices it reaches.
+#[derive(Debug, Default)]
+struct Scratch {
+    /// Tentative distances; every entry is infinity between searches.
+    dist: Vec<f64>,
+    /// Vertices whose `dist` the current search set.
+    touched: Vec<u32>,
+    heap: BinaryHeap<Item>,
 }
 
 impl EdgeGraph {
@@ -94,6 +106,76 @@ impl EdgeGraph {
             }
         }
         dist
+    }
+
+    /// For every pair `(source, goal)` of `pairs`, the shortest-path distance along edges from
+    /// `source` to `goal` when it is at most `radius` (mesh units), else `None` (also for a
+    /// NaN or negative `radius` and for a `goal` in another component). One entry per pair, in
+    /// order.
+    ///
+    /// Each pair is a Dijkstra from `source` truncated at `radius`: vertices farther than
+    /// `radius` are never queued, and the search stops as soon as `goal` is settled. A pair
+    /// costs the edge-graph ball of radius `radius` around its `source` (or less, nothing when
+    /// `source == goal`), not the whole mesh; the buffers are allocated once for all pairs.
+    ///
+    /// # Panics
+    /// If a vertex of a pair is out of range.
+    pub fn distances_within(&self, pairs: &[(usize, usize)], radius: f64) -> Vec<Option<f64>> {
+        let mut scratch = Scratch::default();
+        pairs.iter().map(|&(s, g)| self.within(s, g, radius, &mut scratch)).collect()
+    }
+
+    /// One search of [`Self::distances_within`].
+    fn within(
+        &self,
+        source: usize,
+        goal: usize,
+        radius: f64,
+        scratch: &mut Scratch,
+    ) -> Option<f64> {
+        let n = self.n_vertices();
+        assert!(
+            source < n && goal < n,
+            "distances_within: source {source} or goal {goal} out of range ({n} vertices)"
+        );
+        if source == goal {
+            return (0.0 <= radius).then_some(0.0);
+        }
+        let Scratch { dist, touched, heap } = scratch;
+        if dist.len() != n {
+            dist.clear();
+            dist.resize(n, f64::INFINITY);
+        }
+        dist[source] = 0.0;
+        touched.push(source as u32);
+        heap.push(Item(0.0, source as u32));
+        let mut found = None;
+        while let Some(Item(d, u)) = heap.pop() {
+            let u = u as usize;
+            if d > dist[u] {
+                continue;
+            }
+            if u == goal {
+                found = Some(d);
+                break;
+            }
+            for k in self.offsets[u]..self.offsets[u + 1] {
+                let (t, nd) = (self.targets[k] as usize, d + self.lengths[k]);
+                if nd <= radius && nd < dist[t] {
+                    if dist[t] == f64::INFINITY {
+                        touched.push(t as u32);
+                    }
+                    dist[t] = nd;
+                    heap.push(Item(nd, t as u32));
+                }
+            }
+        }
+        for &v in touched.iter() {
+            dist[v as usize] = f64::INFINITY;
+        }
+        touched.clear();
+        heap.clear();
+        found
     }
 }
 

@@ -74,6 +74,142 @@ fn match_then_eval_on_a_permuted_rotated_scaled_copy() {
     // A random map has mean error ≈ 0.3 on this shape; the baseline must do far better.
     assert!(mean < 0.1, "mean geodesic error {mean}");
     assert!(auc > 0.6, "AUC {auc}");
+    // Without --target the output has exactly the fields it always had.
+    let keys: Vec<&str> = e.as_object().unwrap().keys().map(String::as_str).collect();
+    let mut old = [
+        "n_truth_rows",
+        "mean_error",
+        "auc",
+        "t_max",
+        "thresholds",
+        "curve",
+        "coverage",
+        "distance",
+    ];
+    old.sort_unstable();
+    assert_eq!(keys, old);
+
+    let ev = cfm(&[
+        "eval",
+        sp.to_str().unwrap(),
+        truth.to_str().unwrap(),
+        map.to_str().unwrap(),
+        "--target",
+        tp.to_str().unwrap(),
+    ]);
+    assert!(ev.status.success(), "{}", String::from_utf8_lossy(&ev.stderr));
+    let f: serde_json::Value = serde_json::from_slice(&ev.stdout).unwrap();
+    assert_eq!(f["mean_error"], e["mean_error"]);
+    let field = |k: &str| f[k].as_f64().unwrap_or_else(|| panic!("{k}: {}", f[k]));
+    let (orient, cov, rt, cr) = (
+        field("orientation"),
+        field("coverage_area"),
+        field("round_trip_within_0_01"),
+        field("coupling_residual"),
+    );
+    println!("with --target: orientation {orient:.3}, area coverage {cov:.3}, round trip {rt:.3}");
+    // A rotated (not mirrored) copy matched well: oriented, most of the area hit, most round
+    // trips back within 1% of √area; the residual is the one `cfm match` reports.
+    assert!(orient > 0.9 && orient <= 1.0, "orientation {orient}");
+    assert!(cov > 0.5 && cov <= 1.0, "area coverage {cov}");
+    assert!(rt > 0.5 && rt <= 1.0, "round trip {rt}");
+    let reported = json["diagnostics"]["coupling_residual"].as_f64().unwrap();
+    assert!((cr - reported).abs() <= 1e-9 * (1.0 + reported), "{cr} vs {reported}");
+    assert!(f["coupling_residual_norm"].as_str().unwrap().contains("Frobenius"));
+}
+
+/// `cfm eval --target` on maps written by hand, with known answers; maps without
+/// `source_to_target` or `c1`/`c2` (other tools') still evaluate, with those fields null.
+#[test]
+fn eval_target_reports_known_values_of_hand_written_maps() {
+    let raw = bumpy_torus();
+    let (sp, truth) = (tmp("same.off"), tmp("same_truth.txt"));
+    write_off(&sp, &raw);
+    let n = raw.0.len();
+    let id: Vec<usize> = (0..n).collect();
+    std::fs::write(&truth, id.iter().map(|v| format!("{v}\n")).collect::<String>()).unwrap();
+    let s = sp.to_str().unwrap();
+    let eval_map = |name: &str, map: serde_json::Value| {
+        let path = tmp(name);
+        std::fs::write(&path, map.to_string()).unwrap();
+        cfm(&["eval", s, truth.to_str().unwrap(), path.to_str().unwrap(), "--target", s])
+    };
+    let ok = |out: std::process::Output| -> serde_json::Value {
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        serde_json::from_slice(&out.stdout).unwrap()
+    };
+    let eye = |k: usize| {
+        let data: Vec<f64> = (0..k * k).map(|i| if i % (k + 1) == 0 { 1.0 } else { 0.0 }).collect();
+        serde_json::json!({"rows": k, "cols": k, "data": data})
+    };
+
+    // Identity maps and identity C1, C2 on the same mesh.
+    let e = ok(eval_map(
+        "identity.json",
+        serde_json::json!({
+            "target_to_source": id, "source_to_target": id, "c1": eye(4), "c2": eye(4),
+        }),
+    ));
+    assert_eq!(e["mean_error"].as_f64(), Some(0.0));
+    assert_eq!(e["orientation"].as_f64(), Some(1.0));
+    assert!((e["coverage_area"].as_f64().unwrap() - 1.0).abs() < 1e-12, "{e}");
+    assert_eq!(e["round_trip_within_0_01"].as_f64(), Some(1.0));
+    assert_eq!(e["coupling_residual"].as_f64(), Some(0.0));
+
+    // C2·C1 − I = diag(1, 0): residual 1. Every source vertex goes to target vertex 0, so the
+    // round trip comes back within 0.01·√area (≈ 0.08, below every edge) only for y = 0.
+    let c1 = serde_json::json!({"rows": 2, "cols": 2, "data": [2.0, 0.0, 0.0, 1.0]});
+    let e = ok(eval_map(
+        "collapse.json",
+        serde_json::json!({
+            "target_to_source": id, "source_to_target": vec![0; n], "c1": c1, "c2": eye(2),
+        }),
+    ));
+    assert_eq!(e["coupling_residual"].as_f64(), Some(1.0));
+    let rt = e["round_trip_within_0_01"].as_f64().unwrap();
+    assert!((rt - 1.0 / n as f64).abs() < 1e-15, "{rt}");
+
+    // A pyFM-style file with only `target_to_source`, everything sent to source vertex 0: no
+    // image triangle (orientation null), the area coverage is vertex 0's share of the area,
+    // and the fields without input are null.
+    let e = ok(eval_map("pyfm.json", serde_json::json!({"target_to_source": vec![0; n]})));
+    let m = cfm::spectral::laplacian::Laplacian::new(&trimesh(&raw), &Default::default()).unwrap();
+    let share = m.mass[0] / m.mass.iter().sum::<f64>();
+    assert!((e["coverage_area"].as_f64().unwrap() - share).abs() < 1e-12, "{e}");
+    for k in ["orientation", "round_trip_within_0_01", "coupling_residual"] {
+        assert!(e[k].is_null(), "{k}: {}", e[k]);
+    }
+
+    // Inputs that do not fit are errors, not nulls.
+    let bad = |name: &str, map: serde_json::Value, what: &str| {
+        let out = eval_map(name, map);
+        assert!(!out.status.success());
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains(what), "{name}: {err}");
+    };
+    bad(
+        "bad_s2t.json",
+        serde_json::json!({"target_to_source": id, "source_to_target": vec![0; n - 1]}),
+        "source_to_target has",
+    );
+    bad(
+        "bad_c.json",
+        serde_json::json!({"target_to_source": id, "c1": eye(2), "c2": eye(3)}),
+        "c1 is 2×2 and c2 3×3",
+    );
+    let other = tmp("other.off");
+    write_off(&other, &synthetic::bumpy_torus(20, 10, 0.0, 0));
+    let path = tmp("identity.json");
+    let out = cfm(&[
+        "eval",
+        s,
+        truth.to_str().unwrap(),
+        path.to_str().unwrap(),
+        "--target",
+        other.to_str().unwrap(),
+    ]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("the target has 200 vertices"));
 }
 
 #[test]

@@ -3,7 +3,7 @@
 use cfm::eval::{
     CurveOptions, EvalError, best_of_symmetric, coverage_area, coverage_vertices, cycle_errors,
     cycle_exact_fraction, cycle_one_ring_fraction, diameter_double_sweep, geodesic_errors,
-    parse_truth, summarize, truth_from_map,
+    parse_truth, round_trip_share, summarize, truth_from_map,
 };
 use cfm::geodesic::{EdgeGraph, dijkstra_edge_graph};
 use cfm::mesh::synthetic;
@@ -302,4 +302,34 @@ fn wolf_pair_zoomout_end_to_end() {
     assert!(ss.mean < s0.mean);
     assert!(sz.mean < s0.mean, "zoomout did not improve: {} → {}", s0.mean, sz.mean);
     assert!(sz.auc > s0.auc);
+}
+
+/// The round-trip share of `π_XY ∘ π_YX` on Y, on a strip where the edge-graph balls are known.
+#[test]
+fn round_trip_share_has_the_closed_form_values() {
+    // Strip [0,10]×[0,1], 10×1 cells: 22 vertices (i, j) at index 11 j + i, unit edges along
+    // the sides and the rungs, the first cell's diagonal from vertex 0 to vertex 12 (√2).
+    let (v, f) = synthetic::rectangle(10.0, 1.0, 10, 1);
+    let y = TriMesh::try_new(v, f, &MeshOptions::default()).unwrap();
+    let n = y.n_vertices();
+    assert_eq!(n, 22);
+    let id: Vec<u32> = (0..n as u32).collect();
+    // Identity maps: every round trip is exact, even at radius 0.
+    for r in [0.0, 0.01, 100.0] {
+        assert_eq!(round_trip_share(&y, &id, &id, r).unwrap(), 1.0);
+    }
+    // A source X of 5 vertices: Y → X sends everything to x = 3 and X → Y sends x = 3 to the
+    // corner 0, so every y comes back to 0. Within 0.5 of it: itself; within 1.2: also its
+    // two unit neighbours 1 and 11 (12 is √2 away); within 1.5: 12 as well; within 100: all.
+    let t2s = vec![3u32; n];
+    let s2t = vec![7u32, 7, 7, 0, 7];
+    for (r, hits) in [(0.5, 1.0), (1.2, 3.0), (1.5, 4.0), (100.0, 22.0)] {
+        let share = round_trip_share(&y, &t2s, &s2t, r).unwrap();
+        assert!((share - hits / 22.0).abs() < 1e-15, "radius {r}: {share}");
+    }
+    assert_eq!(round_trip_share(&y, &t2s, &s2t, -1.0).unwrap(), 0.0);
+    // Shapes that do not compose.
+    for (t, s) in [(&t2s[1..], &s2t[..]), (&t2s[..], &s2t[..3]), (&t2s[..], &[22u32; 5][..])] {
+        assert!(matches!(round_trip_share(&y, t, s, 1.0), Err(EvalError::Compose { .. })));
+    }
 }

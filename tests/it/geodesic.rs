@@ -248,3 +248,42 @@ fn faust_fifty_sources_agree_with_dijkstra() {
     let h: Vec<f64> = d.col(7).iter().copied().collect();
     assert!(correlation(&h, &dj) > 0.99);
 }
+
+/// The truncated Dijkstra returns exactly the full Dijkstra's distance when it is within the
+/// radius and nothing otherwise, over many pairs sharing one set of buffers.
+#[test]
+fn truncated_dijkstra_agrees_with_the_full_one() {
+    use cfm::geodesic::EdgeGraph;
+    let m = mesh(&synthetic::bumpy_torus(30, 12, 0.05, 3));
+    let g = EdgeGraph::new(&m);
+    let n = m.n_vertices();
+    let mut rng = cfm::util::rng::SplitMix64::new(11);
+    let mut pairs: Vec<(usize, usize)> = (0..200)
+        .map(|_| ((rng.next_u64() % n as u64) as usize, (rng.next_u64() % n as u64) as usize))
+        .collect();
+    // Near pairs (vertex (u, v) of the 30×12 grid is 12 u + v: the next v, and two u and one v
+    // further) and a pair from a vertex to itself.
+    pairs.extend((0..100).map(|i| (i, (i + 1) % n)));
+    pairs.extend((0..100).map(|i| (i, (i + 2 * 12 + 1) % n)));
+    pairs.push((5, 5));
+    let full: Vec<f64> = pairs.iter().map(|&(s, t)| g.distances(s)[t]).collect();
+    let diam = (0..n).map(|t| g.distances(0)[t]).fold(0.0, f64::max);
+    let mut hits = Vec::new();
+    for radius in [0.0, 0.05 * diam, 0.2 * diam, 2.0 * diam] {
+        let within = g.distances_within(&pairs, radius);
+        assert_eq!(within.len(), pairs.len());
+        for ((w, &d), p) in within.iter().zip(&full).zip(&pairs) {
+            match w {
+                Some(x) => assert!(d <= radius && (x - d).abs() <= 1e-12 * (1.0 + d), "{p:?}"),
+                None => assert!(d > radius, "{p:?}: {d} within {radius}"),
+            }
+        }
+        hits.push(within.iter().filter(|w| w.is_some()).count());
+    }
+    // Radius 0 keeps only the pair (5, 5); twice the diameter keeps all; between, some.
+    assert_eq!(hits[0], 1);
+    assert_eq!(hits[3], pairs.len());
+    assert!(hits[1] > 1 && hits[1] < hits[2] && hits[2] < pairs.len(), "{hits:?}");
+    assert_eq!(g.distances_within(&[(5, 5), (0, 1)], f64::NAN), vec![None, None]);
+    assert_eq!(g.distances_within(&[(5, 5)], -1.0), vec![None]);
+}
