@@ -48,7 +48,8 @@ use std::time::Instant;
 
 pub use diagnostics::{Diagnostics, MatchResult, RetryCandidate, RetryStart, spectral_energy_of};
 pub use options::{
-    DescriptorOptions, Descriptors, MatchError, MatchOptions, Method, Refinement, ZoomOutPlan,
+    BijectivePlan, DescriptorOptions, Descriptors, MatchError, MatchOptions, Method, Refinement,
+    ZoomOutPlan,
 };
 pub use retry::reflective_self_map;
 

@@ -54,12 +54,32 @@ pub struct ZoomOutPlan {
     /// Full-resolution iterations at the final size k after the ZoomOut ([`Method::Fm`]
     /// only), each one exact nearest-neighbour search of the target's vertices.
     pub full_iters: usize,
+    /// The bijective refinement after the ZoomOut on the samples ([`Method::Fm`] with samples
+    /// only); `None`: none.
+    pub bijective: Option<BijectivePlan>,
+}
+
+/// The bijective ZoomOut ([`crate::refine::bijective_zoomout_subsampled`]) that takes over
+/// from the ZoomOut of C1 on the samples at size `k_start` (at k_init or below: from the
+/// initial map): both directions from `k_start` to k by `step`, `final_iters` more
+/// iterations at k, then `full_iters` bijective iterations at full resolution and both point
+/// maps from the stacked embeddings (instead of `ZoomOutPlan::full_iters`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct BijectivePlan {
+    /// Size at which the bijective stage takes over (clamped to [k_init, k]).
+    pub k_start: usize,
+    /// Size increase per bijective iteration (0 counts as 1).
+    pub step: usize,
+    /// Iterations at k after the size has reached it.
+    pub final_iters: usize,
+    /// Bijective iterations at full resolution.
+    pub full_iters: usize,
 }
 
 impl Default for ZoomOutPlan {
     /// 2000 samples, step 1, one full-resolution iteration (bench/MATCH.md).
     fn default() -> Self {
-        Self { samples: Some(2000), step: 1, full_iters: 1 }
+        Self { samples: Some(2000), step: 1, full_iters: 1, bijective: None }
     }
 }
 

@@ -8,10 +8,10 @@
 
 use faer::{Mat, MatRef};
 
-use super::options::{MatchError, MatchOptions, Method, Refinement, ZoomOutPlan};
+use super::options::{BijectivePlan, MatchError, MatchOptions, Method, Refinement, ZoomOutPlan};
 use crate::mesh::TriMesh;
 use crate::pointmap;
-use crate::refine::{self, IcpOptions};
+use crate::refine::{self, IcpOptions, ZoomOutOptions};
 use crate::spectral::UnitAreaBasis;
 
 /// The refined maps: C1 (k_Y×k_X), C2 (k_X×k_Y), `t2s` (one source vertex per target vertex)
@@ -72,6 +72,15 @@ fn zoomout_one(
     let (c1, seed) = match plan.sample_count(k) {
         Some(ns) => {
             let (sx, sy) = samples_of_both(source, target, ns);
+            if let Some(bp) = &plan.bijective {
+                // The plain ZoomOut up to k_start, the bijective one from there.
+                let k_start = bp.k_start.clamp(c1_init.nrows().max(c1_init.ncols()), k);
+                let zo = ZoomOutOptions { k_final: k_start, ..zo };
+                let r = refine::zoomout_subsampled(phi, psi, c1_init, &sx, &sy, &zo, cancel)?;
+                let points = (source.vertices(), target.vertices());
+                let bp = BijectivePlan { k_start, ..*bp };
+                return bijective_stage(points, (ux, uy), (&sx, &sy), r, &bp, k, cancel);
+            }
             let r = refine::zoomout_subsampled(phi, psi, c1_init, &sx, &sy, &zo, cancel)?;
             let seed = seed_from_samples(target.vertices(), &sx, &sy, &r.sample_map);
             (r.c1, Some(seed))
@@ -91,6 +100,65 @@ fn zoomout_one(
         None => pointmaps_from_one(phi, psi, c1.as_ref(), cancel)?,
     };
     let c2 = pointmap::fmap_from_pointmap(psi, phi, &ux.mass, &s2t);
+    Ok(Refined { c1, c2, t2s, s2t })
+}
+
+/// The bijective stage of [`BijectivePlan`] after the ZoomOut of C1 on the samples `sx`, `sy`
+/// (`r`): the converse sample map π_XY by R1 of C1 the other way, the bijective ZoomOut on
+/// the samples, `bp.full_iters` bijective iterations at full resolution (the fit weighted by
+/// the lumped masses), and both point maps from the stacked embeddings, every full-resolution
+/// search hinted by the sample maps.
+fn bijective_stage(
+    (points_x, points_y): (&[[f64; 3]], &[[f64; 3]]),
+    (ux, uy): (&UnitAreaBasis, &UnitAreaBasis),
+    (sx, sy): (&[u32], &[u32]),
+    r: refine::SampleZoomOut,
+    bp: &BijectivePlan,
+    k: usize,
+    cancel: &dyn Fn() -> bool,
+) -> Result<Refined, MatchError> {
+    let (phi, psi) = (ux.phi(k), uy.phi(k));
+    let (ky, kx) = (r.c1.nrows(), r.c1.ncols());
+    let phi_s = Mat::<f64>::from_fn(sx.len(), kx, |i, j| phi[(sx[i] as usize, j)]);
+    let psi_s = Mat::<f64>::from_fn(sy.len(), ky, |i, j| psi[(sy[i] as usize, j)]);
+    let emb: Mat<f64> = &phi_s * r.c1.transpose();
+    let map_xy = pointmap::nearest_rows_two_threads(emb.as_ref(), psi_s.as_ref(), None, cancel)
+        .ok_or(MatchError::Cancelled)?;
+    let bo = refine::BijectiveOptions {
+        k_start: bp.k_start.min(k),
+        k_final: k,
+        step: bp.step,
+        final_iters: bp.final_iters,
+        w_bij: 1.0,
+    };
+    let b = refine::bijective_zoomout_subsampled(
+        phi,
+        psi,
+        (sx, sy),
+        (r.sample_map, map_xy),
+        &bo,
+        cancel,
+    )?;
+    let mut t2s = seed_from_samples(points_y, sx, sy, &b.map_yx);
+    let mut s2t = seed_from_samples(points_x, sy, sx, &b.map_xy);
+    let (mut c1, mut c2) = (b.c1, b.c2);
+    for it in 0..=bp.full_iters {
+        if it > 0 {
+            let masses = (&uy.mass[..], &ux.mass[..]);
+            c1 = refine::bijective_fit(psi, phi, (&t2s, &s2t), Some(masses), 1.0)?;
+            let masses = (&ux.mass[..], &uy.mass[..]);
+            c2 = refine::bijective_fit(phi, psi, (&s2t, &t2s), Some(masses), 1.0)?;
+        }
+        let (q1, r1) = refine::stacked(psi, phi, c1.as_ref(), c2.as_ref());
+        let (q2, r2) = refine::stacked(phi, psi, c2.as_ref(), c1.as_ref());
+        let (h1, h2) = (&t2s, &s2t);
+        let (a, b) = two_searches(
+            cancel,
+            |c| pointmap::nearest_rows_hinted(q1.as_ref(), r1.as_ref(), h1, Some(c)),
+            |c| pointmap::nearest_rows_hinted(q2.as_ref(), r2.as_ref(), h2, Some(c)),
+        )?;
+        (t2s, s2t) = (a, b);
+    }
     Ok(Refined { c1, c2, t2s, s2t })
 }
 

@@ -11,6 +11,7 @@
 //! Every function polls `cancel` at least once per iteration and per nearest-neighbour query
 //! block and returns [`RefineError::Cancelled`] when it says so.
 
+mod bijective;
 mod icp;
 mod zoomout;
 
@@ -18,6 +19,8 @@ use faer::{Mat, MatRef};
 
 use crate::pointmap::pointmap_from_c1;
 
+pub use bijective::{BijectiveOptions, SampleBijective, bijective_zoomout_subsampled};
+pub(crate) use bijective::{bijective_fit, stacked};
 pub use icp::{IcpOptions, icp};
 pub use zoomout::{SampleZoomOut, ZoomOutOptions, zoomout, zoomout_subsampled};
 
@@ -46,6 +49,10 @@ pub enum RefineError {
         /// What is wrong.
         reason: String,
     },
+    /// A least-squares system of the bijective refinement is singular (a point map that hits
+    /// too few distinct rows).
+    #[error("a bijective least-squares system is singular")]
+    Singular,
     /// The SVD of the Procrustes step did not converge.
     #[error("svd failed in the Procrustes step")]
     Svd,

@@ -74,13 +74,18 @@ fn final_size(
 }
 
 /// Gathers rows `idx` of the first `k` columns of `m`: |idx|×k.
-fn gather_rows(m: MatRef<'_, f64>, idx: &[u32], k: usize) -> Mat<f64> {
+pub(super) fn gather_rows(m: MatRef<'_, f64>, idx: &[u32], k: usize) -> Mat<f64> {
     Mat::from_fn(idx.len(), k, |i, j| m[(idx[i] as usize, j)])
 }
 
 /// [`RefineError::BadSubsample`] unless the subsample `s` of a mesh of `n` vertices holds at
 /// least `k` vertices, all in range.
-fn check_sample(which: &'static str, s: &[u32], n: usize, k: usize) -> Result<(), RefineError> {
+pub(super) fn check_sample(
+    which: &'static str,
+    s: &[u32],
+    n: usize,
+    k: usize,
+) -> Result<(), RefineError> {
     if s.len() < k {
         return Err(RefineError::BadSubsample {
             which,
