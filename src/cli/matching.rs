@@ -68,8 +68,8 @@ pub struct MatchArgs {
     /// after the ZoomOut.
     #[arg(long, default_value_t = 1)]
     zoomout_full_iters: usize,
-    /// `--refine zoomout` with `--method fm` and samples: bijective ZoomOut of both
-    /// directions from size K_START on, as `K_START,STEP,FINAL_ITERS,FULL_ITERS` (see
+    /// `--refine zoomout` with samples: bijective ZoomOut of both directions from size
+    /// K_START on (with `--method fm` from C1 and its converse, otherwise from C1 and C2), as `K_START,STEP,FINAL_ITERS,FULL_ITERS` (see
     /// `BijectivePlan`); `off` for none.
     #[arg(long, default_value = "off")]
     bijective: String,

@@ -18,16 +18,19 @@
 //!    on the vertex order), one full-resolution iteration at `k`, then both point maps from
 //!    the refined C1 at full resolution ([`ZoomOutPlan`]).
 //! 4. `retry::run_with_retry`: the orientation retry ([`MatchOptions::retry_below`], default
-//!    0.5). When the final map's orientation score
+//!    0.5), on the sampled ZoomOut of step 3. The run stops after its first full-resolution
+//!    map π_YX = R1(C1) (the probe); when the probe's orientation score
 //!    ([`crate::eval::orientation::map_orientation`]) is below the threshold, i.e. more than a
-//!    quarter of the target is mapped mirrored, the pipeline runs again from WKS on half the
-//!    eigenpairs and, when the score is negative (a mirror map), from the first map composed
-//!    with the source's reflective self-map ([`reflective_self_map`], refined as by
-//!    [`match_bases_from`]); it returns the candidate of highest score. No ground truth is
-//!    involved. On the data folder it fires on cat/lion (first score 0.29; the half-band map,
-//!    0.85, is kept) and on the held-out FAUST 012 → BCICP 001 (−0.32; the mirror repair,
-//!    0.68, is kept), and on no other pair, whose default maps score 0.85–0.99
-//!    (bench/MATCH.md).
+//!    quarter of the target is mapped mirrored, the pipeline is also probed from WKS on half
+//!    the eigenpairs and, when the score is negative (a mirror map), from the first probe
+//!    composed with the source's reflective self-map ([`reflective_self_map`], refined as by
+//!    [`match_bases_from`]); only the candidate of highest probe score is finished (its
+//!    full-resolution iteration and final searches). No ground truth is involved. The
+//!    probe's score is that of the final map to two decimals on every pair of the data
+//!    folder. It fires on cat/lion (first score 0.29; the half-band map, 0.85, is kept), on
+//!    the non-isometric gorilla/man pair (0.31; the first map is kept) and on the held-out
+//!    FAUST 012 → BCICP 001 (−0.32; the mirror repair, 0.68, is kept), and on no other pair,
+//!    whose default maps score 0.82–0.99 (bench/MATCH.md).
 //!
 //! [`Method::Cfm`] (started from the oriented FM maps), [`Method::FmReg`] and [`Method::Fmn`]
 //! return two independently computed maps, `target_to_source` from `C1` and
@@ -192,46 +195,80 @@ fn run_once(
     start: Option<&[u32]>,
     cancel: &dyn Fn() -> bool,
 ) -> Result<MatchResult, MatchError> {
-    let mut seconds = Vec::new();
-    // Everything below works on unit-area copies (docs/MATH.md §1.1), so that C1 is orthogonal
-    // for an isometry whatever the two shapes' units, and the spectral embeddings of both
-    // shapes have the same scale for nearest neighbours.
+    let mut run = Started::new((source, target), (bx, by), opts, start, cancel)?;
     let t = Instant::now();
-    let (ux, uy) = (UnitAreaBasis::new(bx), UnitAreaBasis::new(by));
-    let init = match start {
-        Some(t2s0) => {
-            let init = initial::from_start_map(&ux, &uy, t2s0, opts);
-            seconds.push(("initial_maps", t.elapsed().as_secs_f64()));
-            init
-        }
-        None => {
-            let (meshes, bases, units) = ((source, target), (bx, by), (&ux, &uy));
-            initial::initial_maps(meshes, bases, units, opts, &mut seconds, cancel)?
-        }
-    };
-    let coupling_residual_initial = fmap::coupling_residual(init.c1.as_ref(), init.c2.as_ref());
+    let maps = (run.init.c1.clone(), run.init.c2.clone());
+    let r = refinement::refine((source, target), (&run.ux, &run.uy), maps, opts, cancel)?;
+    run.seconds.push(("refine_and_pointmaps", t.elapsed().as_secs_f64()));
+    Ok(run.finish((source, target), r))
+}
 
-    let t = Instant::now();
-    let maps = (init.c1, init.c2);
-    let r = refinement::refine((source, target), (&ux, &uy), maps, opts, cancel)?;
-    seconds.push(("refine_and_pointmaps", t.elapsed().as_secs_f64()));
-    let (phi, psi) = (ux.eigenvectors.as_ref(), uy.eigenvectors.as_ref());
-    let diagnostics = Diagnostics {
-        spectral_energy: diagnostics::spectral_energy(phi, psi, &uy.mass, r.c1.as_ref(), &r.t2s),
-        orientation: crate::eval::orientation::map_orientation(source, target, &r.t2s),
-        iterations: init.iterations,
-        objective: init.objective,
-        coupling_residual_initial,
-        coupling_residual: fmap::coupling_residual(r.c1.as_ref(), r.c2.as_ref()),
-        descriptors: init.descriptors,
-        orientation_retry: Vec::new(),
-    };
-    Ok(MatchResult {
-        target_to_source: r.t2s,
-        source_to_target: r.s2t,
-        c1: r.c1,
-        c2: r.c2,
-        diagnostics,
-        seconds,
-    })
+/// A pass of the pipeline up to its refinement: the unit-area bases, the initial maps and the
+/// stage times so far ([`run_once`] without its refinement).
+struct Started {
+    ux: UnitAreaBasis,
+    uy: UnitAreaBasis,
+    init: initial::InitialMaps,
+    coupling_residual_initial: f64,
+    seconds: Vec<(&'static str, f64)>,
+}
+
+impl Started {
+    /// The unit-area bases and the initial maps (from `start` when given), as [`run_once`].
+    fn new(
+        (source, target): (&TriMesh, &TriMesh),
+        (bx, by): (&SpectralBasis, &SpectralBasis),
+        opts: &MatchOptions,
+        start: Option<&[u32]>,
+        cancel: &dyn Fn() -> bool,
+    ) -> Result<Self, MatchError> {
+        let mut seconds = Vec::new();
+        // Everything below works on unit-area copies (docs/MATH.md §1.1), so that C1 is
+        // orthogonal for an isometry whatever the two shapes' units, and the spectral
+        // embeddings of both shapes have the same scale for nearest neighbours.
+        let t = Instant::now();
+        let (ux, uy) = (UnitAreaBasis::new(bx), UnitAreaBasis::new(by));
+        let init = match start {
+            Some(t2s0) => {
+                let init = initial::from_start_map(&ux, &uy, t2s0, opts);
+                seconds.push(("initial_maps", t.elapsed().as_secs_f64()));
+                init
+            }
+            None => {
+                let (meshes, bases, units) = ((source, target), (bx, by), (&ux, &uy));
+                initial::initial_maps(meshes, bases, units, opts, &mut seconds, cancel)?
+            }
+        };
+        let coupling_residual_initial = fmap::coupling_residual(init.c1.as_ref(), init.c2.as_ref());
+        Ok(Self { ux, uy, init, coupling_residual_initial, seconds })
+    }
+
+    /// The result of the refined maps `r`, with their diagnostics.
+    fn finish(self, (source, target): (&TriMesh, &TriMesh), r: refinement::Refined) -> MatchResult {
+        let (phi, psi) = (self.ux.eigenvectors.as_ref(), self.uy.eigenvectors.as_ref());
+        let diagnostics = Diagnostics {
+            spectral_energy: diagnostics::spectral_energy(
+                phi,
+                psi,
+                &self.uy.mass,
+                r.c1.as_ref(),
+                &r.t2s,
+            ),
+            orientation: crate::eval::orientation::map_orientation(source, target, &r.t2s),
+            iterations: self.init.iterations,
+            objective: self.init.objective,
+            coupling_residual_initial: self.coupling_residual_initial,
+            coupling_residual: fmap::coupling_residual(r.c1.as_ref(), r.c2.as_ref()),
+            descriptors: self.init.descriptors,
+            orientation_retry: Vec::new(),
+        };
+        MatchResult {
+            target_to_source: r.t2s,
+            source_to_target: r.s2t,
+            c1: r.c1,
+            c2: r.c2,
+            diagnostics,
+            seconds: self.seconds,
+        }
+    }
 }

@@ -54,8 +54,9 @@ pub struct ZoomOutPlan {
     /// Full-resolution iterations at the final size k after the ZoomOut ([`Method::Fm`]
     /// only), each one exact nearest-neighbour search of the target's vertices.
     pub full_iters: usize,
-    /// The bijective refinement after the ZoomOut on the samples ([`Method::Fm`] with samples
-    /// only); `None`: none.
+    /// The bijective refinement that takes over from the ZoomOut on the samples (with samples
+    /// only; `full_iters` is then not used): with [`Method::Fm`] from C1's sample map and its
+    /// converse, with the other methods from the sample maps of C1 and C2. `None`: none.
     pub bijective: Option<BijectivePlan>,
 }
 
@@ -240,18 +241,19 @@ pub struct MatchOptions {
     pub cfm_init_oriented: bool,
     /// Refinement.
     pub refine: Refinement,
-    /// Orientation retry of [`Method::Fm`] with [`Refinement::ZoomOut`] (the default path;
-    /// not used otherwise): `Some(t)` (default 0.5) retries when the final map's orientation
-    /// score ([`super::Diagnostics::orientation`]) is below t, `None` never. The retry runs
-    /// the pipeline again from descriptors on half the eigenpairs (not for SHOT without
-    /// landmarks, which does not depend on them) and, when the score is negative (a mirror
-    /// map) and the descriptors are intrinsic (WKS/HKS without landmarks or user fields), from
-    /// the first map composed with the source's reflective self-map; the best-oriented map is
-    /// kept. The score is 1 − 2·(area fraction mapped mirrored), so 0.5 retries when more than
-    /// a quarter of the target is folded onto its mirror image, and any t ≤ −1 never fires.
-    /// Like the FM's orientation term, the score takes each mesh's outward side from
-    /// [`descriptors::winding_sign`]; for open surfaces whose windings disagree both are
-    /// wrong, and the retry should be off. See bench/MATCH.md.
+    /// Orientation retry of [`Method::Fm`] with the ZoomOut on samples (the default path; not
+    /// used otherwise): `Some(t)` (default 0.5) retries when the orientation score
+    /// ([`super::Diagnostics::orientation`]) of the first full-resolution map is below t,
+    /// `None` never. The retry probes the pipeline again from descriptors on half the
+    /// eigenpairs (not for SHOT without landmarks, which does not depend on them) and, when the
+    /// score is negative (a mirror map) and the descriptors are intrinsic (WKS/HKS without
+    /// landmarks or user fields), from the first map composed with the source's reflective
+    /// self-map; only the best-oriented candidate is refined to the end. The score is
+    /// 1 − 2·(area fraction mapped mirrored), so 0.5 retries when more than a quarter of the
+    /// target is folded onto its mirror image, and any t ≤ −1 never fires. Like the FM's
+    /// orientation term, the score takes each mesh's outward side per component from
+    /// [`TriMesh::outward_orientation`]; a surface without a clear outward side (a flat or
+    /// saddle-like open piece) gets none, and the retry is best off there. See bench/MATCH.md.
     pub retry_below: Option<f64>,
 }
 

@@ -56,7 +56,8 @@ pub(crate) fn refine(
 
 /// The single-direction ZoomOut of [`Method::Fm`]: C1 from k_init to `k` (on the plan's
 /// samples, or at full resolution), then `plan.full_iters` full-resolution iterations at size
-/// k, then both point maps from C1 (R1 both ways) and C2 induced by `source_to_target`.
+/// k, then both point maps from C1 (R1 both ways) and C2 induced by `source_to_target`. On
+/// samples without the bijective stage: [`probe_sampled`] then [`finish_sampled`].
 fn zoomout_one(
     (source, target): (&TriMesh, &TriMesh),
     (ux, uy): (&UnitAreaBasis, &UnitAreaBasis),
@@ -65,31 +66,33 @@ fn zoomout_one(
     k: usize,
     cancel: &dyn Fn() -> bool,
 ) -> Result<Refined, MatchError> {
+    if let Some(p) = probe_sampled((source, target), (ux, uy), c1_init, plan, k, cancel)? {
+        return finish_sampled(source.vertices(), (ux, uy), p, plan, cancel);
+    }
     let (phi, psi) = (ux.eigenvectors.as_ref(), uy.eigenvectors.as_ref());
     let zo = plan.options(k);
-    // `seed`: for each Y vertex a guess of its X match (the match of its nearest Y sample),
-    // the hint of the first full-resolution search.
-    let (c1, seed) = match plan.sample_count(k) {
-        Some(ns) => {
-            let (sx, sy) = samples_of_both(source, target, ns);
-            if let Some(bp) = &plan.bijective {
-                // The plain ZoomOut up to k_start, the bijective one from there.
-                let k_start = bp.k_start.clamp(c1_init.nrows().max(c1_init.ncols()), k);
-                let zo = ZoomOutOptions { k_final: k_start, ..zo };
-                let r = refine::zoomout_subsampled(phi, psi, c1_init, &sx, &sy, &zo, cancel)?;
-                let points = (source.vertices(), target.vertices());
-                let bp = BijectivePlan { k_start, ..*bp };
-                return bijective_stage(points, (ux, uy), (&sx, &sy), r, &bp, k, cancel);
-            }
-            let r = refine::zoomout_subsampled(phi, psi, c1_init, &sx, &sy, &zo, cancel)?;
-            let seed = seed_from_samples(target.vertices(), &sx, &sy, &r.sample_map);
-            (r.c1, Some(seed))
-        }
-        None => (refine::zoomout(phi, psi, &uy.mass, c1_init, &zo, cancel)?.c1, None),
-    };
-    // Full-resolution ZoomOut iterations at size k: π_YX = R1(C1), then C1 from π (each search
-    // hinted by the previous π_YX or the sample seed, when there is one).
-    let (mut c1, mut last_pi) = (c1, seed);
+    if let (Some(ns), Some(bp)) = (plan.sample_count(k), &plan.bijective) {
+        // The plain ZoomOut up to k_start, the bijective one from there.
+        let (sx, sy) = samples_of_both(source, target, ns);
+        let k_start = bp.k_start.clamp(c1_init.nrows().max(c1_init.ncols()), k);
+        let zo = ZoomOutOptions { k_final: k_start, ..zo };
+        let r = refine::zoomout_subsampled(phi, psi, c1_init, &sx, &sy, &zo, cancel)?;
+        // The converse sample map by R1 of C1 the other way.
+        let (ky, kx) = (r.c1.nrows(), r.c1.ncols());
+        let phi_s = Mat::<f64>::from_fn(sx.len(), kx, |i, j| phi[(sx[i] as usize, j)]);
+        let psi_s = Mat::<f64>::from_fn(sy.len(), ky, |i, j| psi[(sy[i] as usize, j)]);
+        let emb: Mat<f64> = &phi_s * r.c1.transpose();
+        let map_xy = pointmap::nearest_rows_two_threads(emb.as_ref(), psi_s.as_ref(), None, cancel)
+            .ok_or(MatchError::Cancelled)?;
+        let points = (source.vertices(), target.vertices());
+        let bp = BijectivePlan { k_start, ..*bp };
+        let maps = (r.sample_map, map_xy);
+        return bijective_stage(points, (ux, uy), (&sx, &sy), maps, &bp, k, cancel);
+    }
+    // At full resolution: the ZoomOut, then `full_iters` more iterations at size k (each
+    // search after the first hinted by the previous π_YX).
+    let mut c1 = refine::zoomout(phi, psi, &uy.mass, c1_init, &zo, cancel)?.c1;
+    let mut last_pi: Option<Vec<u32>> = None;
     for _ in 0..plan.full_iters {
         let pi = pointmap_maybe_hinted(phi, psi, c1.as_ref(), last_pi.as_deref(), cancel)?;
         c1 = pointmap::fmap_from_pointmap(phi, psi, &uy.mass, &pi);
@@ -103,27 +106,78 @@ fn zoomout_one(
     Ok(Refined { c1, c2, t2s, s2t })
 }
 
-/// The bijective stage of [`BijectivePlan`] after the ZoomOut of C1 on the samples `sx`, `sy`
-/// (`r`): the converse sample map π_XY by R1 of C1 the other way, the bijective ZoomOut on
-/// the samples, `bp.full_iters` bijective iterations at full resolution (the fit weighted by
-/// the lumped masses), and both point maps from the stacked embeddings, every full-resolution
-/// search hinted by the sample maps.
+/// The sampled single-direction ZoomOut ([`Method::Fm`]) up to its first full-resolution
+/// search: what the orientation retry scores a candidate by before it pays for the rest.
+pub(crate) struct SampledProbe {
+    /// C1 (k×k) after the ZoomOut on the samples.
+    pub c1: Mat<f64>,
+    /// π_YX = R1(C1) at full resolution, n_Y indices into X: the first full-resolution map.
+    pub t2s: Vec<u32>,
+}
+
+/// The ZoomOut of C1 from k_init to `k` on the plan's samples, then π_YX = R1(C1) at full
+/// resolution (hinted by the samples' map); `None` (nothing computed) when the plan does not
+/// run on samples or hands over to the bijective stage. [`finish_sampled`] continues from it.
+pub(crate) fn probe_sampled(
+    (source, target): (&TriMesh, &TriMesh),
+    (ux, uy): (&UnitAreaBasis, &UnitAreaBasis),
+    c1_init: MatRef<'_, f64>,
+    plan: &ZoomOutPlan,
+    k: usize,
+    cancel: &dyn Fn() -> bool,
+) -> Result<Option<SampledProbe>, MatchError> {
+    let Some(ns) = plan.sample_count(k).filter(|_| plan.bijective.is_none()) else {
+        return Ok(None);
+    };
+    let (phi, psi) = (ux.eigenvectors.as_ref(), uy.eigenvectors.as_ref());
+    let (sx, sy) = samples_of_both(source, target, ns);
+    let r = refine::zoomout_subsampled(phi, psi, c1_init, &sx, &sy, &plan.options(k), cancel)?;
+    // For each Y vertex a guess of its X match (the match of its nearest Y sample), the hint
+    // of the first full-resolution search.
+    let seed = seed_from_samples(target.vertices(), &sx, &sy, &r.sample_map);
+    let t2s = pointmap_maybe_hinted(phi, psi, r.c1.as_ref(), Some(&seed), cancel)?;
+    Ok(Some(SampledProbe { c1: r.c1, t2s }))
+}
+
+/// The rest of the sampled ZoomOut after [`probe_sampled`]: `plan.full_iters` full-resolution
+/// iterations at size k (C1 from π_YX, then π_YX = R1(C1), the first π being the probe's),
+/// then both point maps from C1 (R1 both ways, hinted by the last π_YX) and C2 induced by
+/// `source_to_target`. `points_x`: the source's vertices.
+pub(crate) fn finish_sampled(
+    points_x: &[[f64; 3]],
+    (ux, uy): (&UnitAreaBasis, &UnitAreaBasis),
+    probe: SampledProbe,
+    plan: &ZoomOutPlan,
+    cancel: &dyn Fn() -> bool,
+) -> Result<Refined, MatchError> {
+    let (phi, psi) = (ux.eigenvectors.as_ref(), uy.eigenvectors.as_ref());
+    let SampledProbe { mut c1, t2s: mut pi } = probe;
+    for it in 0..plan.full_iters {
+        if it > 0 {
+            pi = pointmap_maybe_hinted(phi, psi, c1.as_ref(), Some(&pi), cancel)?;
+        }
+        c1 = pointmap::fmap_from_pointmap(phi, psi, &uy.mass, &pi);
+    }
+    let (t2s, s2t) = pointmaps_from_one_hinted(phi, psi, c1.as_ref(), &pi, points_x, cancel)?;
+    let c2 = pointmap::fmap_from_pointmap(psi, phi, &ux.mass, &s2t);
+    Ok(Refined { c1, c2, t2s, s2t })
+}
+
+/// The bijective stage of [`BijectivePlan`] from the sample point maps `map_yx` (one index
+/// into `sx` per entry of `sy`) and `map_xy` (one index into `sy` per entry of `sx`): the
+/// bijective ZoomOut on the samples, `bp.full_iters` bijective iterations at full resolution
+/// (the fit weighted by the lumped masses), and both point maps from the stacked embeddings,
+/// every full-resolution search hinted by the sample maps.
 fn bijective_stage(
     (points_x, points_y): (&[[f64; 3]], &[[f64; 3]]),
     (ux, uy): (&UnitAreaBasis, &UnitAreaBasis),
     (sx, sy): (&[u32], &[u32]),
-    r: refine::SampleZoomOut,
+    (map_yx, map_xy): (Vec<u32>, Vec<u32>),
     bp: &BijectivePlan,
     k: usize,
     cancel: &dyn Fn() -> bool,
 ) -> Result<Refined, MatchError> {
     let (phi, psi) = (ux.phi(k), uy.phi(k));
-    let (ky, kx) = (r.c1.nrows(), r.c1.ncols());
-    let phi_s = Mat::<f64>::from_fn(sx.len(), kx, |i, j| phi[(sx[i] as usize, j)]);
-    let psi_s = Mat::<f64>::from_fn(sy.len(), ky, |i, j| psi[(sy[i] as usize, j)]);
-    let emb: Mat<f64> = &phi_s * r.c1.transpose();
-    let map_xy = pointmap::nearest_rows_two_threads(emb.as_ref(), psi_s.as_ref(), None, cancel)
-        .ok_or(MatchError::Cancelled)?;
     let bo = refine::BijectiveOptions {
         k_start: bp.k_start.min(k),
         k_final: k,
@@ -131,14 +185,8 @@ fn bijective_stage(
         final_iters: bp.final_iters,
         w_bij: 1.0,
     };
-    let b = refine::bijective_zoomout_subsampled(
-        phi,
-        psi,
-        (sx, sy),
-        (r.sample_map, map_xy),
-        &bo,
-        cancel,
-    )?;
+    let b =
+        refine::bijective_zoomout_subsampled(phi, psi, (sx, sy), (map_yx, map_xy), &bo, cancel)?;
     let mut t2s = seed_from_samples(points_y, sx, sy, &b.map_yx);
     let mut s2t = seed_from_samples(points_x, sy, sx, &b.map_xy);
     let (mut c1, mut c2) = (b.c1, b.c2);
@@ -177,6 +225,18 @@ fn zoomout_both(
     match plan.sample_count(k) {
         Some(ns) => {
             let (sx, sy) = samples_of_both(source, target, ns);
+            if let Some(bp) = &plan.bijective {
+                // Each direction's plain ZoomOut up to k_start, the bijective one of both from
+                // there, started from the two sample maps.
+                let k_start = bp.k_start.clamp(c1.nrows().max(c1.ncols()), k);
+                let zo = ZoomOutOptions { k_final: k_start, ..zo };
+                let r1 = refine::zoomout_subsampled(phi, psi, c1.as_ref(), &sx, &sy, &zo, cancel)?;
+                let r2 = refine::zoomout_subsampled(psi, phi, c2.as_ref(), &sy, &sx, &zo, cancel)?;
+                let points = (source.vertices(), target.vertices());
+                let bp = BijectivePlan { k_start, ..*bp };
+                let maps = (r1.sample_map, r2.sample_map);
+                return bijective_stage(points, (ux, uy), (&sx, &sy), maps, &bp, k, cancel);
+            }
             let r1 = refine::zoomout_subsampled(phi, psi, c1.as_ref(), &sx, &sy, &zo, cancel)?;
             let r2 = refine::zoomout_subsampled(psi, phi, c2.as_ref(), &sy, &sx, &zo, cancel)?;
             let (t2s, s2t) = both_pointmaps(phi, psi, r1.c1.as_ref(), r2.c1.as_ref(), cancel)?;

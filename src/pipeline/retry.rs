@@ -5,26 +5,44 @@ use std::time::Instant;
 
 use faer::Mat;
 
+use super::Started;
 use super::diagnostics::{MatchResult, RetryCandidate, RetryStart};
 use super::initial::{fm_operators, spectral_signature};
 use super::options::{
     DescriptorOptions, Descriptors, MatchError, MatchOptions, Method, ZoomOutPlan,
 };
-use super::refinement::{pointmap_maybe_hinted, samples};
+use super::refinement::{
+    SampledProbe, finish_sampled, pointmap_maybe_hinted, probe_sampled, refine, samples,
+};
 use crate::descriptors;
+use crate::eval::orientation::map_orientation;
 use crate::fmap;
 use crate::fmap::fm::{PyFmOptions, PyFmProblem};
 use crate::mesh::TriMesh;
 use crate::refine;
 use crate::spectral::{self, SpectralBasis, UnitAreaBasis};
 
-/// A candidate of the retry: where it started, its descriptor band and its result.
-type Candidate = (RetryStart, usize, MatchResult);
+/// A candidate of the retry, probed: where it started, its descriptor band, its initial maps
+/// and its sampled ZoomOut up to the first full-resolution map, with that map's orientation
+/// score.
+struct Candidate {
+    start: RetryStart,
+    band: usize,
+    run: Started,
+    probe: SampledProbe,
+    score: f64,
+}
 
-/// One run of the pipeline ([`super::run_once`]) and, when its orientation score is below
-/// `opts.retry_below` on the path the retry applies to ([`Method::Fm`] with ZoomOut), the
-/// half-band and mirror-repair runs; returns the best-oriented candidate. `bx`, `by` have
-/// exactly `opts.k` pairs.
+/// The pipeline with the orientation retry ([`MatchOptions::retry_below`]), on the path it
+/// applies to ([`Method::Fm`] with the sampled ZoomOut; any other path is one plain run).
+/// `bx`, `by` have exactly `opts.k` pairs.
+///
+/// The first run goes as far as its probe ([`probe_sampled`]: the ZoomOut on the samples and
+/// the first full-resolution map π_YX). When the orientation score of that map is below the
+/// threshold, the half-band run and, for a negative score, the mirror repair are probed too;
+/// only the candidate of the highest probe score (the first one on ties, NaN never wins) is
+/// finished ([`finish_sampled`]), so a retry costs each further candidate's initial map and
+/// probe, not its full-resolution iterations and final searches.
 pub(crate) fn run_with_retry(
     source: &TriMesh,
     target: &TriMesh,
@@ -33,61 +51,96 @@ pub(crate) fn run_with_retry(
     opts: &MatchOptions,
     cancel: &dyn Fn() -> bool,
 ) -> Result<MatchResult, MatchError> {
-    let first = super::run_once(source, target, bx, by, opts, None, cancel)?;
-    let score = first.diagnostics.orientation;
-    let applies = opts.method == Method::Fm && opts.zoomout_plan().is_some();
-    match opts.retry_below {
-        Some(below) if applies && score < below => {}
-        _ => return Ok(first),
-    }
+    let meshes = (source, target);
+    let (plan, below) = match (opts.zoomout_plan(), opts.retry_below) {
+        (Some(plan), Some(below)) if opts.method == Method::Fm => (*plan, below),
+        _ => return super::run_once(source, target, bx, by, opts, None, cancel),
+    };
+    let probe = |run: &Started| {
+        probe_sampled(meshes, (&run.ux, &run.uy), run.init.c1.as_ref(), &plan, opts.k, cancel)
+    };
+    let mut first = Started::new(meshes, (bx, by), opts, None, cancel)?;
     let t = Instant::now();
+    let Some(p) = probe(&first)? else {
+        // Not on samples: no probe, no retry.
+        let maps = (first.init.c1.clone(), first.init.c2.clone());
+        let r = refine((source, target), (&first.ux, &first.uy), maps, opts, cancel)?;
+        first.seconds.push(("refine_and_pointmaps", t.elapsed().as_secs_f64()));
+        return Ok(first.finish(meshes, r));
+    };
+    let score = map_orientation(source, target, &p.t2s);
+    let first_probe = t.elapsed().as_secs_f64();
     let band = opts.descriptors.band(opts.k);
-    let mut candidates: Vec<Candidate> = vec![(RetryStart::Descriptors, band, first)];
-    // SHOT alone does not depend on the eigenpairs: a half-band run would repeat the first.
-    let spectral = opts.descriptors.family != Descriptors::Shot || !opts.landmarks.is_empty();
-    if spectral && band / 2 >= 2 {
-        let d = DescriptorOptions { band: Some(band / 2), ..opts.descriptors.clone() };
-        let alt = MatchOptions { descriptors: d, ..opts.clone() };
-        let r = super::run_once(source, target, bx, by, &alt, None, cancel)?;
-        candidates.push((RetryStart::HalfBand, band / 2, r));
+    let mut candidates =
+        vec![Candidate { start: RetryStart::Descriptors, band, run: first, probe: p, score }];
+    let fired = score < below;
+    let t_retry = Instant::now();
+    if fired {
+        // SHOT alone does not depend on the eigenpairs: a half-band run would repeat the first.
+        let spectral = opts.descriptors.family != Descriptors::Shot || !opts.landmarks.is_empty();
+        if spectral && band / 2 >= 2 {
+            let d = DescriptorOptions { band: Some(band / 2), ..opts.descriptors.clone() };
+            let alt = MatchOptions { descriptors: d, ..opts.clone() };
+            let run = Started::new(meshes, (bx, by), &alt, None, cancel)?;
+            candidates.push(probed(meshes, RetryStart::HalfBand, band / 2, run, &probe)?);
+        }
+        if score < 0.0 && mirror_repair_applies(opts) {
+            let s = reflective_self_map(source, bx, opts, Some(cancel))?;
+            let t2s0: Vec<u32> = candidates[0].probe.t2s.iter().map(|&x| s[x as usize]).collect();
+            let run = Started::new(meshes, (bx, by), opts, Some(&t2s0), cancel)?;
+            candidates.push(probed(meshes, RetryStart::Mirrored, band, run, &probe)?);
+        }
     }
-    if score < 0.0 && mirror_repair_applies(opts) {
-        let s = reflective_self_map(source, bx, opts, Some(cancel))?;
-        let t2s0: Vec<u32> =
-            candidates[0].2.target_to_source.iter().map(|&x| s[x as usize]).collect();
-        let r = super::run_once(source, target, bx, by, opts, Some(&t2s0), cancel)?;
-        candidates.push((RetryStart::Mirrored, band, r));
-    }
-    Ok(best_oriented(candidates, t.elapsed().as_secs_f64()))
-}
-
-/// The candidate of highest orientation score (the first one on ties, NaN never wins), with
-/// the report of all candidates and the first run's stage times plus an "orientation_retry"
-/// stage of `retry_seconds`.
-fn best_oriented(mut candidates: Vec<Candidate>, retry_seconds: f64) -> MatchResult {
+    let retry_seconds = t_retry.elapsed().as_secs_f64();
     let mut best = 0;
     for (i, c) in candidates.iter().enumerate() {
-        if c.2.diagnostics.orientation > candidates[best].2.diagnostics.orientation {
+        if c.score > candidates[best].score {
             best = i;
         }
     }
     let report: Vec<RetryCandidate> = candidates
         .iter()
         .enumerate()
-        .map(|(i, (start, descr_k, r))| RetryCandidate {
-            start: *start,
-            descr_k: *descr_k,
-            orientation: r.diagnostics.orientation,
-            spectral_energy: r.diagnostics.spectral_energy,
+        .map(|(i, c)| RetryCandidate {
+            start: c.start,
+            descr_k: c.band,
+            orientation: c.score,
+            spectral_energy: spectral_energy_of_probe(&c.run, &c.probe),
             selected: i == best,
         })
         .collect();
-    let mut seconds = candidates[0].2.seconds.clone();
-    seconds.push(("orientation_retry", retry_seconds));
-    let mut chosen = candidates.swap_remove(best).2;
-    chosen.diagnostics.orientation_retry = report;
-    chosen.seconds = seconds;
-    chosen
+    let mut seconds = candidates[0].run.seconds.clone();
+    let chosen = candidates.swap_remove(best);
+    let t = Instant::now();
+    let units = (&chosen.run.ux, &chosen.run.uy);
+    let r = finish_sampled(source.vertices(), units, chosen.probe, &plan, cancel)?;
+    seconds.push(("refine_and_pointmaps", first_probe + t.elapsed().as_secs_f64()));
+    let mut result = chosen.run.finish(meshes, r);
+    if fired {
+        seconds.push(("orientation_retry", retry_seconds));
+        result.diagnostics.orientation_retry = report;
+    }
+    result.seconds = seconds;
+    Ok(result)
+}
+
+/// The candidate of `run` probed by `probe`, with its score.
+fn probed(
+    (source, target): (&TriMesh, &TriMesh),
+    start: RetryStart,
+    band: usize,
+    run: Started,
+    probe: &dyn Fn(&Started) -> Result<Option<SampledProbe>, MatchError>,
+) -> Result<Candidate, MatchError> {
+    let p = probe(&run)?.expect("the first run was probed with the same plan");
+    let score = map_orientation(source, target, &p.t2s);
+    Ok(Candidate { start, band, run, probe: p, score })
+}
+
+/// The spectral energy of a probe's map (C1 and its first full-resolution π_YX).
+fn spectral_energy_of_probe(run: &Started, p: &SampledProbe) -> f64 {
+    let (phi, psi) = (run.ux.eigenvectors.as_ref(), run.uy.eigenvectors.as_ref());
+    super::diagnostics::spectral_energy(phi, psi, &run.uy.mass, p.c1.as_ref(), &p.t2s)
 }
 
 /// Whether the mirror repair may run: WKS or HKS only (intrinsic, so the same on a shape and

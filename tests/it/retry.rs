@@ -168,26 +168,44 @@ fn retry_keeps_the_best_oriented_candidate() {
     assert!(r.diagnostics.orientation_retry.is_empty());
     // A threshold above every score forces the retry: the first run and the half-band run
     // are reported, exactly one is selected, it has the highest score, and it is returned.
+    // A candidate's score is that of its first full-resolution map, i.e. of the final map of
+    // the same run without full-resolution iterations.
     let always = MatchOptions { retry_below: Some(2.0), ..small_opts() };
     let r = pipeline::match_bases(&x, &y, &bx, &by, &always, None).unwrap();
     let c = &r.diagnostics.orientation_retry;
     assert_eq!(c.len(), 2, "{c:?}");
     assert_eq!((c[0].start, c[0].descr_k), (RetryStart::Descriptors, 30));
     assert_eq!((c[1].start, c[1].descr_k), (RetryStart::HalfBand, 15));
-    assert_eq!(c[0].orientation, first.diagnostics.orientation);
+    let half_band = || DescriptorOptions { band: Some(15), ..Default::default() };
+    let probe_of = |descriptors: DescriptorOptions| {
+        let plan = ZoomOutPlan { samples: Some(400), full_iters: 0, ..Default::default() };
+        let o = MatchOptions {
+            descriptors,
+            retry_below: None,
+            refine: Refinement::ZoomOut(plan),
+            ..small_opts()
+        };
+        pipeline::match_bases(&x, &y, &bx, &by, &o, None).unwrap().diagnostics.orientation
+    };
+    assert_eq!(c[0].orientation, probe_of(DescriptorOptions::default()));
+    assert_eq!(c[1].orientation, probe_of(half_band()));
     assert_eq!(c.iter().filter(|c| c.selected).count(), 1);
     let sel = c.iter().find(|c| c.selected).unwrap();
     assert!(c.iter().all(|o| o.orientation <= sel.orientation));
-    assert_eq!(r.diagnostics.orientation, sel.orientation);
     let direct = if sel.start == RetryStart::Descriptors {
-        first.target_to_source.clone()
+        first.clone()
     } else {
-        let d = DescriptorOptions { band: Some(15), ..Default::default() };
-        let half = MatchOptions { descriptors: d, retry_below: None, ..small_opts() };
-        pipeline::match_bases(&x, &y, &bx, &by, &half, None).unwrap().target_to_source
+        let half = MatchOptions { descriptors: half_band(), retry_below: None, ..small_opts() };
+        pipeline::match_bases(&x, &y, &bx, &by, &half, None).unwrap()
     };
-    assert_eq!(r.target_to_source, direct);
+    assert_eq!(r.target_to_source, direct.target_to_source);
+    assert_eq!(r.diagnostics.orientation, direct.diagnostics.orientation);
     assert!(r.seconds.iter().any(|(s, _)| *s == "orientation_retry"));
+    // At full resolution there is no probe, so no retry.
+    let full = ZoomOutPlan { samples: None, ..Default::default() };
+    let o = MatchOptions { refine: Refinement::ZoomOut(full), ..always.clone() };
+    let r = pipeline::match_bases(&x, &y, &bx, &by, &o, None).unwrap();
+    assert!(r.diagnostics.orientation_retry.is_empty());
     // SHOT alone does not depend on the eigenpairs: no half-band run, only the first reported.
     let d = DescriptorOptions { family: pipeline::Descriptors::Shot, ..Default::default() };
     let shot = MatchOptions { descriptors: d, ..always };
