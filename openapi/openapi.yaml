@@ -524,7 +524,9 @@ components:
           minimum: 0
           type: integer
         orientation:
-          description: Its orientation score (highest is kept; null when degenerate).
+          description: |-
+            Orientation score of its first full-resolution map (highest is kept; null when
+            degenerate).
           format: double
           type:
           - number
@@ -533,7 +535,7 @@ components:
           description: Whether it is the returned map.
           type: boolean
         spectral_energy:
-          description: Its spectral energy (reported only).
+          description: Spectral energy of its first full-resolution map (reported only).
           format: double
           type:
           - number

@@ -29,8 +29,8 @@ pub struct Diagnostics {
     /// map. Needs no ground truth. NaN when every image triangle is degenerate.
     pub orientation: f64,
     /// The candidates of the orientation retry ([`super::MatchOptions::retry_below`]), the
-    /// first run first; empty when the first run's orientation score was not below the
-    /// threshold.
+    /// first run first; empty when the orientation score of the first run's probe was not
+    /// below the threshold.
     pub orientation_retry: Vec<RetryCandidate>,
 }
 
@@ -54,9 +54,11 @@ pub struct RetryCandidate {
     pub start: RetryStart,
     /// Eigenpairs its descriptors were computed from.
     pub descr_k: usize,
-    /// Its orientation score (the selection criterion: highest wins).
+    /// The orientation score of its first full-resolution map, the probe (the selection
+    /// criterion: highest wins; the returned map's own score is in
+    /// [`Diagnostics::orientation`]).
     pub orientation: f64,
-    /// Its spectral energy (reported, not used).
+    /// The spectral energy of its probe (reported, not used).
     pub spectral_energy: f64,
     /// Whether it is the returned map.
     pub selected: bool,

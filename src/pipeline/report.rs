@@ -93,9 +93,10 @@ pub struct RetryReport {
     pub start: ReportRetryStart,
     /// Eigenpairs its descriptors were computed from.
     pub descr_k: usize,
-    /// Its orientation score (highest is kept; null when degenerate).
+    /// Orientation score of its first full-resolution map (highest is kept; null when
+    /// degenerate).
     pub orientation: Option<f64>,
-    /// Its spectral energy (reported only).
+    /// Spectral energy of its first full-resolution map (reported only).
     pub spectral_energy: Option<f64>,
     /// Whether it is the returned map.
     pub selected: bool,
