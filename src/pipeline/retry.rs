@@ -82,13 +82,13 @@ pub(crate) fn run_with_retry(
             let d = DescriptorOptions { band: Some(band / 2), ..opts.descriptors.clone() };
             let alt = MatchOptions { descriptors: d, ..opts.clone() };
             let run = Started::new(meshes, (bx, by), &alt, None, cancel)?;
-            candidates.push(probed(meshes, RetryStart::HalfBand, band / 2, run, &probe)?);
+            candidates.extend(probed(meshes, RetryStart::HalfBand, band / 2, run, &probe)?);
         }
         if score < 0.0 && mirror_repair_applies(opts) {
             let s = reflective_self_map(source, bx, opts, Some(cancel))?;
             let t2s0: Vec<u32> = candidates[0].probe.t2s.iter().map(|&x| s[x as usize]).collect();
             let run = Started::new(meshes, (bx, by), opts, Some(&t2s0), cancel)?;
-            candidates.push(probed(meshes, RetryStart::Mirrored, band, run, &probe)?);
+            candidates.extend(probed(meshes, RetryStart::Mirrored, band, run, &probe)?);
         }
     }
     let retry_seconds = t_retry.elapsed().as_secs_f64();
@@ -124,17 +124,19 @@ pub(crate) fn run_with_retry(
     Ok(result)
 }
 
-/// The candidate of `run` probed by `probe`, with its score.
+/// The candidate of `run` probed by `probe`, with its score (`None` if the plan does not
+/// probe, which the first run has already ruled out).
 fn probed(
     (source, target): (&TriMesh, &TriMesh),
     start: RetryStart,
     band: usize,
     run: Started,
     probe: &dyn Fn(&Started) -> Result<Option<SampledProbe>, MatchError>,
-) -> Result<Candidate, MatchError> {
-    let p = probe(&run)?.expect("the first run was probed with the same plan");
-    let score = map_orientation(source, target, &p.t2s);
-    Ok(Candidate { start, band, run, probe: p, score })
+) -> Result<Option<Candidate>, MatchError> {
+    Ok(probe(&run)?.map(|p| {
+        let score = map_orientation(source, target, &p.t2s);
+        Candidate { start, band, run, probe: p, score }
+    }))
 }
 
 /// The spectral energy of a probe's map (C1 and its first full-resolution π_YX).
