@@ -236,6 +236,12 @@ fn match_rejects_bad_landmarks_and_k() {
     let out = cfm(&["match", s, s, "--retry-below", "nan"]);
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("--retry-below"));
+    for bad in ["20,5,0", "20,5,0,x", "on"] {
+        let out = cfm(&["match", s, s, "--bijective", bad]);
+        assert!(!out.status.success(), "--bijective {bad}");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains("--bijective") && err.contains(bad), "{err}");
+    }
 }
 
 fn trimesh(m: &RawMesh) -> cfm::mesh::TriMesh {

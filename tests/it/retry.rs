@@ -1,12 +1,14 @@
 //! The orientation retry of the default pipeline and its two parts: the reflective self-map of
 //! a shape (`pipeline::reflective_self_map`) and the refinement from a given correspondence
-//! (`pipeline::match_bases_from`), on a synthetic shape with exactly one mirror plane.
+//! (`pipeline::match_bases_from`), on a synthetic shape with exactly one mirror plane; on the
+//! same pair, the bijective refinement that replaces the retry when it is planned.
 
 use cfm::eval::orientation::map_orientation;
 use cfm::mesh::TriMesh;
 use cfm::mesh::synthetic::{self, RawMesh};
 use cfm::pipeline::{
-    self, DescriptorOptions, MatchError, MatchOptions, Refinement, RetryStart, ZoomOutPlan,
+    self, BijectivePlan, DescriptorOptions, MatchError, MatchOptions, Method, Refinement,
+    RetryStart, ZoomOutPlan,
 };
 use cfm::spectral::SpectralBasis;
 
@@ -76,6 +78,35 @@ fn pair() -> Pair {
     let bx = pipeline::basis(&x, k, "source", None).unwrap();
     let by = pipeline::basis(&y, k, "target", None).unwrap();
     Pair { src, x, y, truth, bx, by }
+}
+
+/// Fraction of target vertices `y` with `s2t[t2s[y]] == y`.
+fn round_trip(t2s: &[u32], s2t: &[u32]) -> f64 {
+    let back = t2s.iter().enumerate().filter(|&(y, &x)| s2t[x as usize] as usize == y).count();
+    back as f64 / t2s.len() as f64
+}
+
+#[test]
+fn bijective_plan_gives_consistent_maps_of_a_moved_copy() {
+    let Pair { src, x, y, truth, bx, by } = pair();
+    let partner = mirror_partner(&src);
+    let mirrored: Vec<u32> = truth.iter().map(|&v| partner[v as usize]).collect();
+    let bp = BijectivePlan { k_start: 10, step: 5, final_iters: 1, full_iters: 1 };
+    let plan = ZoomOutPlan { samples: Some(400), bijective: Some(bp), ..Default::default() };
+    for method in [Method::Fm, Method::Cfm] {
+        let o = MatchOptions { method, refine: Refinement::ZoomOut(plan), ..small_opts() };
+        let r = pipeline::match_bases(&x, &y, &bx, &by, &o, None).unwrap();
+        // The shape has one mirror plane: either the map or its mirror image is the truth.
+        let e = exact(&r.target_to_source, &truth).max(exact(&r.target_to_source, &mirrored));
+        let rt = round_trip(&r.target_to_source, &r.source_to_target);
+        let c = r.diagnostics.coupling_residual;
+        println!("{method:?} bijective: exact {e:.3}, round trip {rt:.3}, ||C2C1 - I|| {c:.3}");
+        assert!(e > 0.99, "{method:?}: exact fraction {e}");
+        assert!(rt > 0.99, "{method:?}: round trip {rt}");
+        assert!(c < 1e-3, "{method:?}: coupling residual {c}");
+        // The retry needs the plain ZoomOut's probe: not run.
+        assert!(r.diagnostics.orientation_retry.is_empty());
+    }
 }
 
 #[test]
