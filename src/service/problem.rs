@@ -39,7 +39,7 @@ pub struct Problem {
     /// The offending field, part or parameter, when known.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub field: Option<String>,
-    /// Seconds to wait before retrying (503 only; also sent as `Retry-After`).
+    /// Seconds to wait before retrying (429 and 503; also sent as `Retry-After`).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub retry_after: Option<u64>,
 }
@@ -124,17 +124,42 @@ impl Problem {
             detail,
         )
     }
-    /// 503: the compute queue is full, or too many requests are in flight. With
-    /// `retry_after` `None`, the admission layer fills in
-    /// [`super::ServiceConfig::retry_after_secs`] (body and `Retry-After` header).
+    /// 503: the compute queue is full. With `retry_after` `None`, the admission layer fills
+    /// in the time it expects a slot to free up (body and `Retry-After` header).
     pub(crate) fn overloaded(retry_after: Option<u64>) -> Self {
-        let mut p = Self::new(
-            StatusCode::SERVICE_UNAVAILABLE,
-            "overloaded",
-            "Service overloaded",
-            "the compute queue is full; retry later",
-        );
+        Self::unavailable("the compute queue is full; retry later", retry_after)
+    }
+    /// 503 `overloaded` for the reason `detail` (queue full, body budget spent, shutting
+    /// down, ...), with `Retry-After` when `retry_after` is given.
+    pub(crate) fn unavailable(detail: impl Into<String>, retry_after: Option<u64>) -> Self {
+        let mut p =
+            Self::new(StatusCode::SERVICE_UNAVAILABLE, "overloaded", "Service overloaded", detail);
         p.retry_after = retry_after;
+        p
+    }
+    /// 401: no API key, or one the server does not know (sent with `WWW-Authenticate`).
+    pub(crate) fn unauthorized(detail: impl Into<String>) -> Self {
+        Self::new(StatusCode::UNAUTHORIZED, "unauthorized", "Unauthorized", detail)
+    }
+    /// 403: the key's role does not allow the request, the mesh belongs to another key, or
+    /// the request comes from a foreign web origin.
+    pub(crate) fn forbidden(detail: impl Into<String>) -> Self {
+        Self::new(StatusCode::FORBIDDEN, "forbidden", "Forbidden", detail)
+    }
+    /// 414: the request target is longer than the server reads.
+    pub(crate) fn uri_too_long(detail: impl Into<String>) -> Self {
+        Self::new(StatusCode::URI_TOO_LONG, "uri-too-long", "URI too long", detail)
+    }
+    /// 429: this client is over one of its own limits (connections from its address, meshes
+    /// stored under its key); retry after `retry_after` seconds.
+    pub(crate) fn too_many(detail: impl Into<String>, retry_after: u64) -> Self {
+        let mut p = Self::new(
+            StatusCode::TOO_MANY_REQUESTS,
+            "too-many-requests",
+            "Too many requests",
+            detail,
+        );
+        p.retry_after = Some(retry_after);
         p
     }
     /// 504: the request was cancelled because it ran past its deadline; its job was stopped.
@@ -174,6 +199,9 @@ impl IntoResponse for Problem {
         h.insert(header::CONTENT_TYPE, HeaderValue::from_static(PROBLEM_JSON));
         if let Some(s) = retry {
             h.insert(header::RETRY_AFTER, HeaderValue::from(s));
+        }
+        if status == StatusCode::UNAUTHORIZED {
+            h.insert(header::WWW_AUTHENTICATE, HeaderValue::from_static("Bearer realm=\"cfm\""));
         }
         // For the admission layer, which completes 503s with the configured Retry-After.
         resp.extensions_mut().insert(self);
