@@ -234,6 +234,18 @@ def summarize(results):
     }
 
 
+def by_status(results):
+    """Latency percentiles per status: '201: p50 11.7 max 15.9 s; 503: ...'."""
+    groups = collections.defaultdict(list)
+    for r in results:
+        groups[r.label()].append(r.seconds)
+    return {k: {"n": len(v), "p50": pct(v, .5), "max": max(v)} for k, v in sorted(groups.items())}
+
+
+def fmt_by_status(d):
+    return "; ".join(f"{k} x{v['n']}: p50 {fmt_s(v['p50'])} s, max {fmt_s(v['max'])} s" for k, v in d.items())
+
+
 def fmt_statuses(d):
     return " ".join(f"{k}x{v}" for k, v in sorted(d.items())) or "-"
 
@@ -436,6 +448,14 @@ class LoadTest:
         for name, res in named.items():
             s = summarize(res)
             self.rows.append((scenario, name, s, peak))
+            # one answer body per status that is not a success, to see why
+            seen = {}
+            for r in res:
+                if r.status is not None and r.status >= 300 and r.status not in seen:
+                    seen[r.status] = r.body[:200].decode("utf-8", "replace")
+            for st, txt in sorted(seen.items()):
+                print(f"    {name}: first {st} answer: {txt}")
+            s["first_answers"] = seen
 
     # ----- scenarios
     async def sc_slow(self):
@@ -526,11 +546,12 @@ class LoadTest:
         self.add_rows("burst", {f"upload {len(body) / 1e6:.0f} MB": list(res)}, peak)
         print(f"  {a.burst_uploads} uploads in {wall:.1f} s; VmRSS before {fmt_mib(rss0)}, "
               f"peak {fmt_mib(peak)}, VmHWM {fmt_mib(hwm)}, 5 s after {fmt_mib(after)}")
+        print(f"    latency by status: {fmt_by_status(by_status(res))}")
         for (st, txt), n in problems.items():
             print(f"    {n} x {st}: {txt}")
         return {"bytes": len(body), "wall_s": wall, "rss_before_kib": rss0, "peak_rss_kib": peak,
                 "vmhwm_kib": hwm, "rss_after_5s_kib": after,
-                "uploads": summarize(res),
+                "uploads": summarize(res), "by_status": by_status(res),
                 "non_201": [{"status": st, "body": txt, "n": n} for (st, txt), n in problems.items()]}
 
     async def sc_match(self):
@@ -547,8 +568,9 @@ class LoadTest:
         ok = [r.seconds for r in res if r.status == 200]
         print(f"  {a.match_n} concurrent /match in {wall:.1f} s; Retry-After of the 503s: "
               f"{dict(retry) or '-'}; 200s p50 {fmt_s(pct(ok, .5))} s max {fmt_s(max(ok) if ok else None)} s")
+        print(f"    latency by status: {fmt_by_status(by_status(res))}")
         return {"wall_s": wall, "peak_rss_kib": peak, "retry_after": dict(retry),
-                "requests": summarize(res)}
+                "requests": summarize(res), "by_status": by_status(res)}
 
     # ----- main
     async def run(self):
