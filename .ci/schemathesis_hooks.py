@@ -10,7 +10,8 @@ unless its only fault was edited away (then it is checked as a positive one):
   parameter) that is a string but not already a 64-hex id gets a real id 4 times out of 5
   (the stateful phase's ids taken from earlier answers are kept, so `use_after_free` stays
   meaningful); `DELETE /meshes/{id}` gets a dedicated expendable mesh, re-uploaded before
-  such a call, so the meshes the other operations use are never deleted by the hook's choice;
+  such a call, instead of a generated id or of one of the stored meshes (which a stateful
+  link GET -> DELETE could otherwise delete under the other operations);
 * in positive (schema-valid) cases only, the limits that are the server's configuration and
   not the contract's are respected: basis sizes above the server's --max-k, descriptor
   counts above 200 and iterations above 300 are folded back into range, absent basis sizes
@@ -188,8 +189,9 @@ def before_call(ctx, case, kwargs):
     positive = _positive(case)
     if path == "/meshes/{id}" and isinstance(case.path_parameters, dict):
         pid = case.path_parameters.get("id")
-        if method == "DELETE" and SPARE and isinstance(pid, str) and not HEX64.match(pid):
-            if rng.random() < 0.8:
+        if method == "DELETE" and SPARE and isinstance(pid, str):
+            # a stored mesh's id can reach DELETE through a stateful link (GET -> DELETE)
+            if pid in IDS or (not HEX64.match(pid) and rng.random() < 0.8):
                 _spare_id = _upload(_text(SPARE).encode()) or _spare_id
                 if _spare_id:
                     case.path_parameters["id"] = _spare_id
