@@ -18,7 +18,7 @@
 #   at most $CFM_ST_MAX_EXAMPLES (40) examples per operation, seed $CFM_ST_SEED (1), and the
 #   whole run cut by `timeout` after $CFM_ST_MAX_TIME seconds (360; the run is then a failure).
 #   $CFM_API_KEY, when set, is sent as `Authorization: Bearer KEY` on every request.
-# * The report folder ($CFM_ST_REPORT_DIR, default target/schemathesis-report) holds the
+# * The report folder ($CFM_ST_REPORT_DIR, default target/schemathesis-report; emptied first) holds the
 #   console output (output.txt), JUnit XML, the NDJSON event stream, a pytest file
 #   reproducing the failures, one line per request (calls.jsonl, summarised at the end by
 #   operation, generation mode and status) and the server's log. Its path is printed at the end.

@@ -384,7 +384,7 @@ class LoadTest:
         log = open(self.log_path, "wb")
         print("server:", " ".join(cmd), flush=True)
         self.server = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT,
-                                       start_new_session=True)
+                                       process_group=0)
         return "127.0.0.1", port, self.server.pid
 
     def stop_server(self):
