@@ -18,6 +18,8 @@
 #   at most $CFM_ST_MAX_EXAMPLES (40) examples per operation, seed $CFM_ST_SEED (1), and the
 #   whole run cut by `timeout` after $CFM_ST_MAX_TIME seconds (360; the run is then a failure).
 #   $CFM_API_KEY, when set, is sent as `Authorization: Bearer KEY` on every request.
+#   The contract is the server's own /openapi.json, or the file $CFM_ST_SCHEMA when set
+#   (e.g. openapi/openapi.yaml, or a draft of the next contract).
 # * The report folder ($CFM_ST_REPORT_DIR, default target/schemathesis-report; emptied first) holds the
 #   console output (output.txt), JUnit XML, the NDJSON event stream, a pytest file
 #   reproducing the failures, one line per request (calls.jsonl, summarised at the end by
@@ -137,6 +139,11 @@ export CFM_ST_CALLS=$report/calls.jsonl
 echo "== meshes: $CFM_ST_IDS"
 
 # ---- schemathesis
+if [ -n "${CFM_ST_SCHEMA:-}" ]; then
+  schema=("$(cd "$(dirname "$CFM_ST_SCHEMA")" && pwd)/$(basename "$CFM_ST_SCHEMA")" --url "$base")
+else
+  schema=("$base/openapi.json")
+fi
 auth=()
 if [ -n "${CFM_API_KEY:-}" ]; then auth=(-H "Authorization: Bearer $CFM_API_KEY"); fi
 echo "== schemathesis run (max $max_examples examples per operation, cut at $max_time s)"
@@ -145,7 +152,7 @@ set +e
   cd "$report"
   PYTHONPATH=$root/.ci${PYTHONPATH:+:$PYTHONPATH} SCHEMATHESIS_HOOKS=schemathesis_hooks \
     timeout --signal=INT --kill-after=20 "$max_time" \
-    "$venv/bin/schemathesis" run "$base/openapi.json" \
+    "$venv/bin/schemathesis" run "${schema[@]}" \
     --checks all --max-examples "$max_examples" --seed "$seed" --workers 2 --continue-on-failure \
     --request-timeout 40 --generation-database none --no-color \
     --suppress-health-check too_slow,filter_too_much,data_too_large \
