@@ -3,8 +3,9 @@
 Loaded through SCHEMATHESIS_HOOKS=schemathesis_hooks (with .ci on PYTHONPATH). Without help,
 almost every generated mesh id is unknown and every request ends in a 404 before the compute
 paths. A `before_call` hook therefore edits each case just before it is sent; schemathesis
-revalidates the case afterwards, and the edits keep types, so a negative case stays negative
-unless its only fault was edited away (then it is checked as a positive one):
+revalidates the case afterwards, and the edits of negative cases keep types, so a negative
+case stays negative unless its only fault was edited away (then it is checked as a positive
+one):
 
 * in every case, a mesh-id field (`mesh`, `source`, `target` of JSON bodies; the `id` path
   parameter) that is a string but not already a 64-hex id gets a real id 4 times out of 5
@@ -27,8 +28,10 @@ unless its only fault was edited away (then it is checked as a positive one):
 
 The mesh media types (model/off, model/obj, model/ply) are sent as the text or bytes of the
 body. Substituted files are given as text (str), not bytes: schemathesis counts a bytes body
-as schema-violating when it revalidates an edited case. Choices are drawn from a generator seeded by the case itself, so a
-case replays identically.
+as schema-violating when it revalidates an edited case. (A contract that describes the
+multipart file parts as integer arrays makes the substituted multipart cases schema-violating
+all the same; a `type: string` part fixes that.) Choices are drawn from a generator seeded by
+the case itself, so a case replays identically.
 
 Environment (set by .ci/schemathesis.sh):
   CFM_ST_IDS        comma-separated ids of the uploaded meshes
