@@ -8,7 +8,8 @@ services:
       dockerfile: Dockerfile
     image: cfm:latest
     ports:
-      - "8080:8080"
+      # Published on the host's loopback only; put a TLS proxy in front to serve a network.
+      - "127.0.0.1:8080:8080"
     environment:
       CFM_ADDR: "0.0.0.0:8080"
       CFM_WORKERS: "2"
@@ -19,6 +20,9 @@ services:
       CFM_DEADLINE: "120"
       CFM_GRACE: "30"
       CFM_LOG_FORMAT: "json"
+      # API keys: mount a file of `ROLE KEY` lines, owned by uid 10001 with mode 600, and name
+      # it here (without it every client that reaches the port may do everything):
+      # CFM_API_KEYS: "/run/cfm/keys"
     volumes:
       - cfm-cache:/var/cache/cfm
     # Let a running job finish: SIGTERM, then up to CFM_GRACE before the engine kills.

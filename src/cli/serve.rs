@@ -54,6 +54,41 @@ pub struct ServeArgs {
     /// process exits anyway. New connections are refused as soon as the signal arrives.
     #[arg(long, env = "CFM_GRACE", default_value_t = 30.0)]
     grace: f64,
+    /// Bytes of request bodies held at once; a request is charged twice its body's length
+    /// before the body is read, and waits (then 503) when the budget is spent.
+    #[arg(long, env = "CFM_BODY_BUDGET", default_value_t = 256 << 20)]
+    body_budget: u64,
+    /// Seconds a client has to send its request headers (and to start its next request on a
+    /// kept-alive connection).
+    #[arg(long, env = "CFM_HEADER_TIMEOUT", default_value_t = 10.0)]
+    header_timeout: f64,
+    /// Seconds a client has to send a whole request body (then 408).
+    #[arg(long, env = "CFM_BODY_TIMEOUT", default_value_t = 60.0)]
+    body_timeout: f64,
+    /// Seconds after which a connection with no traffic and nothing computing is closed.
+    #[arg(long, env = "CFM_IDLE_TIMEOUT", default_value_t = 30.0)]
+    idle_timeout: f64,
+    /// Open connections at most (beyond it the longest-idle one is closed, or 503).
+    #[arg(long, env = "CFM_MAX_CONNECTIONS", default_value_t = 1024)]
+    max_connections: usize,
+    /// Open connections per client address at most (beyond it as above, or 429).
+    #[arg(long, env = "CFM_MAX_CONNECTIONS_PER_ADDRESS", default_value_t = 256)]
+    max_connections_per_address: usize,
+    /// File of API keys, one `ROLE KEY` line each (roles read, write, admin); readable by the
+    /// service user only. Without it every client may do everything.
+    #[arg(long, env = "CFM_API_KEYS", value_name = "FILE")]
+    api_keys: Option<std::path::PathBuf>,
+    /// Meshes one API key may hold at most.
+    #[arg(long, env = "CFM_MAX_MESHES_PER_KEY", default_value_t = 1000)]
+    max_meshes_per_key: usize,
+    /// A web origin (`scheme://host[:port]`) whose pages may call the service from a browser,
+    /// besides the server's own; repeat it or separate origins by commas.
+    #[arg(long, env = "CFM_ALLOW_ORIGIN", value_delimiter = ',')]
+    allow_origin: Vec<String>,
+    /// Also serve `/metrics` (and the probes) without keys on this address, e.g. one that only
+    /// the monitoring network reaches.
+    #[arg(long, env = "CFM_METRICS_ADDR", value_name = "ADDR")]
+    metrics_addr: Option<String>,
     /// Log format on stderr: `text` or `json` (one JSON object per line).
     #[arg(long, env = "CFM_LOG_FORMAT", value_enum, default_value = "text")]
     log_format: LogFormat,
@@ -95,7 +130,19 @@ pub fn run(a: ServeArgs) -> Result<(), String> {
     if !(a.grace.is_finite() && a.grace >= 0.0) {
         return Err(format!("--grace {} must be a non-negative number of seconds", a.grace));
     }
-    let grace = Duration::from_secs_f64(a.grace);
+    let seconds = |flag: &str, v: f64| {
+        if v.is_finite() && v > 0.0 {
+            Ok(Duration::from_secs_f64(v))
+        } else {
+            Err(format!("{flag} {v} must be a positive number of seconds"))
+        }
+    };
+    let keys = match &a.api_keys {
+        Some(path) => Some(std::sync::Arc::new(
+            service::auth::KeyRing::from_file(path).map_err(|e| format!("--api-keys {e}"))?,
+        )),
+        None => None,
+    };
     let config = ServiceConfig {
         workers: if a.workers == 0 { ServiceConfig::default_workers() } else { a.workers },
         queue: a.queue,
@@ -106,6 +153,16 @@ pub fn run(a: ServeArgs) -> Result<(), String> {
         max_k: a.max_k.max(1),
         deadline: Duration::from_secs_f64(a.deadline),
         max_inflight: a.max_inflight.max(1),
+        body_budget: a.body_budget.max(1 << 20),
+        header_timeout: seconds("--header-timeout", a.header_timeout)?,
+        body_timeout: seconds("--body-timeout", a.body_timeout)?,
+        idle_timeout: seconds("--idle-timeout", a.idle_timeout)?,
+        max_connections: a.max_connections.max(1),
+        max_connections_per_address: a.max_connections_per_address.max(1),
+        grace: Duration::from_secs_f64(a.grace),
+        allowed_origins: a.allow_origin.iter().map(|o| o.trim().to_owned()).collect(),
+        keys,
+        max_meshes_per_key: a.max_meshes_per_key,
         ..ServiceConfig::default()
     };
     super::parallelism(a.threads);
@@ -137,6 +194,21 @@ pub fn run(a: ServeArgs) -> Result<(), String> {
         if matches!(a.log_format, LogFormat::Text) {
             eprintln!("cfm serve: listening on http://{local}");
         }
+        if config.keys.is_none() && !local.ip().is_loopback() {
+            tracing::warn!(
+                target: "cfm::http",
+                addr = %local,
+                "no --api-keys file: every client that reaches this address may upload, compute and delete"
+            );
+        }
+        let metrics_listener = match &a.metrics_addr {
+            Some(addr) => Some(
+                tokio::net::TcpListener::bind(addr)
+                    .await
+                    .map_err(|e| format!("cannot listen on --metrics-addr {addr}: {e}"))?,
+            ),
+            None => None,
+        };
         let state = AppState::with_tier(config, tier);
         if a.warm_up && a.cache_dir.is_some() {
             let st = state.clone();
@@ -151,28 +223,23 @@ pub fn run(a: ServeArgs) -> Result<(), String> {
                 );
             });
         }
-        // On the signal: stop accepting, let running requests finish, and give up after the
-        // grace period (exit 0 either way: the stop was asked for).
+        // On the signal: stop accepting, let running requests finish within the grace period,
+        // then answer those still running 503 (exit 0 either way: the stop was asked for).
         let (tx, rx) = tokio::sync::watch::channel(false);
+        let grace_secs = a.grace;
         tokio::spawn(async move {
             termination().await;
-            tracing::info!(target: "cfm::http", grace_secs = grace.as_secs_f64(), "shutting down");
+            tracing::info!(target: "cfm::http", grace_secs, "shutting down");
             let _ = tx.send(true);
         });
-        let mut stop = rx.clone();
-        let server = service::serve(listener, state, async move {
-            let _ = stop.wait_for(|s| *s).await;
-        });
-        let mut expired = rx;
-        tokio::select! {
-            r = server => r.map_err(|e| e.to_string())?,
-            _ = async move {
-                let _ = expired.wait_for(|s| *s).await;
-                tokio::time::sleep(grace).await;
-            } => {
-                tracing::warn!(target: "cfm::http", "grace period over: exiting with requests still running");
-            }
+        let stop = |mut rx: tokio::sync::watch::Receiver<bool>| async move {
+            let _ = rx.wait_for(|s| *s).await;
+        };
+        if let Some(l) = metrics_listener {
+            let app = service::metrics_router(state.clone());
+            tokio::spawn(service::serve_router(l, state.clone(), app, stop(rx.clone())));
         }
+        service::serve(listener, state, stop(rx)).await.map_err(|e| e.to_string())?;
         tracing::info!(target: "cfm::http", "stopped");
         Ok::<(), String>(())
     })?;

@@ -3,7 +3,7 @@
 use std::time::Duration;
 
 /// Limits and sizes of the service. [`ServiceConfig::default`] gives the documented defaults.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone)]
 pub struct ServiceConfig {
     /// Compute workers: jobs running at once (default: the number of cores).
     pub workers: usize,
@@ -22,11 +22,44 @@ pub struct ServiceConfig {
     /// Deadline of one request; past it the answer is 504 and its job is cancelled
     /// (default 120 s).
     pub deadline: Duration,
-    /// Requests handled at once (all routes but the probes); one more is answered 503 at once.
-    /// With the body limit it bounds the memory held by request bodies (default 64).
+    /// Requests handled at once once their bodies arrived (all routes but the probes); one
+    /// more is answered 503 at once (default 64).
     pub max_inflight: usize,
-    /// Seconds suggested by `Retry-After` on 503 answers (default 1).
+    /// Least `Retry-After` of 503 answers, in seconds; the service suggests more when its
+    /// queue is deep (the measured job time × jobs ahead / workers; default 1).
     pub retry_after_secs: u64,
+    /// Bytes of request bodies held at once (default 256 MiB). A request with a body is
+    /// charged twice its length (the body and what parsing it allocates) before its body is
+    /// read; beyond the budget it waits up to [`ServiceConfig::budget_wait`], then gets 503.
+    pub body_budget: u64,
+    /// How long a request waits for room in the body budget (default 10 s).
+    pub budget_wait: Duration,
+    /// Time a client has to send a request's headers, and to start the next request on a
+    /// kept-alive connection (default 10 s); then the connection is closed.
+    pub header_timeout: Duration,
+    /// Time a client has to send a whole body once its headers arrived (default 60 s); then
+    /// 408 and the connection is closed.
+    pub body_timeout: Duration,
+    /// A connection with no byte read or written for this long is closed, unless one of its
+    /// requests is being computed (default 30 s).
+    pub idle_timeout: Duration,
+    /// Open connections at most (default 1024). A new one beyond the cap closes the
+    /// connection idle the longest, or is answered 503 when none is idle.
+    pub max_connections: usize,
+    /// Open connections per client address at most (default 256); beyond it as above, with 429.
+    pub max_connections_per_address: usize,
+    /// Longest request target (path and query) in bytes (default 8 KiB); longer ones get 414.
+    pub max_uri_bytes: usize,
+    /// Time running requests get after the stop signal; past it they are answered 503 before
+    /// the server exits (default 30 s).
+    pub grace: Duration,
+    /// Web origins (`scheme://host[:port]`) allowed to send requests from a browser besides the
+    /// server's own; a request with another `Origin` gets 403 (default none).
+    pub allowed_origins: Vec<String>,
+    /// API keys and their roles; `None`: every client may do everything (see `auth`).
+    pub keys: Option<std::sync::Arc<super::auth::KeyRing>>,
+    /// Meshes one API key may hold at most (default 1000); one more upload gets 429.
+    pub max_meshes_per_key: usize,
 }
 
 impl ServiceConfig {
@@ -49,6 +82,18 @@ impl Default for ServiceConfig {
             deadline: Duration::from_secs(120),
             max_inflight: 64,
             retry_after_secs: 1,
+            body_budget: 256 << 20,
+            budget_wait: Duration::from_secs(10),
+            header_timeout: Duration::from_secs(10),
+            body_timeout: Duration::from_secs(60),
+            idle_timeout: Duration::from_secs(30),
+            max_connections: 1024,
+            max_connections_per_address: 256,
+            max_uri_bytes: 8 << 10,
+            grace: Duration::from_secs(30),
+            allowed_origins: Vec::new(),
+            keys: None,
+            max_meshes_per_key: 1000,
         }
     }
 }

@@ -18,13 +18,93 @@ struct Series {
     buckets: [u64; BUCKETS.len()],
 }
 
-/// Request counters and latency histograms by (method, route, status).
+/// Why the service refused a request or closed a connection; each reason has its own count
+/// (`cfm_refused_total{reason=…}`) and its own problem detail.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Refusal {
+    /// A new connection beyond `max_connections` with none idle to close (503).
+    Connections,
+    /// A new connection beyond `max_connections_per_address` with none idle (429).
+    ConnectionsPerAddress,
+    /// Headers (or the next request on a kept-alive connection) not sent in time.
+    HeaderTimeout,
+    /// A body not sent in time (408).
+    BodyTimeout,
+    /// A connection with no traffic and nothing computing, closed.
+    IdleTimeout,
+    /// No room in the body budget in time (503).
+    BodyBudget,
+    /// `max_inflight` requests already handled (503).
+    Inflight,
+    /// The compute queue was full (503).
+    QueueFull,
+    /// Answered 503 because the server was stopping.
+    Stopping,
+    /// No API key, or an unknown one (401).
+    Unauthorized,
+    /// A key whose role does not allow the request, or a foreign web origin (403).
+    Forbidden,
+    /// A key at its limit of stored meshes (429).
+    MeshQuota,
+    /// A request target longer than `max_uri_bytes` (414).
+    UriTooLong,
+}
+
+impl Refusal {
+    /// Every reason, in the order of the exposition.
+    pub const ALL: [Refusal; 13] = [
+        Refusal::Connections,
+        Refusal::ConnectionsPerAddress,
+        Refusal::HeaderTimeout,
+        Refusal::BodyTimeout,
+        Refusal::IdleTimeout,
+        Refusal::BodyBudget,
+        Refusal::Inflight,
+        Refusal::QueueFull,
+        Refusal::Stopping,
+        Refusal::Unauthorized,
+        Refusal::Forbidden,
+        Refusal::MeshQuota,
+        Refusal::UriTooLong,
+    ];
+    /// The `reason` label.
+    pub fn label(self) -> &'static str {
+        match self {
+            Refusal::Connections => "connections",
+            Refusal::ConnectionsPerAddress => "connections_per_address",
+            Refusal::HeaderTimeout => "header_timeout",
+            Refusal::BodyTimeout => "body_timeout",
+            Refusal::IdleTimeout => "idle_timeout",
+            Refusal::BodyBudget => "body_budget",
+            Refusal::Inflight => "inflight",
+            Refusal::QueueFull => "queue_full",
+            Refusal::Stopping => "stopping",
+            Refusal::Unauthorized => "unauthorized",
+            Refusal::Forbidden => "forbidden",
+            Refusal::MeshQuota => "mesh_quota",
+            Refusal::UriTooLong => "uri_too_long",
+        }
+    }
+}
+
+/// Request counters and latency histograms by (method, route, status), and refusals by
+/// reason.
 #[derive(Debug, Default)]
 pub struct Metrics {
     series: Mutex<BTreeMap<(String, String, u16), Series>>,
+    refused: [std::sync::atomic::AtomicU64; Refusal::ALL.len()],
 }
 
 impl Metrics {
+    /// Counts one refusal.
+    pub(crate) fn refuse(&self, why: Refusal) {
+        self.refused[why as usize].fetch_add(1, Ordering::Relaxed);
+    }
+    /// Refusals counted for `why` so far.
+    pub fn refused(&self, why: Refusal) -> u64 {
+        self.refused[why as usize].load(Ordering::Relaxed)
+    }
+
     /// Records one answered request.
     pub(crate) fn observe(&self, method: &str, route: &str, status: u16, seconds: f64) {
         let mut m = self.series.lock().unwrap_or_else(|e| e.into_inner());
@@ -89,6 +169,16 @@ pub fn render(state: &AppState) -> String {
             let _ =
                 writeln!(out, "cfm_http_request_duration_seconds_count{{{labels}}} {}", s.count);
         }
+    }
+    out += "# HELP cfm_refused_total Requests refused and connections closed by the service, by reason.\n";
+    out += "# TYPE cfm_refused_total counter\n";
+    for why in Refusal::ALL {
+        let n = if why == Refusal::QueueFull {
+            state.pool.stats().rejected.load(Ordering::Relaxed)
+        } else {
+            state.metrics.refused(why)
+        };
+        let _ = writeln!(out, "cfm_refused_total{{reason=\"{}\"}} {n}", why.label());
     }
     let p = state.pool.stats();
     let ld = |a: &std::sync::atomic::AtomicU64| a.load(Ordering::Relaxed) as f64;
@@ -221,6 +311,27 @@ pub fn render(state: &AppState) -> String {
         "Requests being handled (probes excluded).",
         (state.config.max_inflight
             - state.inflight.available_permits().min(state.config.max_inflight)) as f64,
+    );
+    scalar(
+        &mut out,
+        "cfm_connections_open",
+        "gauge",
+        "Open client connections.",
+        state.connections.len() as f64,
+    );
+    scalar(
+        &mut out,
+        "cfm_connections_evicted_total",
+        "counter",
+        "Idle connections closed to make room for new ones.",
+        state.connections.evicted.load(Ordering::Relaxed) as f64,
+    );
+    scalar(
+        &mut out,
+        "cfm_body_budget_free_bytes",
+        "gauge",
+        "Room left in the budget of request bodies held at once.",
+        state.body_budget_free() as f64,
     );
     out
 }

@@ -6,6 +6,9 @@
 //!   library's [`crate::pipeline::report::MatchReport`], the object `cfm match` prints.
 //! * `api`: the OpenAPI document assembled from them ([`openapi_json`], committed as
 //!   `openapi/openapi.yaml`).
+//! * `conn`: the accept loop: connection caps, header and idle timeouts, the graceful stop;
+//!   `admission`: what a request passes before its handler (target length, web origin, body
+//!   budget and timeout, in-flight slots, deadline); [`auth`]: API keys and roles.
 //! * `problem`: RFC 9457 errors; every error becomes a status there, once.
 //! * `pool`: the bounded compute pool (N workers, bounded queue, cancel flags, caught
 //!   panics); `cache`: the eigenbasis cache (bytes-weighted, single-flight, prefix reuse,
@@ -22,6 +25,11 @@
 //! | error | status |
 //! |---|---|
 //! | malformed JSON, multipart or query | 400 `malformed-request` |
+//! | no API key, or an unknown one | 401 `unauthorized` + `WWW-Authenticate` |
+//! | a role too low, another key's mesh, a foreign `Origin` | 403 `forbidden` |
+//! | the body did not arrive within the body timeout | 408 `request-timeout` |
+//! | a request target above the limit | 414 `uri-too-long` |
+//! | connections per address, meshes per key | 429 `too-many-requests` + `Retry-After` |
 //! | unknown or evicted mesh id, unknown route | 404 `not-found` |
 //! | method not allowed on a route | 405 |
 //! | body above the limit; `MeshError::TooManyBytes` | 413 `too-large` |
@@ -29,7 +37,7 @@
 //! | other `MeshError`; `MatchError::Operator` | 422 `invalid-mesh` |
 //! | invalid request parameter; `DescriptorError`, `ShotError`; `FmapError::InvalidParameter`; `MatchError::{InvalidK, LandmarkOutOfRange, NoLandmarks, UserDescriptors}` | 422 `invalid-parameter` |
 //! | other `FmapError`; `MatchError::{Spectral, Shot, Refine}` | 422 `computation-failed` |
-//! | `JobError::Overloaded` (queue full), too many requests in flight | 503 `overloaded` + `Retry-After` |
+//! | `JobError::Overloaded` (queue full), too many requests in flight, the body budget spent, all connections busy, stopping | 503 `overloaded` + `Retry-After` |
 //! | cancellation: the deadline passed (`JobError::Cancelled`, `MatchError::Cancelled`, a cancelled search) | 504 `deadline-exceeded` |
 //! | `JobError::Panicked`, a panic in a handler, `MatchError::{BasisMismatch, StartMap}` | 500 `internal` |
 //!
@@ -41,9 +49,12 @@
 //! (the handler future is dropped). 504 is the one status of cancellation: a job that notices
 //! the flag itself also ends in 504. The numerical core never imports this module.
 
+mod admission;
 mod api;
+pub mod auth;
 mod cache;
 mod config;
+mod conn;
 mod disk;
 mod metrics;
 mod pool;
@@ -58,7 +69,7 @@ use std::time::Instant;
 
 use axum::Router;
 use axum::extract::{DefaultBodyLimit, MatchedPath, Request, State};
-use axum::http::HeaderValue;
+use axum::http::{HeaderName, HeaderValue};
 use axum::middleware::{self, Next};
 use axum::response::{IntoResponse, Response};
 use axum::routing::{get, post};
@@ -71,7 +82,7 @@ use tower_http::request_id::{
 pub use api::openapi_json;
 pub use cache::{BasisCache, BasisTier, CacheStats};
 pub use config::ServiceConfig;
-pub use metrics::Metrics;
+pub use metrics::{Metrics, Refusal};
 pub use pool::{Pool, PoolStats};
 use problem::Problem;
 pub use store::{MeshInfo, MeshStore};
@@ -94,8 +105,24 @@ pub struct AppState {
     pub metrics: metrics::Metrics,
     /// Permits of requests in flight ([`ServiceConfig::max_inflight`]).
     pub inflight: Arc<Semaphore>,
+    /// The budget of request bodies held at once, in KiB ([`ServiceConfig::body_budget`]).
+    pub(crate) body_budget: Arc<Semaphore>,
+    /// The open connections.
+    pub(crate) connections: Arc<conn::Registry>,
+    phase: tokio::sync::watch::Sender<Phase>,
     /// The OpenAPI document as JSON.
     pub openapi_json: String,
+}
+
+/// Where the server is in its life.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Phase {
+    /// Serving.
+    Running,
+    /// The stop signal arrived: no new connections, running requests finish.
+    Draining,
+    /// The grace period is over: running requests are answered 503.
+    Aborting,
 }
 
 impl AppState {
@@ -111,9 +138,52 @@ impl AppState {
             meshes: store::MeshStore::new(config.store_bytes),
             metrics: metrics::Metrics::default(),
             inflight: Arc::new(Semaphore::new(config.max_inflight)),
+            body_budget: Arc::new(Semaphore::new(Self::kib(config.body_budget))),
+            connections: Arc::default(),
+            phase: tokio::sync::watch::Sender::new(Phase::Running),
             openapi_json: api::openapi_json(),
             config,
         })
+    }
+
+    fn kib(bytes: u64) -> usize {
+        (bytes / 1024).clamp(1, Semaphore::MAX_PERMITS as u64) as usize
+    }
+    /// The body budget in KiB.
+    pub(crate) fn body_budget_kib(&self) -> usize {
+        Self::kib(self.config.body_budget)
+    }
+    /// Bytes left in the body budget.
+    pub fn body_budget_free(&self) -> u64 {
+        self.body_budget.available_permits() as u64 * 1024
+    }
+    /// Open client connections.
+    pub fn open_connections(&self) -> usize {
+        self.connections.len()
+    }
+    /// Idle connections closed so far to make room for new ones.
+    pub fn connections_evicted(&self) -> u64 {
+        self.connections.evicted.load(Ordering::Relaxed)
+    }
+    /// The current phase.
+    pub fn phase(&self) -> Phase {
+        *self.phase.borrow()
+    }
+    pub(crate) fn set_phase(&self, p: Phase) {
+        self.phase.send_replace(p);
+    }
+    /// Resolves once the grace period is over ([`Phase::Aborting`]).
+    pub(crate) async fn aborted(&self) {
+        let mut rx = self.phase.subscribe();
+        let _ = rx.wait_for(|p| *p == Phase::Aborting).await;
+    }
+    /// Seconds a refused client should wait: the time the queue ahead of it is expected to
+    /// take (the mean job time × (jobs queued + 1) / workers), at least
+    /// [`ServiceConfig::retry_after_secs`] and at most the deadline.
+    pub fn retry_after(&self) -> u64 {
+        let expected = self.pool.expected_wait_secs().ceil() as u64;
+        let most = self.config.deadline.as_secs().max(1);
+        expected.clamp(self.config.retry_after_secs.min(most), most)
     }
 }
 
@@ -148,60 +218,20 @@ async fn observe(State(state): State<Arc<AppState>>, req: Request, next: Next) -
     resp
 }
 
-/// Admission (at most `max_inflight` requests) and the deadline of compute routes: 503 when
-/// full, 504 past the deadline. A 503 problem without `retry_after` (the pool's full queue)
-/// gets the configured one here.
-async fn admit(State(state): State<Arc<AppState>>, req: Request, next: Next) -> Response {
-    let retry = state.config.retry_after_secs;
-    let Ok(_permit) = state.inflight.clone().try_acquire_owned() else {
-        return Problem::overloaded(Some(retry)).into_response();
+/// Drops a client's `x-request-id` unless it is 1 to 64 characters of `A-Z a-z 0-9 - _ . : /`
+/// (a fresh id replaces it): ids are echoed and logged, so they must be short and plain.
+async fn filter_request_id(mut req: Request, next: Next) -> Response {
+    let name = HeaderName::from_static("x-request-id");
+    let plain = |v: &HeaderValue| {
+        let b = v.as_bytes();
+        (1..=64).contains(&b.len())
+            && b.iter().all(|c| c.is_ascii_alphanumeric() || b"-_.:/".contains(c))
     };
-    let resp = match tokio::time::timeout(state.config.deadline, next.run(req)).await {
-        Ok(r) => r,
-        Err(_) => return Problem::deadline().into_response(),
-    };
-    match resp.extensions().get::<Problem>() {
-        Some(p) if p.status == 503 && p.retry_after.is_none() => {
-            let mut p = p.clone();
-            p.retry_after = Some(retry);
-            p.into_response()
-        }
-        _ => resp,
+    let all_plain = req.headers().get_all(&name).iter().all(plain);
+    if !all_plain || req.headers().get_all(&name).iter().count() > 1 {
+        req.headers_mut().remove(&name);
     }
-}
-
-/// Answers 413 at once for a declared `Content-Length` above the body limit, after reading
-/// (and discarding) what the client sends for a short while: a client still writing its body
-/// then gets the 413 instead of a reset connection. Bodies without a length are limited by
-/// the extractors (413 as well).
-async fn reject_oversized(
-    State(state): State<Arc<AppState>>,
-    req: Request,
-    next: Next,
-) -> Response {
-    let limit = state.config.body_limit;
-    let declared = req
-        .headers()
-        .get(axum::http::header::CONTENT_LENGTH)
-        .and_then(|v| v.to_str().ok())
-        .and_then(|v| v.trim().parse::<u64>().ok());
-    let Some(len) = declared.filter(|&n| n > limit as u64) else {
-        return next.run(req).await;
-    };
-    let mut body = req.into_body();
-    let cap = (4 * limit).max(16 << 20);
-    let _ = tokio::time::timeout(std::time::Duration::from_secs(2), async {
-        let mut read = 0usize;
-        while let Some(Ok(frame)) = http_body_util::BodyExt::frame(&mut body).await {
-            read += frame.data_ref().map_or(0, |d| d.len());
-            if read > cap {
-                break;
-            }
-        }
-    })
-    .await;
-    Problem::too_large(format!("the body has {len} bytes, more than the limit of {limit}"))
-        .into_response()
+    next.run(req).await
 }
 
 async fn not_found(req: Request) -> Problem {
@@ -234,7 +264,8 @@ pub fn router(state: Arc<AppState>) -> Router {
         .route("/cfm", post(fmap::cfm))
         .route("/pointmap", post(fmap::pointmap))
         .route("/match", post(matching::match_shapes))
-        .route_layer(middleware::from_fn_with_state(state.clone(), admit));
+        .route_layer(middleware::from_fn_with_state(state.clone(), admission::admit))
+        .route_layer(middleware::from_fn_with_state(state.clone(), admission::read_body));
     let probes = Router::new()
         .route("/healthz", get(health::healthz))
         .route("/readyz", get(health::readyz))
@@ -246,19 +277,46 @@ pub fn router(state: Arc<AppState>) -> Router {
         .fallback(not_found)
         .method_not_allowed_fallback(method_not_allowed)
         .layer(DefaultBodyLimit::max(state.config.body_limit))
-        .layer(middleware::from_fn_with_state(state.clone(), reject_oversized))
+        .layer(middleware::from_fn_with_state(state.clone(), auth::authorize))
+        .layer(middleware::from_fn_with_state(state.clone(), admission::screen))
         .layer(CatchPanicLayer::custom(panic_response))
         .layer(middleware::from_fn_with_state(state.clone(), observe))
         .layer(PropagateRequestIdLayer::x_request_id())
         .layer(SetRequestIdLayer::x_request_id(SeqId::default()))
+        .layer(middleware::from_fn(filter_request_id))
         .with_state(state)
 }
 
-/// Serves on `listener` until `shutdown` completes.
+/// The router of a private metrics address (`--metrics-addr`): `/metrics` and the probes,
+/// without keys.
+pub fn metrics_router(state: Arc<AppState>) -> Router {
+    use routes::health;
+    Router::new()
+        .route("/metrics", get(health::metrics))
+        .route("/healthz", get(health::healthz))
+        .route("/readyz", get(health::readyz))
+        .fallback(not_found)
+        .with_state(state)
+}
+
+/// Serves the service's [`router`] on `listener` until `shutdown` completes, with the
+/// connection limits, timeouts and graceful stop of the configuration (`conn`).
 pub async fn serve(
     listener: tokio::net::TcpListener,
     state: Arc<AppState>,
     shutdown: impl Future<Output = ()> + Send + 'static,
 ) -> std::io::Result<()> {
-    axum::serve(listener, router(state)).with_graceful_shutdown(shutdown).await
+    let app = router(state.clone());
+    conn::serve(listener, state, app, shutdown).await
+}
+
+/// Serves `app` (e.g. [`metrics_router`]) on `listener` with the same connection handling as
+/// [`serve`].
+pub async fn serve_router(
+    listener: tokio::net::TcpListener,
+    state: Arc<AppState>,
+    app: Router,
+    shutdown: impl Future<Output = ()> + Send + 'static,
+) -> std::io::Result<()> {
+    conn::serve(listener, state, app, shutdown).await
 }

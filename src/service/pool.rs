@@ -73,6 +73,16 @@ pub struct PoolStats {
     pub cancelled: AtomicU64,
     /// Jobs that panicked.
     pub panicked: AtomicU64,
+    /// Mean run time of recent jobs in microseconds (exponentially weighted, 1/8 per job).
+    pub mean_job_micros: AtomicU64,
+}
+
+impl PoolStats {
+    fn record(&self, micros: u64) {
+        let _ = self.mean_job_micros.fetch_update(Ordering::Relaxed, Ordering::Relaxed, |m| {
+            Some(if m == 0 { micros } else { m - m / 8 + micros / 8 })
+        });
+    }
 }
 
 /// The pool. Cheap to share behind an `Arc`.
@@ -120,6 +130,12 @@ impl Pool {
         let a = self.stats.admitted.load(Ordering::SeqCst);
         a.saturating_sub(self.stats.running.load(Ordering::SeqCst))
     }
+    /// Seconds a job submitted now is expected to wait for a worker: the mean job time ×
+    /// (jobs queued + 1) / workers (0 before any job ran).
+    pub fn expected_wait_secs(&self) -> f64 {
+        let mean = self.stats.mean_job_micros.load(Ordering::Relaxed) as f64 * 1e-6;
+        mean * (self.queued() + 1) as f64 / self.workers as f64
+    }
     /// Whether a new job would be refused now.
     pub fn is_full(&self) -> bool {
         self.stats.admitted.load(Ordering::SeqCst) >= self.capacity
@@ -153,7 +169,9 @@ impl Pool {
             let _slot = slot;
             let _permit = permit;
             stats.running.fetch_add(1, Ordering::SeqCst);
+            let t = std::time::Instant::now();
             let out = std::panic::catch_unwind(AssertUnwindSafe(|| f(&cancel)));
+            stats.record(t.elapsed().as_micros().min(u64::MAX as u128) as u64);
             stats.running.fetch_sub(1, Ordering::SeqCst);
             stats.finished.fetch_add(1, Ordering::Relaxed);
             if cancel.is_set() {
@@ -205,5 +223,21 @@ mod tests {
         let r: Result<(), _> = pool.run(Cancel::new(), |_| panic!("boom")).await;
         assert_eq!(r, Err(JobError::Panicked));
         assert_eq!(pool.stats().admitted.load(Ordering::SeqCst), 0);
+    }
+
+    #[test]
+    fn the_expected_wait_follows_the_mean_job_time_and_the_queue() {
+        let pool = Pool::new(2, 4);
+        assert_eq!(pool.expected_wait_secs(), 0.0);
+        pool.stats().record(4_000_000);
+        // One job of 4 s, nothing queued, two workers: 4 × 1 / 2.
+        assert!((pool.expected_wait_secs() - 2.0).abs() < 1e-9);
+        pool.stats().record(12_000_000);
+        // The mean moves by 1/8 of the difference: 4 + 8/8 = 5 s.
+        assert!((pool.expected_wait_secs() - 2.5).abs() < 1e-9);
+        pool.stats().admitted.store(5, Ordering::SeqCst);
+        pool.stats().running.store(2, Ordering::SeqCst);
+        // Three queued: 5 × 4 / 2.
+        assert!((pool.expected_wait_secs() - 10.0).abs() < 1e-9);
     }
 }

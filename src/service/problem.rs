@@ -146,6 +146,10 @@ impl Problem {
     pub(crate) fn forbidden(detail: impl Into<String>) -> Self {
         Self::new(StatusCode::FORBIDDEN, "forbidden", "Forbidden", detail)
     }
+    /// 408: the client did not send its body in time (the connection is closed after it).
+    pub(crate) fn request_timeout(detail: impl Into<String>) -> Self {
+        Self::new(StatusCode::REQUEST_TIMEOUT, "request-timeout", "Request timeout", detail)
+    }
     /// 414: the request target is longer than the server reads.
     pub(crate) fn uri_too_long(detail: impl Into<String>) -> Self {
         Self::new(StatusCode::URI_TOO_LONG, "uri-too-long", "URI too long", detail)

@@ -13,6 +13,7 @@ mod experiment;
 mod experiment_report;
 mod fmap;
 mod geodesic;
+mod hostile;
 mod invariance;
 mod mesh_bad_input;
 mod mesh_fuzz;

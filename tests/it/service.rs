@@ -344,11 +344,11 @@ async fn every_error_class_is_a_problem() {
 }
 
 /// A mesh whose eigenbasis at `k` takes a while (for overload and deadline tests).
-fn slow_mesh() -> synthetic::RawMesh {
+pub(crate) fn slow_mesh() -> synthetic::RawMesh {
     synthetic::icosphere(5)
 }
 
-async fn wait_until(what: &str, mut f: impl FnMut() -> bool) {
+pub(crate) async fn wait_until(what: &str, mut f: impl FnMut() -> bool) {
     let t = Instant::now();
     while !f() {
         assert!(t.elapsed() < Duration::from_secs(60), "timed out waiting for {what}");

@@ -11,24 +11,55 @@ use serde::Serialize;
 use utoipa::ToSchema;
 
 use super::Shared;
-use crate::service::AppState;
+use crate::service::{AppState, Phase};
 
 /// Answer of the probes.
 #[derive(Debug, Serialize, ToSchema)]
 pub(crate) struct Health {
-    /// `ok` (healthz), `ready` or `overloaded` (readyz).
+    /// `ok` (healthz); `ready`, `overloaded` or `stopping` (readyz).
     pub status: String,
     /// Jobs waiting for a worker.
     pub queue_depth: usize,
     /// Jobs running.
     pub running: usize,
+    /// Requests being handled (their bodies read).
+    pub requests_in_flight: usize,
+    /// Bytes left in the budget of request bodies held at once.
+    pub body_budget_free_bytes: u64,
+    /// Open client connections.
+    pub connections: usize,
+    /// What is saturated (`compute queue`, `requests in flight`, `body budget`,
+    /// `connections`); empty when ready.
+    pub saturated: Vec<String>,
 }
 
 fn health(state: &AppState, status: &str) -> Health {
+    let cfg = &state.config;
+    let in_flight = cfg.max_inflight - state.inflight.available_permits().min(cfg.max_inflight);
+    let free = state.body_budget_free();
+    let connections = state.open_connections();
+    let mut saturated = Vec::new();
+    if state.pool.is_full() {
+        saturated.push("compute queue".to_owned());
+    }
+    if in_flight >= cfg.max_inflight {
+        saturated.push("requests in flight".to_owned());
+    }
+    // Full when a body of a megabyte would have to wait.
+    if free < (2 << 20).min(cfg.body_budget) {
+        saturated.push("body budget".to_owned());
+    }
+    if connections >= cfg.max_connections {
+        saturated.push("connections".to_owned());
+    }
     Health {
         status: status.into(),
         queue_depth: state.pool.queued(),
         running: state.pool.stats().running.load(Ordering::SeqCst),
+        requests_in_flight: in_flight,
+        body_budget_free_bytes: free,
+        connections,
+        saturated,
     }
 }
 
@@ -39,16 +70,22 @@ pub(crate) async fn healthz(State(state): Shared) -> Json<Health> {
     Json(health(&state, "ok"))
 }
 
-/// Readiness: 200 while the compute queue has room, 503 when it is full.
+/// Readiness: 200 while a request would be taken; 503 while the compute queue, the requests
+/// in flight, the body budget or the connections are saturated (`overloaded`, naming them),
+/// or the server is stopping (`stopping`).
 #[utoipa::path(get, path = "/readyz", tag = "probes",
     responses(
         (status = 200, description = "Ready", body = Health),
-        (status = 503, description = "The compute queue is full", body = Health),
+        (status = 503, description = "Saturated or stopping", body = Health),
     ))]
 pub(crate) async fn readyz(State(state): Shared) -> Response {
-    let full = state.pool.is_full();
-    let h = health(&state, if full { "overloaded" } else { "ready" });
-    let code = if full { StatusCode::SERVICE_UNAVAILABLE } else { StatusCode::OK };
+    let mut h = health(&state, "ready");
+    if state.phase() != Phase::Running {
+        h.status = "stopping".into();
+    } else if !h.saturated.is_empty() {
+        h.status = "overloaded".into();
+    }
+    let code = if h.status == "ready" { StatusCode::OK } else { StatusCode::SERVICE_UNAVAILABLE };
     (code, Json(h)).into_response()
 }
 

@@ -14,6 +14,7 @@ pub struct Server {
     pub client: reqwest::Client,
     pub state: Arc<AppState>,
     stop: Option<tokio::sync::oneshot::Sender<()>>,
+    task: Option<tokio::task::JoinHandle<std::io::Result<()>>>,
 }
 
 impl Drop for Server {
@@ -31,19 +32,32 @@ impl Server {
         let state = AppState::new(config);
         let (tx, rx) = tokio::sync::oneshot::channel::<()>();
         let st = state.clone();
-        tokio::spawn(async move {
+        let task = tokio::spawn(async move {
             service::serve(listener, st, async {
                 let _ = rx.await;
             })
             .await
-            .unwrap();
         });
         Server {
             base: format!("http://{addr}"),
             client: reqwest::Client::new(),
             state,
             stop: Some(tx),
+            task: Some(task),
         }
+    }
+
+    /// The address served on (`127.0.0.1:PORT`).
+    pub fn addr(&self) -> String {
+        self.base.trim_start_matches("http://").to_owned()
+    }
+
+    /// Sends the stop signal and returns the task that serves until the stop is complete.
+    pub fn stop(&mut self) -> tokio::task::JoinHandle<std::io::Result<()>> {
+        if let Some(s) = self.stop.take() {
+            let _ = s.send(());
+        }
+        self.task.take().expect("the server was stopped already")
     }
 
     pub fn url(&self, path: &str) -> String {
