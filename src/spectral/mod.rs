@@ -33,7 +33,8 @@
 //! relative residual of every pair
 //! `‖Sφ − λDφ‖_{D⁻¹} / max(λ, λ_ref)` must not exceed `max_residual`, where `λ_ref` is the
 //! first non-null eigenvalue (so that the exact null vectors, whose residual is rounding, are
-//! measured against the scale of the spectrum). A run that does not meet it is an error.
+//! measured against the scale of the spectrum), or `tr(S)/tr(D)` for a basis of null vectors
+//! only. A run that does not meet it is an error.
 
 #![allow(non_snake_case)]
 
@@ -280,7 +281,10 @@ pub fn eigenbasis(
     };
     let tr_s: f64 = (0..n).map(|i| diag_entry(&lap.stiffness, i)).sum();
     let tr_d: f64 = mass.iter().sum();
-    let sigma = -opts.sigma_rel * tr_s / tr_d;
+    // The operator's scale (its mean diagonal D⁻¹S), for the shift and for the residuals of a
+    // basis of null vectors only.
+    let op_scale = tr_s / tr_d;
+    let sigma = -opts.sigma_rel * op_scale;
 
     let mut report = SolverReport { sigma, ..Default::default() };
     let mut seconds = StageSeconds::default();
@@ -353,7 +357,7 @@ pub fn eigenbasis(
         None => {
             let mut X = Xy;
             unscale_rows(X.as_mut(), &sqrt_m);
-            rayleigh_ritz_finish(lap, mass, labels, &comp_area, X, n_null, sigma, opts.par)?
+            rayleigh_ritz_finish(lap, mass, labels, &comp_area, X, n_null, op_scale, opts.par)?
         }
         Some((Xy, llt)) => {
             let solve_phi = |mut X: MatMut<'_, f64>| {
@@ -362,7 +366,7 @@ pub fn eigenbasis(
                 llt.solve_in_place(X.rb_mut(), &mut cholesky::Workspace::default());
             };
             let (values, Phi, res, resolved) = lanczos_finish(
-                lap, mass, labels, &comp_area, &Xy, &sqrt_m, n_null, sigma, solve_phi,
+                lap, mass, labels, &comp_area, &Xy, &sqrt_m, n_null, op_scale, solve_phi,
             );
             report.operator_applications += resolved;
             if res.1 <= FAST_FINISH_LIMIT * opts.max_residual {
@@ -374,7 +378,7 @@ pub fn eigenbasis(
                 drop(Phi);
                 solve_phi(X.as_mut());
                 report.operator_applications += nev;
-                rayleigh_ritz_finish(lap, mass, labels, &comp_area, X, n_null, sigma, opts.par)?
+                rayleigh_ritz_finish(lap, mass, labels, &comp_area, X, n_null, op_scale, opts.par)?
             }
         }
     };
@@ -429,7 +433,7 @@ fn lanczos_finish(
     Xy: &Mat<f64>,
     sqrt_m: &[f64],
     n_null: usize,
-    sigma: f64,
+    op_scale: f64,
     mut solve_phi: impl FnMut(MatMut<'_, f64>),
 ) -> (Vec<f64>, Mat<f64>, (usize, f64), usize) {
     let n = Xy.nrows();
@@ -457,7 +461,7 @@ fn lanczos_finish(
     for j in n_null..k {
         values[j] = lanczos::dot(Phi.col_as_slice(j), SX.col_as_slice(j));
     }
-    let lam_ref = lam_ref_of(&values, n_null, sigma);
+    let lam_ref = lam_ref_of(&values, n_null, op_scale);
     let mut res: Vec<f64> =
         (0..k).map(|j| column_residual(&SX, mass, &Phi, &values, lam_ref, j)).collect();
     let redo: Vec<usize> = (n_null..k).filter(|&j| !(res[j] <= POLISH_TARGET)).collect();
@@ -483,7 +487,7 @@ fn lanczos_finish(
             SX.col_as_slice_mut(j).copy_from_slice(SB.col_as_slice(c));
             values[j] = lanczos::dot(B.col_as_slice(c), SB.col_as_slice(c));
         }
-        let lam_ref = lam_ref_of(&values, n_null, sigma);
+        let lam_ref = lam_ref_of(&values, n_null, op_scale);
         for j in 0..k {
             res[j] = column_residual(&SX, mass, &Phi, &values, lam_ref, j);
         }
@@ -535,10 +539,11 @@ fn remove_null(col: &mut [f64], mass: &[f64], labels: &[u32], comp_area: &[f64])
     }
 }
 
-/// The residual scale `λ_ref` (module docs): the first non-null eigenvalue, or `|σ|` when
-/// there is none.
-fn lam_ref_of(values: &[f64], n_null: usize, sigma: f64) -> f64 {
-    if values.len() > n_null { values[n_null].abs() } else { sigma.abs() }
+/// The residual scale `λ_ref` (module docs): the first non-null eigenvalue, or the operator's
+/// scale `tr(S)/tr(D)` when the basis has null vectors only (their residual is the rounding of
+/// `S`'s row sums, measured as a backward error).
+fn lam_ref_of(values: &[f64], n_null: usize, op_scale: f64) -> f64 {
+    if values.len() > n_null { values[n_null].abs() } else { op_scale.abs() }
 }
 
 /// A finished basis: eigenvalues, `Φ`, and the index and value of the worst residual.
@@ -554,7 +559,7 @@ fn rayleigh_ritz_finish(
     comp_area: &[f64],
     X: Mat<f64>,
     n_null: usize,
-    sigma: f64,
+    op_scale: f64,
     par: Par,
 ) -> Result<Finished, SpectralError> {
     let n = X.nrows();
@@ -566,7 +571,7 @@ fn rayleigh_ritz_finish(
     let mut Phi = null_block(labels, comp_area, n, k, n_null);
     Phi.as_mut().subcols_mut(n_null, nev).copy_from(&X);
     fix_signs(&mut Phi, n_null);
-    let res = residuals(lap, mass, &Phi, &values, lam_ref_of(&values, n_null, sigma), par);
+    let res = residuals(lap, mass, &Phi, &values, lam_ref_of(&values, n_null, op_scale), par);
     Ok((values, Phi, res))
 }
 

@@ -251,3 +251,37 @@ fn forced_lanczos_on_a_tiny_mesh_falls_back_to_dense() {
     check_contract(&lap, &b);
     assert_eq!(b.report.solver, "dense");
 }
+
+/// A basis of null vectors only (k = the number of components) is the exact constants, its
+/// residual measured against the operator's scale: large, moved and scaled meshes included
+/// (a moved torus at k = 1 once failed the check on rounding alone).
+#[test]
+fn null_vectors_only() {
+    let torus = synthetic::transform(
+        &synthetic::torus(2.0, 0.5, 60, 24),
+        [1.0, 2.0, 0.5],
+        0.8,
+        250.0,
+        [3.0, -1.0, 0.5],
+    );
+    let two = synthetic::union(&synthetic::icosphere(3), &torus);
+    for (i, (raw, k)) in
+        [(&torus, 1), (&synthetic::icosphere(4), 1), (&two, 2), (&two, 1)].into_iter().enumerate()
+    {
+        for solver in [SolverKind::Auto, SolverKind::Dense] {
+            let (m, _, b) = basis(raw, k, solver);
+            assert_eq!(b.k(), k);
+            assert!(b.eigenvalues.iter().all(|&l| l == 0.0));
+            // Far below the solver's limit (1e-8 by default).
+            let r = b.report.max_relative_residual;
+            assert!(r <= 1e-10, "case {i}, {solver:?}: {r}");
+            let area = m.total_area();
+            if b.n_components == 1 {
+                let want = 1.0 / area.sqrt();
+                for v in 0..m.n_vertices() {
+                    assert!((b.eigenvectors[(v, 0)] - want).abs() <= 1e-12 * want);
+                }
+            }
+        }
+    }
+}
