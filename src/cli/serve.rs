@@ -65,7 +65,7 @@ pub struct ServeArgs {
     /// Seconds a client has to send a whole request body (then 408).
     #[arg(long, env = "CFM_BODY_TIMEOUT", default_value_t = 60.0)]
     body_timeout: f64,
-    /// Seconds after which a connection with no traffic and nothing computing is closed.
+    /// Seconds after which a connection with no traffic and no request in progress is closed.
     #[arg(long, env = "CFM_IDLE_TIMEOUT", default_value_t = 30.0)]
     idle_timeout: f64,
     /// Open connections at most (beyond it the longest-idle one is closed, or 503).

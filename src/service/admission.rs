@@ -19,7 +19,6 @@ use axum::response::{IntoResponse, Response};
 use http_body_util::BodyExt;
 
 use super::AppState;
-use super::conn::ConnInfo;
 use super::metrics::Refusal;
 use super::problem::Problem;
 
@@ -172,7 +171,6 @@ pub(crate) async fn admit(State(state): Shared, req: Request, next: Next) -> Res
         )
         .into_response();
     };
-    let _computing = req.extensions().get::<Arc<ConnInfo>>().map(|c| c.computing());
     let resp = tokio::select! {
         r = tokio::time::timeout(state.config.deadline, next.run(req)) => match r {
             Ok(r) => r,

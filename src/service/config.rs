@@ -40,8 +40,8 @@ pub struct ServiceConfig {
     /// Time a client has to send a whole body once its headers arrived (default 60 s); then
     /// 408 and the connection is closed.
     pub body_timeout: Duration,
-    /// A connection with no byte read or written for this long is closed, unless one of its
-    /// requests is being computed (default 30 s).
+    /// A connection with no byte read or written for this long is closed, unless a request of
+    /// it is in progress (default 30 s).
     pub idle_timeout: Duration,
     /// Open connections at most (default 1024). A new one beyond the cap closes the
     /// connection idle the longest, or is answered 503 when none is idle.

@@ -4,8 +4,9 @@
 //! * **Header timeout** ([`ServiceConfig::header_timeout`]): hyper's header read timer; it
 //!   also bounds the wait for the next request on a kept-alive connection.
 //! * **Idle timeout** ([`ServiceConfig::idle_timeout`]): a connection that has read and
-//!   written nothing for that long is closed unless one of its requests is being computed
-//!   (a client that stops reading its answer, or stops sending its body, is let go).
+//!   written nothing for that long is closed unless a request of it is in progress (a
+//!   client that stops reading its answer is let go; one that stops sending its body gets
+//!   the body timeout's 408).
 //! * **Caps** ([`ServiceConfig::max_connections`],
 //!   [`ServiceConfig::max_connections_per_address`]): a connection beyond a cap closes the
 //!   connection of the same scope that has been idle the longest (no request in progress);
@@ -26,7 +27,7 @@ use std::future::Future;
 use std::io;
 use std::net::IpAddr;
 use std::pin::Pin;
-use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
 use std::task::{Context, Poll};
 use std::time::{Duration, Instant};
@@ -42,7 +43,7 @@ use super::metrics::Refusal;
 use super::problem::Problem;
 use super::{AppState, Phase};
 
-/// One open connection, as the registry and the middleware see it.
+/// One open connection, as the registry sees it.
 #[derive(Debug)]
 pub(crate) struct ConnInfo {
     id: u64,
@@ -51,28 +52,7 @@ pub(crate) struct ConnInfo {
     last: AtomicU64,
     /// Requests dispatched on it and not answered yet.
     requests: AtomicUsize,
-    /// Requests of it being computed (their bodies read, their answers not ready).
-    computing: AtomicUsize,
-    /// Set when the connection was chosen to make room for a new one.
-    closing: AtomicBool,
     close: tokio::sync::Notify,
-}
-
-impl ConnInfo {
-    /// Marks one request of this connection as computing until the guard is dropped.
-    pub(crate) fn computing(self: &Arc<Self>) -> Computing {
-        self.computing.fetch_add(1, Ordering::SeqCst);
-        Computing(self.clone())
-    }
-}
-
-/// A request being computed ([`ConnInfo::computing`]); its connection is not idle.
-pub(crate) struct Computing(Arc<ConnInfo>);
-
-impl Drop for Computing {
-    fn drop(&mut self) {
-        self.0.computing.fetch_sub(1, Ordering::SeqCst);
-    }
 }
 
 /// The open connections.
@@ -137,7 +117,6 @@ impl Registry {
         };
         if let Some(id) = victim {
             if let Some(c) = open.remove(&id) {
-                c.closing.store(true, Ordering::SeqCst);
                 c.close.notify_one();
                 self.evicted.fetch_add(1, Ordering::Relaxed);
             }
@@ -147,8 +126,6 @@ impl Registry {
             addr,
             last: AtomicU64::new(self.now_ms()),
             requests: AtomicUsize::new(0),
-            computing: AtomicUsize::new(0),
-            closing: AtomicBool::new(false),
             close: tokio::sync::Notify::new(),
         });
         open.insert(info.id, info.clone());
@@ -324,13 +301,12 @@ pub(crate) async fn serve(
         let io = Tracked { inner: stream, info: info.clone(), registry: registry.clone() };
         let svc_info = info.clone();
         let router = router.clone();
-        let svc = tower::service_fn(move |mut req: hyper::Request<Incoming>| {
+        let svc = tower::service_fn(move |req: hyper::Request<Incoming>| {
             let info = svc_info.clone();
             let router = router.clone();
             async move {
                 info.requests.fetch_add(1, Ordering::SeqCst);
-                let _in_progress = InProgress(info.clone());
-                req.extensions_mut().insert(info);
+                let _in_progress = InProgress(info);
                 router.oneshot(req.map(Body::new)).await
             }
         });
@@ -360,7 +336,7 @@ pub(crate) async fn serve(
                     }
                     _ = tokio::time::sleep(tick) => {
                         let quiet = registry.now_ms().saturating_sub(info.last.load(Ordering::Relaxed));
-                        if info.computing.load(Ordering::SeqCst) == 0
+                        if info.requests.load(Ordering::SeqCst) == 0
                             && quiet >= idle.as_millis() as u64
                         {
                             st.metrics.refuse(Refusal::IdleTimeout);

@@ -68,7 +68,8 @@ async fn slow_bodies_hold_no_compute_slot_and_get_408() {
         queue: 4,
         max_inflight: 4,
         body_timeout: Duration::from_millis(1500),
-        idle_timeout: Duration::from_secs(30),
+        // Shorter than the body timeout: a request in progress is not idle.
+        idle_timeout: Duration::from_millis(500),
         ..Default::default()
     };
     let srv = Server::start(cfg).await;
