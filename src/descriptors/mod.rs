@@ -105,7 +105,7 @@ pub enum DescriptorError {
         value: f64,
     },
     /// The basis has too few non-zero eigenvalues to build the scale grid.
-    #[error("need at least {needed} distinct eigenvalues above 1e-5 (unit area), got {got}")]
+    #[error("need at least {needed} eigenvalue above 1e-5 (unit area), got {got}: use a larger k")]
     TooFewEigenvalues {
         /// Required count.
         needed: usize,
@@ -196,13 +196,16 @@ fn used_k(u: &UnitAreaBasis, k: Option<usize>) -> Result<usize, DescriptorError>
 }
 
 /// (first eigenvalue above [`ZERO_EIGENVALUE`], largest used eigenvalue) of the unit-area
-/// spectrum truncated to `k`; errors unless they exist and differ.
+/// spectrum truncated to `k`; errors unless one exists. When they are equal (one
+/// eigenvalue, or one eigenspace, as the first pairs of a sphere or a torus), the range is
+/// that value widened by a factor `e^{±1/2}` (one unit of `ln λ` wide).
 fn positive_range(u: &UnitAreaBasis, k: usize) -> Result<(f64, f64), DescriptorError> {
     let pos: Vec<f64> =
         u.eigenvalues[..k].iter().copied().filter(|&l| l > ZERO_EIGENVALUE).collect();
     match (pos.first(), pos.last()) {
-        (Some(&lo), Some(&hi)) if hi > lo => Ok((lo, hi)),
-        _ => Err(DescriptorError::TooFewEigenvalues { needed: 2, got: pos.len() }),
+        (Some(&lo), Some(&hi)) if hi > lo * (1.0 + 1e-9) => Ok((lo, hi)),
+        (Some(&lo), Some(_)) => Ok((lo * (-0.5f64).exp(), lo * 0.5f64.exp())),
+        _ => Err(DescriptorError::TooFewEigenvalues { needed: 1, got: 0 }),
     }
 }
 

@@ -410,3 +410,22 @@ fn farthest_point_sampling_spreads() {
     let s2 = farthest_point_sampling(&g2, 2, 0).unwrap();
     assert!(s2[1] >= raw.0.len());
 }
+
+/// A spectrum with one distinct value above zero (the first eigenspace of a sphere) gives the
+/// documented one-unit band: finite descriptors, the HKS times `4 ln10 / λ_1 · e^{∓1/2}`.
+#[test]
+fn one_distinct_eigenvalue_gives_a_band_around_it() {
+    let b = basis(&synthetic::icosphere(3), 4);
+    let u = UnitAreaBasis::new(&b);
+    let l1 = u.eigenvalues[1];
+    assert!((u.eigenvalues[3] / l1 - 1.0).abs() < 1e-6, "{:?}", u.eigenvalues);
+    let t = hks_times(&b, &HksOptions::default()).unwrap();
+    let c = 4.0 * std::f64::consts::LN_10;
+    assert!((t[0] - c / l1 * (-0.5f64).exp()).abs() <= 1e-12 * t[0]);
+    assert!((t[t.len() - 1] - c / l1 * 0.5f64.exp()).abs() <= 1e-12 * t[0]);
+    let g = wks_grid(&b, &WksOptions::default()).unwrap();
+    assert!(g.sigma > 0.0 && g.energies.iter().all(|e| e.is_finite()));
+    for d in [hks(&b, &HksOptions::default()).unwrap(), wks(&b, &WksOptions::default()).unwrap()] {
+        assert!(d.col_iter().all(|c| c.iter().all(|x| x.is_finite())));
+    }
+}
