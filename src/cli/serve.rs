@@ -41,10 +41,23 @@ pub struct ServeArgs {
     /// Requests handled at once (probes excluded); beyond that 503 at once.
     #[arg(long, env = "CFM_MAX_INFLIGHT", default_value_t = 64)]
     max_inflight: usize,
-    /// Directory of the persistent eigenbasis cache (content-addressed, checksummed files that
-    /// survive restarts). None: memory only.
+    /// Directory of the persistent eigenbasis cache and of the uploaded meshes
+    /// (content-addressed, checksummed files readable by their owner only, that survive
+    /// restarts). None: memory only.
     #[arg(long, env = "CFM_CACHE_DIR", value_name = "DIR")]
     cache_dir: Option<std::path::PathBuf>,
+    /// With --cache-dir: byte cap of the directory, eigenbases and uploaded meshes together
+    /// (must be positive; default 8 GiB). The least recently used bases are deleted to make
+    /// room; meshes are deleted only by DELETE /meshes/{id}, and an upload that does not fit
+    /// beside the other meshes is answered 507.
+    #[arg(
+        long,
+        env = "CFM_CACHE_DIR_BYTES",
+        value_name = "BYTES",
+        default_value_t = ServiceConfig::DEFAULT_CACHE_DIR_BYTES,
+        value_parser = clap::value_parser!(u64).range(1..)
+    )]
+    cache_dir_bytes: u64,
     /// With --cache-dir: at start-up, load the most recently written bases from the directory
     /// into the in-memory cache (in the background, up to half the cache cap), so that a
     /// restarted server answers for the meshes it knew from memory again.
@@ -101,6 +114,7 @@ pub fn run(a: ServeArgs) -> Result<(), String> {
         queue: a.queue,
         cache_bytes: a.cache_bytes,
         store_bytes: a.store_bytes,
+        cache_dir_bytes: a.cache_dir_bytes,
         body_limit: a.body_limit,
         max_vertices: a.max_vertices,
         max_k: a.max_k.max(1),
@@ -116,28 +130,24 @@ pub fn run(a: ServeArgs) -> Result<(), String> {
         LogFormat::Text => logs.init(),
         LogFormat::Json => logs.json().flatten_event(true).with_ansi(false).init(),
     }
-    let tier: Option<std::sync::Arc<dyn service::BasisTier>> = match &a.cache_dir {
-        Some(dir) => {
-            let store = cfm::spectral::store::BasisStore::open(dir)
-                .map_err(|e| format!("--cache-dir {}: {e}", dir.display()))?;
-            Some(std::sync::Arc::new(store))
-        }
-        None => None,
-    };
     let rt = tokio::runtime::Builder::new_multi_thread()
         .enable_all()
         .build()
         .map_err(|e| format!("cannot start the runtime: {e}"))?;
     rt.block_on(async move {
+        let state = match &a.cache_dir {
+            Some(dir) => AppState::with_cache_dir(config, dir)
+                .map_err(|e| format!("--cache-dir {}: {e}", dir.display()))?,
+            None => AppState::new(config),
+        };
         let listener = tokio::net::TcpListener::bind(&a.addr)
             .await
             .map_err(|e| format!("cannot listen on {}: {e}", a.addr))?;
         let local = listener.local_addr().map_err(|e| e.to_string())?;
-        tracing::info!(target: "cfm::http", addr = %local, workers = config.workers, queue = config.queue, "cfm serve listening");
+        tracing::info!(target: "cfm::http", addr = %local, workers = state.config.workers, queue = state.config.queue, "cfm serve listening");
         if matches!(a.log_format, LogFormat::Text) {
             eprintln!("cfm serve: listening on http://{local}");
         }
-        let state = AppState::with_tier(config, tier);
         if a.warm_up && a.cache_dir.is_some() {
             let st = state.clone();
             std::thread::spawn(move || {

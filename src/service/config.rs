@@ -11,8 +11,14 @@ pub struct ServiceConfig {
     pub queue: usize,
     /// Byte cap of the eigenbasis cache (default 1 GiB).
     pub cache_bytes: u64,
-    /// Byte cap of the mesh store (default 512 MiB).
+    /// Byte cap of the mesh store in memory (default 512 MiB).
     pub store_bytes: u64,
+    /// Byte cap of the cache directory, when there is one ([`super::AppState::with_cache_dir`]):
+    /// the eigenbasis files and the uploaded meshes together (default 8 GiB). The least
+    /// recently used bases are deleted to make room; meshes are never deleted to make room,
+    /// and an upload the cap cannot hold beside the other meshes is refused (507). Must be
+    /// positive.
+    pub cache_dir_bytes: u64,
     /// Largest request body in bytes (default 64 MiB).
     pub body_limit: usize,
     /// Largest mesh vertex count (default 250 000).
@@ -30,6 +36,9 @@ pub struct ServiceConfig {
 }
 
 impl ServiceConfig {
+    /// Default of [`ServiceConfig::cache_dir_bytes`]: 8 GiB.
+    pub const DEFAULT_CACHE_DIR_BYTES: u64 = 8 << 30;
+
     /// The number of cores (at least 1).
     pub fn default_workers() -> usize {
         std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)
@@ -43,6 +52,7 @@ impl Default for ServiceConfig {
             queue: 32,
             cache_bytes: 1 << 30,
             store_bytes: 512 << 20,
+            cache_dir_bytes: Self::DEFAULT_CACHE_DIR_BYTES,
             body_limit: 64 << 20,
             max_vertices: 250_000,
             max_k: 300,

@@ -3,11 +3,14 @@
 //!
 //! Loads and saves run on a compute worker (blocking file I/O is fine there). A corrupt or
 //! truncated file is deleted by the store and reported as absent, so the basis is recomputed
-//! and the file replaced; a failed write is logged and does not fail the request.
+//! and the file replaced; a failed write is logged and does not fail the request. The
+//! directory is capped (`--cache-dir-bytes`): the least recently used bases are deleted to
+//! make room, and a basis larger than what the cap leaves beside the stored meshes (which are
+//! kept in `DIR/meshes/`, see `store`) is not written.
 
 use crate::spectral::SpectralBasis;
 use crate::spectral::laplacian::BasisKey;
-use crate::spectral::store::BasisStore;
+use crate::spectral::store::{BasisStore, StoreError};
 
 use super::cache::BasisTier;
 
@@ -32,6 +35,9 @@ impl BasisTier for BasisStore {
                 tracing::debug!(target: "cfm::cache", mesh = %basis.key.mesh, k = basis.k(), "basis written to disk")
             }
             Ok(false) => {}
+            Err(e @ (StoreError::TooLarge { .. } | StoreError::Full { .. })) => {
+                tracing::info!(target: "cfm::cache", mesh = %basis.key.mesh, k = basis.k(), reason = %e, "basis not written to disk")
+            }
             Err(e) => {
                 tracing::warn!(target: "cfm::cache", error = %e, "cannot write basis to disk")
             }

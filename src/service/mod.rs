@@ -74,7 +74,7 @@ pub use config::ServiceConfig;
 pub use metrics::Metrics;
 pub use pool::{Pool, PoolStats};
 use problem::Problem;
-pub use store::{MeshInfo, MeshStore};
+pub use store::{MeshInfo, MeshStore, Removal, Remover};
 
 /// The committed OpenAPI document (a test keeps it equal to the generated one).
 pub const OPENAPI_YAML: &str = include_str!("../../openapi/openapi.yaml");
@@ -103,12 +103,35 @@ impl AppState {
     pub fn new(config: ServiceConfig) -> Arc<Self> {
         Self::with_tier(config, None)
     }
-    /// A fresh state whose basis cache has the second tier `tier`.
+    /// A fresh state whose basis cache has the second tier `tier` (meshes in memory only).
     pub fn with_tier(config: ServiceConfig, tier: Option<Arc<dyn cache::BasisTier>>) -> Arc<Self> {
+        let meshes = store::MeshStore::new(config.store_bytes);
+        Self::with_stores(config, tier, meshes)
+    }
+    /// A fresh state that keeps eigenbases and uploaded meshes (with their owners) in the
+    /// directory `dir`, created if needed, under the cap [`ServiceConfig::cache_dir_bytes`]:
+    /// the bases as the basis cache's second tier (`disk`), the meshes in `dir/meshes/`
+    /// ([`MeshStore::persistent`]). Fails when the directory cannot be created or listed.
+    pub fn with_cache_dir(
+        config: ServiceConfig,
+        dir: &std::path::Path,
+    ) -> Result<Arc<Self>, crate::spectral::store::StoreError> {
+        let disk = Arc::new(crate::spectral::store::BasisStore::open_with_cap(
+            dir,
+            config.cache_dir_bytes,
+        )?);
+        let meshes = store::MeshStore::persistent(config.store_bytes, disk.clone())?;
+        Ok(Self::with_stores(config, Some(disk), meshes))
+    }
+    fn with_stores(
+        config: ServiceConfig,
+        tier: Option<Arc<dyn cache::BasisTier>>,
+        meshes: store::MeshStore,
+    ) -> Arc<Self> {
         Arc::new(Self {
             pool: Arc::new(pool::Pool::new(config.workers, config.queue)),
             bases: Arc::new(cache::BasisCache::new(config.cache_bytes, tier)),
-            meshes: store::MeshStore::new(config.store_bytes),
+            meshes,
             metrics: metrics::Metrics::default(),
             inflight: Arc::new(Semaphore::new(config.max_inflight)),
             openapi_json: api::openapi_json(),

@@ -162,6 +162,16 @@ impl Problem {
         p.retry_after = Some(retry_after);
         p
     }
+    /// 507: the server cannot store the resource (the cache directory's byte cap is taken by
+    /// stored meshes, or its disk is full).
+    pub(crate) fn insufficient_storage(detail: impl Into<String>) -> Self {
+        Self::new(
+            StatusCode::INSUFFICIENT_STORAGE,
+            "insufficient-storage",
+            "Insufficient storage",
+            detail,
+        )
+    }
     /// 504: the request was cancelled because it ran past its deadline; its job was stopped.
     /// The one status of cancellation, whichever layer notices it (the deadline timer, the
     /// pool, or a library loop polling the cancel flag).

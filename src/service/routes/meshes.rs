@@ -12,7 +12,7 @@ use super::{BusyProblems, Shared, bytes_rejection, compute, parse_id, stored};
 use crate::mesh::{self, Format, MeshOptions};
 use crate::service::AppState;
 use crate::service::problem::Problem;
-use crate::service::store::{MeshInfo, StoredMesh};
+use crate::service::store::{MeshInfo, Removal, Remover, StoredMesh};
 
 /// Query of `POST /meshes`.
 #[derive(Debug, serde::Deserialize, utoipa::IntoParams)]
@@ -104,6 +104,7 @@ pub(crate) async fn import(
         (status = 400, description = "Malformed query", body = Problem, content_type = "application/problem+json"),
         (status = 415, description = "Unknown format", body = Problem, content_type = "application/problem+json"),
         (status = 422, description = "Invalid mesh (names the face, vertex or line)", body = Problem, content_type = "application/problem+json"),
+        (status = 507, description = "No room to keep the mesh (the cache directory's cap is taken by stored meshes, or its disk is full)", body = Problem, content_type = "application/problem+json"),
         BusyProblems,
     )
 )]
@@ -122,8 +123,14 @@ pub(crate) async fn upload_mesh(State(state): Shared, req: Request) -> Result<Re
         req.headers().get(header::CONTENT_TYPE).and_then(|v| v.to_str().ok()).map(str::to_owned);
     let fmt = format_hint(query.format.as_deref(), ct.as_deref(), None, "body")?;
     let bytes = Bytes::from_request(req, &()).await.map_err(bytes_rejection)?;
-    let m = import(&state, bytes, fmt, "body").await?;
-    let m = state.meshes.insert(Arc::new(m));
+    let m = Arc::new(import(&state, bytes, fmt, "body").await?);
+    let m = if state.meshes.is_persistent() {
+        // Writes the mesh file: blocking I/O, on the pool.
+        let meshes = state.meshes.clone();
+        compute(&state, move |_| meshes.insert(m, None)).await??
+    } else {
+        state.meshes.insert(m, None)?
+    };
     let loc = format!("/meshes/{}", m.info.id);
     let mut resp = (StatusCode::CREATED, Json(m.info.clone())).into_response();
     if let Ok(v) = HeaderValue::from_str(&loc) {
@@ -150,7 +157,8 @@ pub(crate) async fn get_mesh(
     Ok(Json(stored(&state, "id", &id)?.info.clone()))
 }
 
-/// Removes a stored mesh (its cached bases stay until evicted).
+/// Removes a stored mesh, from memory and from the cache directory (its cached bases stay until
+/// evicted).
 #[utoipa::path(
     delete,
     path = "/meshes/{id}",
@@ -166,9 +174,14 @@ pub(crate) async fn delete_mesh(
     Path(id): Path<String>,
 ) -> Result<StatusCode, Problem> {
     let mid = parse_id("id", &id)?;
-    if state.meshes.remove(&mid) {
-        Ok(StatusCode::NO_CONTENT)
-    } else {
-        Err(Problem::not_found(format!("id: no mesh with id {mid}")).with_field("id"))
+    match state.meshes.remove(&mid, Remover::Anyone) {
+        Removal::Removed => Ok(StatusCode::NO_CONTENT),
+        Removal::NotFound => {
+            Err(Problem::not_found(format!("id: no mesh with id {mid}")).with_field("id"))
+        }
+        Removal::NotOwner => Err(Problem::forbidden(format!(
+            "id: the mesh {mid} was stored by other clients; only they can remove it"
+        ))
+        .with_field("id")),
     }
 }
