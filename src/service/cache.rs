@@ -7,7 +7,7 @@
 //!   ([`CacheStatus::Shared`]). The computation is a task of its own, so a request that is
 //!   dropped (deadline, disconnect) does not restart it for the others; it is cancelled only
 //!   when its last waiter is gone.
-//! * A second tier ([`BasisTier`], e.g. a future on-disk store) can be consulted before
+//! * A second tier ([`BasisTier`], e.g. the on-disk store of `disk`) can be consulted before
 //!   computing and fed after computing; both calls run on the compute pool, where blocking
 //!   file I/O is fine.
 
@@ -72,7 +72,8 @@ struct Flight {
 pub struct CacheStats {
     /// Requests served from memory.
     pub hits: AtomicU64,
-    /// Requests that started a computation.
+    /// Requests that started a computation (found neither in memory nor in the second tier;
+    /// loads from the tier count in `tier_loads` only).
     pub misses: AtomicU64,
     /// Requests that joined a running computation.
     pub shared: AtomicU64,
@@ -157,18 +158,24 @@ impl BasisCache {
     /// loaded fall back to the tier as usual, and nothing is loaded twice into the cache.
     pub fn warm_up(&self, budget: u64) -> usize {
         let Some(tier) = &self.tier else { return 0 };
-        let mut used = 0u64;
-        let mut loaded = 0;
+        // Chosen most useful first; loaded least useful first, so that a tier which counts
+        // loads as uses (the disk store's recency) keeps its order.
+        let mut chosen = Vec::new();
+        let mut planned = 0u64;
         for (key, size) in tier.keys() {
-            if used.saturating_add(size) > budget {
+            if planned.saturating_add(size) > budget || self.store.contains_key(&key) {
                 continue;
             }
+            planned += size;
+            chosen.push(key);
+        }
+        let mut loaded = 0;
+        for key in chosen.into_iter().rev() {
             if self.store.contains_key(&key) {
                 continue;
             }
             if let Some(b) = tier.load(&key, 0) {
                 if b.key == key {
-                    used += size;
                     loaded += 1;
                     self.stats.tier_loads.fetch_add(1, Ordering::Relaxed);
                     let b = Arc::new(b);
@@ -233,7 +240,6 @@ impl BasisCache {
                     (f.rx.clone(), w, CacheStatus::Shared)
                 }
                 _ => {
-                    self.stats.misses.fetch_add(1, Ordering::Relaxed);
                     let id = self.next_id.fetch_add(1, Ordering::Relaxed);
                     let cancel = Cancel::new();
                     let (tx, rx) = watch::channel(None);
@@ -275,6 +281,7 @@ impl BasisCache {
         tokio::spawn(async move {
             let tq = Instant::now();
             let tier = cache.tier.clone();
+            let counters = cache.clone();
             let job = pool
                 .run(cancel.clone(), move |c| {
                     if let Some(t) = &tier {
@@ -296,6 +303,8 @@ impl BasisCache {
                             }
                         }
                     }
+                    // Neither in memory nor in the second tier: a computation starts.
+                    counters.stats.misses.fetch_add(1, Ordering::Relaxed);
                     let t0 = Instant::now();
                     let r = pipeline::basis(&mesh, k, which, Some(&|| c.is_set()));
                     if let (Ok(b), Some(t)) = (&r, &tier) {

@@ -148,7 +148,7 @@ pub fn render(state: &AppState) -> String {
         &mut out,
         "cfm_basis_cache_misses_total",
         "counter",
-        "Eigenbasis requests that started a computation.",
+        "Eigenbasis requests that started a computation (loads from the cache directory are counted by cfm_basis_tier_loads_total only).",
         ld(&c.misses),
     );
     scalar(
@@ -197,23 +197,60 @@ pub fn render(state: &AppState) -> String {
         &mut out,
         "cfm_mesh_store_bytes",
         "gauge",
-        "Bytes held by the mesh store.",
+        "Bytes held by the mesh store in memory.",
         state.meshes.bytes() as f64,
     );
     scalar(
         &mut out,
         "cfm_mesh_store_entries",
         "gauge",
-        "Meshes held.",
+        "Meshes held in memory.",
         state.meshes.entries() as f64,
     );
     scalar(
         &mut out,
         "cfm_mesh_store_capacity_bytes",
         "gauge",
-        "Byte cap of the mesh store.",
+        "Byte cap of the mesh store in memory.",
         state.config.store_bytes as f64,
     );
+    if let Some(disk) = state.meshes.disk_usage() {
+        scalar(
+            &mut out,
+            "cfm_cache_dir_bytes",
+            "gauge",
+            "Bytes of the cache directory counted against its cap (eigenbases, meshes, writes in progress).",
+            disk.used() as f64,
+        );
+        scalar(
+            &mut out,
+            "cfm_cache_dir_capacity_bytes",
+            "gauge",
+            "Byte cap of the cache directory.",
+            disk.cap as f64,
+        );
+        scalar(
+            &mut out,
+            "cfm_cache_dir_bases",
+            "gauge",
+            "Eigenbasis files in the cache directory.",
+            disk.entries as f64,
+        );
+        scalar(
+            &mut out,
+            "cfm_mesh_store_persisted",
+            "gauge",
+            "Meshes kept in the cache directory.",
+            state.meshes.persisted() as f64,
+        );
+        scalar(
+            &mut out,
+            "cfm_mesh_store_persisted_bytes",
+            "gauge",
+            "Bytes of the mesh files (and their owners files) in the cache directory.",
+            state.meshes.persisted_bytes() as f64,
+        );
+    }
     scalar(
         &mut out,
         "cfm_requests_in_flight",
