@@ -310,13 +310,20 @@ pub enum MeshError {
         /// How many vertices are unreferenced.
         count: usize,
     },
-    /// A face has (numerically) zero area: `area <= area_rel * l_max^2`, or it is not finite.
+    /// A face has (numerically) zero area: `area <= area_rel * l_max^2`.
     #[error("face {face} is degenerate (area {area})")]
     DegenerateFace {
         /// Face number in the input.
         face: usize,
         /// Its area (of the offending triangle, for fan-triangulated polygons).
         area: f64,
+    },
+    /// A face's edge lengths or area are not finite although its coordinates are: they
+    /// overflow `f64` (coordinates too large: edges longer than about 1e77).
+    #[error("face {face}: its area overflows (coordinates too large)")]
+    FaceAreaOverflow {
+        /// Face number in the input.
+        face: usize,
     },
 }
 
@@ -601,7 +608,14 @@ fn validate(
     if !opts.allow_degenerate {
         for (t, tri) in faces.iter().enumerate() {
             let (area, l_max) = topology::triangle_area(vertices, tri);
-            if !area.is_finite() || !l_max.is_finite() || area <= opts.area_rel * l_max * l_max {
+            // The coordinates are finite (checked above): a non-finite result is an overflow.
+            if !area.is_finite()
+                || !l_max.is_finite()
+                || !(opts.area_rel * l_max * l_max).is_finite()
+            {
+                return Err(MeshError::FaceAreaOverflow { face: face_of(t) });
+            }
+            if area <= opts.area_rel * l_max * l_max {
                 return Err(MeshError::DegenerateFace { face: face_of(t), area });
             }
         }

@@ -214,6 +214,22 @@ fn zero_area_face() {
 }
 
 #[test]
+fn huge_coordinates_are_an_overflow_not_a_degenerate_face() {
+    // A tetrahedron and, as face 4, a triangle whose edge lengths overflow f64.
+    let src = "OFF\n7 5 0\n0 0 0\n1 0 0\n0 1 0\n0 0 1\n1e308 0 0\n0 1e308 0\n0 0 1e308\n\
+               3 0 2 1\n3 0 1 3\n3 0 3 2\n3 1 2 3\n3 4 5 6\n";
+    let e = off(src);
+    assert_eq!(e, MeshError::FaceAreaOverflow { face: 4 });
+    assert_eq!(e.to_string(), "face 4: its area overflows (coordinates too large)");
+    // Finite edge lengths whose squares (and the area) overflow: also an overflow.
+    let e = off("OFF\n3 1 0\n0 0 0\n1e200 0 0\n0 1e200 0\n3 0 1 2\n");
+    assert_eq!(e, MeshError::FaceAreaOverflow { face: 0 });
+    // Large but representable: valid.
+    let m = parse(b"OFF\n3 1 0\n0 0 0\n1e60 0 0\n0 1e60 0\n3 0 1 2\n", None, &opts());
+    assert!(m.is_ok(), "{m:?}");
+}
+
+#[test]
 fn allow_degenerate_accepts_zero_area() {
     let o = MeshOptions { allow_degenerate: true, ..opts() };
     let m = parse(ZERO_AREA.as_bytes(), None, &o).expect("accepted");
