@@ -165,7 +165,13 @@ async fn restart_serves_the_basis_from_disk_and_never_a_damaged_file() {
     assert_eq!(cold["cache"], "miss");
     p.terminate();
     assert_eq!(p.wait_exit(Duration::from_secs(30)), Some(0));
-    let files: Vec<_> = std::fs::read_dir(&dir).unwrap().flatten().map(|e| e.path()).collect();
+    // One basis file, beside the `meshes` directory of the uploaded mesh.
+    let files: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap()
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| !p.ends_with("meshes"))
+        .collect();
     assert_eq!(files.len(), 1, "{files:?}");
     assert!(files[0].extension().unwrap() == "basis");
 

@@ -21,6 +21,7 @@ mod mesh_real;
 mod openapi;
 mod operators;
 mod orientation;
+mod persistence;
 mod pointmap;
 mod retry;
 mod service;

@@ -46,6 +46,32 @@ impl Server {
         }
     }
 
+    /// A server on `state` (for instance one made by `AppState::with_cache_dir`).
+    pub async fn start_state(state: Arc<AppState>) -> Server {
+        let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+        let addr = listener.local_addr().unwrap();
+        let (tx, rx) = tokio::sync::oneshot::channel::<()>();
+        let st = state.clone();
+        tokio::spawn(async move {
+            service::serve(listener, st, async {
+                let _ = rx.await;
+            })
+            .await
+            .unwrap();
+        });
+        Server {
+            base: format!("http://{addr}"),
+            client: reqwest::Client::new(),
+            state,
+            stop: Some(tx),
+        }
+    }
+
+    /// A server that keeps its bases and meshes in the cache directory `dir`.
+    pub async fn start_with_cache_dir(config: ServiceConfig, dir: &std::path::Path) -> Server {
+        Self::start_state(AppState::with_cache_dir(config, dir).unwrap()).await
+    }
+
     pub fn url(&self, path: &str) -> String {
         format!("{}{path}", self.base)
     }
