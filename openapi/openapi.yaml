@@ -724,7 +724,7 @@ components:
           - string
           - 'null'
         retry_after:
-          description: Seconds to wait before retrying (503 only; also sent as `Retry-After`).
+          description: Seconds to wait before retrying (429 and 503; also sent as `Retry-After`).
           format: int64
           minimum: 0
           type:
@@ -1086,6 +1086,12 @@ paths:
               schema:
                 $ref: '#/components/schemas/Problem'
           description: 'Deadline exceeded: the request was cancelled'
+        '507':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: No room to keep the mesh (the cache directory's cap is taken by stored meshes, or its disk is full)
       summary: Uploads a mesh file; stores it under its content hash.
       tags:
       - meshes
@@ -1108,7 +1114,9 @@ paths:
               schema:
                 $ref: '#/components/schemas/Problem'
           description: Unknown or evicted id
-      summary: Removes a stored mesh (its cached bases stay until evicted).
+      summary: |-
+        Removes a stored mesh, from memory and from the cache directory (its cached bases stay until
+        evicted).
       tags:
       - meshes
     get:
