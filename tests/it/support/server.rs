@@ -27,9 +27,13 @@ impl Drop for Server {
 
 impl Server {
     pub async fn start(config: ServiceConfig) -> Server {
+        Self::start_state(AppState::new(config)).await
+    }
+
+    /// A server on `state` (for instance one made by `AppState::with_cache_dir`).
+    pub async fn start_state(state: Arc<AppState>) -> Server {
         let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
         let addr = listener.local_addr().unwrap();
-        let state = AppState::new(config);
         let (tx, rx) = tokio::sync::oneshot::channel::<()>();
         let st = state.clone();
         let task = tokio::spawn(async move {
@@ -45,6 +49,11 @@ impl Server {
             stop: Some(tx),
             task: Some(task),
         }
+    }
+
+    /// A server that keeps its bases and meshes in the cache directory `dir`.
+    pub async fn start_with_cache_dir(config: ServiceConfig, dir: &std::path::Path) -> Server {
+        Self::start_state(AppState::with_cache_dir(config, dir).unwrap()).await
     }
 
     /// The address served on (`127.0.0.1:PORT`).
