@@ -413,6 +413,11 @@ impl MeshStore {
         Removal::Removed
     }
 
+    /// Whether `owner` holds a claim on the mesh `id`.
+    pub fn is_owner(&self, id: &MeshId, owner: &str) -> bool {
+        self.lock().records.get(id).is_some_and(|r| r.owners.contains(owner))
+    }
+
     /// Meshes `owner` holds a claim on (for a per-owner limit).
     pub fn owned_by(&self, owner: &str) -> usize {
         self.lock().by_owner.get(owner).copied().unwrap_or(0)

@@ -15,6 +15,7 @@ mod fmap;
 mod geodesic;
 mod hostile;
 mod invariance;
+mod keys;
 mod mesh_bad_input;
 mod mesh_fuzz;
 mod mesh_parse;

@@ -2,15 +2,17 @@
 
 use std::sync::Arc;
 
-use axum::Json;
 use axum::body::Bytes;
 use axum::extract::{FromRequest, Path, Request, State};
 use axum::http::{HeaderValue, StatusCode, header};
 use axum::response::{IntoResponse, Response};
+use axum::{Extension, Json};
 
 use super::{BusyProblems, Shared, bytes_rejection, compute, parse_id, stored};
 use crate::mesh::{self, Format, MeshOptions};
 use crate::service::AppState;
+use crate::service::auth::{Caller, Role};
+use crate::service::metrics::Refusal;
 use crate::service::problem::Problem;
 use crate::service::store::{MeshInfo, Removal, Remover, StoredMesh};
 
@@ -108,7 +110,11 @@ pub(crate) async fn import(
         BusyProblems,
     )
 )]
-pub(crate) async fn upload_mesh(State(state): Shared, req: Request) -> Result<Response, Problem> {
+pub(crate) async fn upload_mesh(
+    State(state): Shared,
+    Extension(caller): Extension<Caller>,
+    req: Request,
+) -> Result<Response, Problem> {
     let query: UploadQuery = match req.uri().query() {
         None => UploadQuery { format: None },
         Some(_) => {
@@ -124,12 +130,23 @@ pub(crate) async fn upload_mesh(State(state): Shared, req: Request) -> Result<Re
     let fmt = format_hint(query.format.as_deref(), ct.as_deref(), None, "body")?;
     let bytes = Bytes::from_request(req, &()).await.map_err(bytes_rejection)?;
     let m = Arc::new(import(&state, bytes, fmt, "body").await?);
+    let owner = caller.owner.clone();
+    if let Some(o) = &owner {
+        let limit = state.config.max_meshes_per_key;
+        if !state.meshes.is_owner(&m.id, o) && state.meshes.owned_by(o) >= limit {
+            state.metrics.refuse(Refusal::MeshQuota);
+            return Err(Problem::too_many(
+                format!("this key holds {limit} meshes, its limit; delete one to upload another"),
+                state.retry_after(),
+            ));
+        }
+    }
     let m = if state.meshes.is_persistent() {
         // Writes the mesh file: blocking I/O, on the pool.
         let meshes = state.meshes.clone();
-        compute(&state, move |_| meshes.insert(m, None)).await??
+        compute(&state, move |_| meshes.insert(m, owner.as_deref())).await??
     } else {
-        state.meshes.insert(m, None)?
+        state.meshes.insert(m, owner.as_deref())?
     };
     let loc = format!("/meshes/{}", m.info.id);
     let mut resp = (StatusCode::CREATED, Json(m.info.clone())).into_response();
@@ -171,10 +188,16 @@ pub(crate) async fn get_mesh(
 )]
 pub(crate) async fn delete_mesh(
     State(state): Shared,
+    Extension(caller): Extension<Caller>,
     Path(id): Path<String>,
 ) -> Result<StatusCode, Problem> {
     let mid = parse_id("id", &id)?;
-    match state.meshes.remove(&mid, Remover::Anyone) {
+    let by = match (&caller.owner, caller.role) {
+        (_, Role::Admin) => Remover::Admin,
+        (Some(o), _) => Remover::Owner(o),
+        (None, _) => Remover::Anyone,
+    };
+    match state.meshes.remove(&mid, by) {
         Removal::Removed => Ok(StatusCode::NO_CONTENT),
         Removal::NotFound => {
             Err(Problem::not_found(format!("id: no mesh with id {mid}")).with_field("id"))
