@@ -11,6 +11,7 @@
 
 mod files;
 
+use std::collections::hash_map::Entry;
 use std::collections::{BTreeSet, HashMap};
 use std::sync::{Arc, Mutex, MutexGuard, Weak};
 
@@ -306,13 +307,19 @@ impl MeshStore {
         if !known {
             let (tmp, size) = files.stage_mesh(&m).map_err(persist_problem)?;
             let mut ix = self.lock();
-            if ix.records.contains_key(&id) {
+            let fresh = match ix.records.entry(id) {
+                Entry::Occupied(_) => false,
+                Entry::Vacant(v) => {
+                    files.commit(&tmp, &files.mesh_path(&id), size).map_err(persist_problem)?;
+                    v.insert(Record { mesh_bytes: size, ..Record::default() });
+                    true
+                }
+            };
+            if fresh {
+                ix.disk_bytes += size;
+            } else {
                 drop(ix);
                 files.discard(&tmp, size);
-            } else {
-                files.commit(&tmp, &files.mesh_path(&id), size).map_err(persist_problem)?;
-                ix.records.insert(id, Record { mesh_bytes: size, ..Record::default() });
-                ix.disk_bytes += size;
             }
         }
         {
