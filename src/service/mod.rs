@@ -38,6 +38,7 @@
 //! | invalid request parameter; `DescriptorError`, `ShotError`; `FmapError::InvalidParameter`; `MatchError::{InvalidK, LandmarkOutOfRange, NoLandmarks, UserDescriptors}` | 422 `invalid-parameter` |
 //! | other `FmapError`; `MatchError::{Spectral, Shot, Refine}` | 422 `computation-failed` |
 //! | `JobError::Overloaded` (queue full), too many requests in flight, the body budget spent, all connections busy, stopping | 503 `overloaded` + `Retry-After` |
+//! | the meshes fill the cache directory's cap, or its disk is full | 507 `insufficient-storage` |
 //! | cancellation: the deadline passed (`JobError::Cancelled`, `MatchError::Cancelled`, a cancelled search) | 504 `deadline-exceeded` |
 //! | `JobError::Panicked`, a panic in a handler, `MatchError::{BasisMismatch, StartMap}` | 500 `internal` |
 //!
