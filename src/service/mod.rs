@@ -21,12 +21,13 @@
 //!
 //! | error | status |
 //! |---|---|
-//! | malformed JSON, multipart or query | 400 `malformed-request` |
+//! | malformed JSON (also data after the value), multipart or query | 400 `malformed-request` |
 //! | unknown or evicted mesh id, unknown route | 404 `not-found` |
 //! | method not allowed on a route | 405 |
 //! | body above the limit; `MeshError::TooManyBytes` | 413 `too-large` |
 //! | body not JSON; unknown mesh format (`MeshError::UnknownFormat…`) | 415 `unsupported-format` |
 //! | other `MeshError`; `MatchError::Operator` | 422 `invalid-mesh` |
+//! | a body the document's schema refuses, a key or multipart part twice (`routes::strict`) | 422 `invalid-parameter` naming the field |
 //! | invalid request parameter; `DescriptorError`, `ShotError`; `FmapError::InvalidParameter`; `MatchError::{InvalidK, LandmarkOutOfRange, NoLandmarks, UserDescriptors}` | 422 `invalid-parameter` |
 //! | other `FmapError`; `MatchError::{Spectral, Shot, Refine}` | 422 `computation-failed` |
 //! | `JobError::Overloaded` (queue full), too many requests in flight | 503 `overloaded` + `Retry-After` |

@@ -13,7 +13,7 @@ use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
 use super::meshes::{format_hint, import};
-use super::{BusyProblems, JsonRequest, Shared, compute, json_problem, pair_bases, stored};
+use super::{BusyProblems, JsonRequest, Shared, compute, pair_bases, stored, strict};
 use crate::mesh::Format;
 use crate::pipeline::report::MatchReport;
 use crate::pipeline::{self, Descriptors, MatchOptions, Method, Refinement};
@@ -67,16 +67,20 @@ pub(crate) enum MatchRefine {
 pub(crate) struct MatchOptionsSpec {
     /// Initial-map method (default `fm`, as `cfm match`).
     pub method: Option<MatchMethod>,
-    /// Final basis size (default 100).
+    /// Final basis size (default 100); at least `k_init`, and at most the server's `max_k`
+    /// (default 300) and the smaller mesh's vertex count − 1.
+    #[schema(minimum = 2, maximum = 1000)]
     pub k: Option<usize>,
-    /// Basis size of the initial maps (default 20).
+    /// Basis size of the initial maps (default 20); at most `k`.
+    #[schema(minimum = 2, maximum = 1000)]
     pub k_init: Option<usize>,
     /// Descriptor family (default `wks`, as `cfm match`).
     pub descriptors: Option<MatchDescriptors>,
     /// Refinement (default `zoomout`).
     pub refine: Option<MatchRefine>,
-    /// Landmark pairs `[source_vertex, target_vertex]` (0-based).
+    /// Landmark pairs `[source_vertex, target_vertex]` (0-based; each a vertex of its mesh).
     #[serde(default)]
+    #[schema(schema_with = super::landmark_pairs)]
     pub landmarks: Vec<[usize; 2]>,
     /// Orientation retry threshold (default 0.5, as `cfm match --retry-below`): when the
     /// final map's orientation score is below it, the default pipeline also runs from
@@ -90,27 +94,31 @@ pub(crate) struct MatchOptionsSpec {
 #[serde(deny_unknown_fields)]
 pub(crate) struct MatchJsonRequest {
     /// Id of the stored source mesh X.
+    #[schema(pattern = "^[0-9a-fA-F]{64}$")]
     pub source: String,
     /// Id of the stored target mesh Y.
+    #[schema(pattern = "^[0-9a-fA-F]{64}$")]
     pub target: String,
     /// Options.
     #[serde(default)]
     pub options: MatchOptionsSpec,
 }
 
-/// `POST /match` with uploads: parts `source` and `target` (mesh files; the format from
-/// the part's Content-Type, its file name, or sniffed) and an optional JSON part `options`.
+/// `POST /match` with uploads: parts `source` and `target` (mesh files, OFF, PLY or OBJ; the
+/// format from the part's Content-Type, its file name, or sniffed) and an optional part
+/// `options`, a JSON object. Each part at most once; no other parts.
 #[derive(Debug, ToSchema)]
 #[allow(dead_code)]
 pub(crate) struct MatchMultipart {
     /// Source mesh file.
-    #[schema(content_media_type = "application/octet-stream")]
+    #[schema(value_type = String, format = Binary, content_media_type = "application/octet-stream")]
     pub source: Vec<u8>,
     /// Target mesh file.
-    #[schema(content_media_type = "application/octet-stream")]
+    #[schema(value_type = String, format = Binary, content_media_type = "application/octet-stream")]
     pub target: Vec<u8>,
-    /// Options as JSON.
-    pub options: Option<MatchOptionsSpec>,
+    /// Options, a JSON object (as `options` of the JSON form; not `null`).
+    #[schema(required = false)]
+    pub options: MatchOptionsSpec,
 }
 
 /// The pipeline's options for `spec` (the defaults of `cfm match` where it says nothing).
@@ -204,24 +212,35 @@ async fn match_input_multipart(state: &AppState, req: Request) -> Result<MatchIn
             Problem::bad_request(format!("multipart: {}", e.body_text()))
         }
     };
+    let mut seen_options = false;
     while let Some(field) = mp.next_field().await.map_err(multipart_err)? {
         let name = field.name().unwrap_or("").to_owned();
+        let twice = |name: &str| {
+            Problem::invalid(
+                name.to_owned(),
+                format!("{name}: the multipart body has this part more than once"),
+            )
+        };
         match name.as_str() {
             "source" | "target" => {
                 let i = usize::from(name == "target");
                 let which: &'static str = if i == 0 { "source" } else { "target" };
+                if parts[i].is_some() {
+                    return Err(twice(which));
+                }
                 let fmt = format_hint(None, field.content_type(), field.file_name(), which)?;
                 let label = field.file_name().unwrap_or(which).to_owned();
                 let bytes = field.bytes().await.map_err(multipart_err)?;
                 parts[i] = Some((bytes, fmt, label));
             }
             "options" => {
+                if seen_options {
+                    return Err(twice("options"));
+                }
+                seen_options = true;
                 let bytes = field.bytes().await.map_err(multipart_err)?;
-                let de = &mut serde_json::Deserializer::from_slice(&bytes);
-                options = serde_path_to_error::deserialize(de).map_err(|e| {
-                    let p = json_problem(e, "options.");
-                    if p.status == 400 { p.at("options") } else { p }
-                })?;
+                options = strict::parse(&bytes, &MatchOptionsSpec::name(), "options")
+                    .map_err(|p| if p.status == 400 { p.at("options") } else { p })?;
             }
             other => {
                 return Err(Problem::invalid(

@@ -16,6 +16,7 @@ pub(crate) mod health;
 pub(crate) mod matching;
 pub(crate) mod meshes;
 pub(crate) mod spectrum;
+pub(crate) mod strict;
 
 use std::collections::BTreeMap;
 use std::sync::Arc;
@@ -40,63 +41,109 @@ use crate::spectral::{self, SpectralBasis};
 
 pub(crate) type Shared = State<Arc<AppState>>;
 
+/// What serde calls a type after "expected ", in the request's words.
+const EXPECTED_PLAIN: [(&str, &str); 24] = [
+    ("usize", "a non-negative integer"),
+    ("u8", "a non-negative integer"),
+    ("u16", "a non-negative integer"),
+    ("u32", "a non-negative integer"),
+    ("u64", "a non-negative integer"),
+    ("u128", "a non-negative integer"),
+    ("isize", "an integer"),
+    ("i8", "an integer"),
+    ("i16", "an integer"),
+    ("i32", "an integer"),
+    ("i64", "an integer"),
+    ("i128", "an integer"),
+    ("f32", "a number"),
+    ("f64", "a number"),
+    ("a sequence", "an array"),
+    ("a map", "an object"),
+    ("option", "null or a value"),
+    ("unit", "null"),
+    ("a borrowed string", "a string"),
+    ("a tuple of size", "an array of length"),
+    ("struct variant", "an object"),
+    ("tuple struct", "an array"),
+    ("unit struct", "null"),
+    ("struct", "an object"),
+];
+
+/// What serde calls a value after "invalid type: ", in the request's words.
+const FOUND_PLAIN: [(&str, &str); 5] = [
+    ("floating point", "number"),
+    ("sequence", "array"),
+    ("map", "object"),
+    ("unit value", "null"),
+    ("Option value", "a value"),
+];
+
+/// Whether `rest` starts with the word `word` (not followed by a letter, digit or `_`).
+fn starts_with_word(rest: &str, word: &str) -> bool {
+    rest.strip_prefix(word)
+        .is_some_and(|after| !after.starts_with(|c: char| c.is_alphanumeric() || c == '_'))
+}
+
 /// Removes Rust type names from serde's messages ("expected struct FmapRequest" becomes
-/// "expected an object"): problem details never show code internals.
-fn plain_serde_message(msg: &str) -> String {
+/// "expected an object", "expected usize" "expected a non-negative integer", "invalid type:
+/// floating point" "invalid type: number"): problem details never show code internals.
+pub(crate) fn plain_serde_message(msg: &str) -> String {
     let mut out = String::with_capacity(msg.len());
     let mut rest = msg;
-    while let Some(i) = rest.find("expected ") {
-        let (head, tail) = rest.split_at(i + "expected ".len());
+    loop {
+        let next = [("expected ", true), ("invalid type: ", false)]
+            .into_iter()
+            .filter_map(|(m, expected)| rest.find(m).map(|i| (i, m, expected)))
+            .min_by_key(|&(i, ..)| i);
+        let Some((i, marker, expected)) = next else { break };
+        let (head, tail) = rest.split_at(i + marker.len());
         out.push_str(head);
-        let mut replaced = false;
-        for (prefix, plain) in [
-            ("struct variant ", "an object"),
-            ("tuple struct ", "an array"),
-            ("unit struct ", "null"),
-            ("struct ", "an object"),
-            ("enum ", "one of the documented values"),
-        ] {
-            if let Some(after) = tail.strip_prefix(prefix) {
+        rest = tail;
+        if expected {
+            if let Some(after) = rest.strip_prefix("enum ") {
                 let end = after
                     .find(|c: char| !(c.is_alphanumeric() || c == '_' || c == ':'))
                     .unwrap_or(after.len());
-                out.push_str(plain);
+                out.push_str("one of the documented values");
                 rest = &after[end..];
-                replaced = true;
-                break;
+                continue;
             }
-        }
-        if !replaced {
-            rest = tail;
+            if let Some(&(word, plain)) =
+                EXPECTED_PLAIN.iter().find(|(w, _)| starts_with_word(rest, w))
+            {
+                out.push_str(plain);
+                rest = &rest[word.len()..];
+                // A struct's name follows "struct" (and its kin).
+                if plain == "an object" || word == "tuple struct" || word == "unit struct" {
+                    let after = rest.trim_start_matches(' ');
+                    if after.len() < rest.len() {
+                        let end = after
+                            .find(|c: char| !(c.is_alphanumeric() || c == '_' || c == ':'))
+                            .unwrap_or(after.len());
+                        if end > 0 && after[..end].starts_with(|c: char| c.is_uppercase()) {
+                            rest = &after[end..];
+                        }
+                    }
+                }
+            }
+        } else if let Some(&(word, plain)) =
+            FOUND_PLAIN.iter().find(|(w, _)| starts_with_word(rest, w))
+        {
+            out.push_str(plain);
+            rest = &rest[word.len()..];
         }
     }
     out.push_str(rest);
     out
 }
 
-/// A JSON deserialisation failure as a problem: 422 naming the field (prefixed by `prefix`)
-/// for well-formed JSON of the wrong shape, 400 for malformed JSON.
-pub(crate) fn json_problem(
-    e: serde_path_to_error::Error<serde_json::Error>,
-    prefix: &str,
-) -> Problem {
-    let path = e.path().to_string();
-    let inner = e.into_inner();
-    let msg = plain_serde_message(&inner.to_string());
-    match inner.classify() {
-        serde_json::error::Category::Data => {
-            let field = if path == "." { field_from_message(&msg) } else { path };
-            Problem::invalid(format!("{prefix}{field}"), format!("invalid request body: {msg}"))
-        }
-        _ => Problem::bad_request(format!("malformed JSON: {msg}")),
-    }
-}
-
-/// Parses a JSON body: 415 unless the Content-Type is JSON, 413 past the body limit, 400 for
-/// malformed JSON, 422 (naming the field) for well-formed JSON of the wrong shape.
+/// Parses a JSON body strictly ([`strict::parse`] against the component schema `schema`): 415
+/// unless the Content-Type is JSON, 413 past the body limit, 400 for malformed JSON or data
+/// after it, 422 (naming the field) for anything the document does not allow.
 fn parse_json<T: DeserializeOwned>(
     headers: &HeaderMap,
     body: Result<Bytes, BytesRejection>,
+    schema: &str,
 ) -> Result<T, Problem> {
     let ct = headers.get(header::CONTENT_TYPE).and_then(|v| v.to_str().ok()).unwrap_or("");
     let essence = ct.split(';').next().unwrap_or("").trim().to_ascii_lowercase();
@@ -107,15 +154,15 @@ fn parse_json<T: DeserializeOwned>(
         )));
     }
     let body = body.map_err(bytes_rejection)?;
-    let de = &mut serde_json::Deserializer::from_slice(&body);
-    serde_path_to_error::deserialize(de).map_err(|e| json_problem(e, ""))
+    strict::parse(&body, schema, "")
 }
 
-/// A JSON request body, parsed by [`parse_json`] (its problems are the extractor's
-/// rejection), and the instant it was read at, from which an answer's `seconds` count.
+/// A JSON request body, parsed by [`parse_json`] against the component schema of `T` (its
+/// problems are the extractor's rejection), and the instant it was read at, from which an
+/// answer's `seconds` count.
 pub(crate) struct JsonRequest<T>(pub Instant, pub T);
 
-impl<S: Send + Sync, T: DeserializeOwned> FromRequest<S> for JsonRequest<T> {
+impl<S: Send + Sync, T: DeserializeOwned + ToSchema> FromRequest<S> for JsonRequest<T> {
     type Rejection = Problem;
 
     /// Reads the body, then parses it by the request's headers.
@@ -123,16 +170,7 @@ impl<S: Send + Sync, T: DeserializeOwned> FromRequest<S> for JsonRequest<T> {
         let headers = req.headers().clone();
         let body = Bytes::from_request(req, state).await;
         let started = Instant::now();
-        Ok(JsonRequest(started, parse_json(&headers, body)?))
-    }
-}
-
-/// For errors at the top level ("missing field `k`"), the name between backticks.
-fn field_from_message(msg: &str) -> String {
-    let mut it = msg.split('`');
-    match (it.next(), it.next()) {
-        (Some(_), Some(name)) if !name.is_empty() => name.to_owned(),
-        _ => "body".to_owned(),
+        Ok(JsonRequest(started, parse_json(&headers, body, &T::name())?))
     }
 }
 
@@ -211,6 +249,29 @@ pub(crate) async fn pair_bases(
     tokio::try_join!(basis_of(state, sx, kx, "source"), basis_of(state, sy, ky, "target"))
 }
 
+/// Largest vertex index a mesh can have (vertex counts stay below 2^32).
+const MAX_VERTEX: u64 = u32::MAX as u64 - 1;
+
+/// The schema of landmark pairs: an array of `[source_vertex, target_vertex]`, exactly two
+/// vertex indices each.
+pub(crate) fn landmark_pairs() -> utoipa::openapi::schema::Array {
+    use utoipa::openapi::schema::{ArrayBuilder, ObjectBuilder, Type};
+    let vertex = ObjectBuilder::new()
+        .schema_type(Type::Integer)
+        .minimum(Some(0))
+        .maximum(Some(MAX_VERTEX))
+        .description(Some("A 0-based vertex index"));
+    let pair = ArrayBuilder::new()
+        .items(vertex)
+        .min_items(Some(2))
+        .max_items(Some(2))
+        .description(Some("`[source_vertex, target_vertex]`"));
+    ArrayBuilder::new()
+        .items(pair)
+        .description(Some("Landmark pairs `[source_vertex, target_vertex]` (0-based)"))
+        .build()
+}
+
 /// The documented answers of `problems` (status, description): each an RFC 9457 body
 /// ([`Problem`]) of type `application/problem+json`.
 fn problem_responses(problems: &[(u16, &str)]) -> BTreeMap<String, RefOr<Response>> {
@@ -267,7 +328,10 @@ pub(crate) struct ParamProblems;
 impl IntoResponses for ParamProblems {
     /// 400, 404, 413, 415, 422, 503 and 504.
     fn responses() -> BTreeMap<String, RefOr<Response>> {
-        let invalid = [(422, "Invalid parameter (names it)")];
+        let invalid = [(
+            422,
+            "Invalid parameter (names it): a value the schema does not allow, a key given twice, or one that does not fit the meshes or the configuration (k at most the server's max_k and the vertex count − 1, landmark vertices that exist)",
+        )];
         problem_responses(&[JSON.as_slice(), &invalid, &BUSY].concat())
     }
 }
@@ -284,7 +348,31 @@ mod tests {
         );
         assert_eq!(
             plain_serde_message("invalid type: map, expected enum FmapMethod at line 1"),
-            "invalid type: map, expected one of the documented values at line 1"
+            "invalid type: object, expected one of the documented values at line 1"
+        );
+        assert_eq!(
+            plain_serde_message("invalid type: floating point `1.5`, expected usize"),
+            "invalid type: number `1.5`, expected a non-negative integer"
+        );
+        assert_eq!(
+            plain_serde_message("invalid type: sequence, expected a map"),
+            "invalid type: array, expected an object"
+        );
+        assert_eq!(
+            plain_serde_message("invalid type: string \"x\", expected f64"),
+            "invalid type: string \"x\", expected a number"
+        );
+        assert_eq!(
+            plain_serde_message("invalid type: unit value, expected u32 at line 3"),
+            "invalid type: null, expected a non-negative integer at line 3"
+        );
+        assert_eq!(
+            plain_serde_message("invalid length 3, expected a tuple of size 2"),
+            "invalid length 3, expected an array of length 2"
+        );
+        assert_eq!(
+            plain_serde_message("invalid type: integer `1`, expected u8x"),
+            "invalid type: integer `1`, expected u8x"
         );
         assert_eq!(
             plain_serde_message("unknown variant `magic`, expected `fm` or `least_squares`"),
