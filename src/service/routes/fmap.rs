@@ -51,10 +51,12 @@ pub(crate) struct DescriptorSpec {
     pub kind: DescriptorKind,
     /// Number of energies (WKS) or times (HKS), default 100 (ignored by SHOT).
     #[serde(default = "default_count")]
+    #[schema(minimum = 1, maximum = 1000)]
     pub count: usize,
-    /// Optional landmark pairs `[source_vertex, target_vertex]` (0-based); each adds 10
-    /// landmark kernel columns of the same family.
+    /// Optional landmark pairs `[source_vertex, target_vertex]` (0-based, each a vertex of its
+    /// mesh); each adds 10 landmark kernel columns of the same family.
     #[serde(default)]
+    #[schema(schema_with = super::landmark_pairs)]
     pub landmarks: Vec<[usize; 2]>,
 }
 
@@ -88,11 +90,15 @@ pub(crate) enum FmapMethod {
 #[serde(deny_unknown_fields)]
 pub(crate) struct FmapRequest {
     /// Id of the stored source mesh X.
+    #[schema(pattern = "^[0-9a-fA-F]{64}$")]
     pub source: String,
     /// Id of the stored target mesh Y.
+    #[schema(pattern = "^[0-9a-fA-F]{64}$")]
     pub target: String,
-    /// Basis size on both shapes (default 30).
+    /// Basis size on both shapes (default 30), at most the server's `max_k` (default 300) and
+    /// the smaller mesh's vertex count − 1.
     #[serde(default = "default_fmap_k")]
+    #[schema(minimum = 1, maximum = 1000)]
     pub k: usize,
     /// Descriptors (default WKS with 100 energies).
     #[serde(default)]
@@ -102,6 +108,7 @@ pub(crate) struct FmapRequest {
     pub method: FmapMethod,
     /// Mask weight μ of `fm` (default 0.1).
     #[serde(default = "default_mu")]
+    #[schema(minimum = 0)]
     pub mu: f64,
 }
 
@@ -147,23 +154,30 @@ pub(crate) struct FmapResponse {
 #[serde(deny_unknown_fields)]
 pub(crate) struct CfmRequest {
     /// Id of the stored source mesh X.
+    #[schema(pattern = "^[0-9a-fA-F]{64}$")]
     pub source: String,
     /// Id of the stored target mesh Y.
+    #[schema(pattern = "^[0-9a-fA-F]{64}$")]
     pub target: String,
-    /// Basis size on both shapes (default 30).
+    /// Basis size on both shapes (default 30), at most the server's `max_k` (default 300) and
+    /// the smaller mesh's vertex count − 1.
     #[serde(default = "default_fmap_k")]
+    #[schema(minimum = 1, maximum = 1000)]
     pub k: usize,
     /// Descriptors (default WKS with 100 energies).
     #[serde(default)]
     pub descriptors: DescriptorSpec,
     /// Coupling weight μ1 (default 10).
     #[serde(default = "default_mu1")]
+    #[schema(minimum = 0)]
     pub mu1: f64,
     /// Funnel weight μ2 (default 0.01).
     #[serde(default = "default_mu2")]
+    #[schema(minimum = 0)]
     pub mu2: f64,
     /// Largest number of NCG iterations (default 80).
     #[serde(default = "default_iterations")]
+    #[schema(minimum = 1, maximum = 100000)]
     pub iterations: usize,
 }
 
@@ -217,6 +231,37 @@ pub(crate) struct CfmResponse {
     pub seconds: f64,
 }
 
+/// Order of the entries of a [`MapMatrix`]: row after row.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, ToSchema)]
+pub(crate) enum MapOrder {
+    /// Row after row (the only order).
+    #[default]
+    #[serde(rename = "row-major")]
+    RowMajor,
+}
+
+/// The functional map of `POST /pointmap`: a dense matrix, row-major, as `/fmap` and `/cfm`
+/// return it (`rows × cols` entries; its `direction` text is ignored).
+#[derive(Debug, Clone, PartialEq, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub(crate) struct MapMatrix {
+    /// Rows: k_Y for `C1`, k_X for `C2` (at most the server's `max_k` and the mesh's vertex
+    /// count − 1).
+    #[schema(minimum = 1, maximum = 1000)]
+    pub rows: usize,
+    /// Columns: k_X for `C1`, k_Y for `C2` (same limits).
+    #[schema(minimum = 1, maximum = 1000)]
+    pub cols: usize,
+    /// `row-major` (the default).
+    #[serde(default)]
+    pub order: MapOrder,
+    /// What the matrix maps (ignored).
+    #[serde(default)]
+    pub direction: Option<String>,
+    /// `rows × cols` entries, row after row.
+    pub data: Vec<f64>,
+}
+
 /// Which map a `POST /pointmap` matrix is.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
 #[serde(rename_all = "snake_case")]
@@ -232,11 +277,13 @@ pub(crate) enum MapDirection {
 #[serde(deny_unknown_fields)]
 pub(crate) struct PointmapRequest {
     /// Id of the stored source mesh X.
+    #[schema(pattern = "^[0-9a-fA-F]{64}$")]
     pub source: String,
     /// Id of the stored target mesh Y.
+    #[schema(pattern = "^[0-9a-fA-F]{64}$")]
     pub target: String,
     /// The functional map, in the unit-area bases (as returned by `/fmap` and `/cfm`).
-    pub map: Matrix,
+    pub map: MapMatrix,
     /// Which map `map` is.
     pub direction: MapDirection,
     /// Use the adjoint relation (`Ψ C1` against `Φ`) instead of the standard one.
@@ -523,7 +570,7 @@ pub(crate) async fn cfm(
     request_body = PointmapRequest,
     responses(
         (status = 200, description = "`target_to_source` (from C1) or `source_to_target` (from C2)", body = PointmapResponse),
-        (status = 422, description = "Invalid parameter (names it, e.g. map.data[12])", body = Problem, content_type = "application/problem+json"),
+        (status = 422, description = "Invalid parameter (names it, e.g. map.data): besides what the schema states, `rows × cols` must be the number of entries, and rows and cols at most the configured `max_k` and the mesh's vertex count − 1", body = Problem, content_type = "application/problem+json"),
         JsonProblems,
     )
 )]
@@ -534,9 +581,6 @@ pub(crate) async fn pointmap(
     let sx = stored(&state, "source", &r.source)?;
     let sy = stored(&state, "target", &r.target)?;
     let mm = &r.map;
-    if mm.order != "row-major" {
-        return Err(Problem::invalid("map.order", "only 'row-major' is supported"));
-    }
     if mm.rows.checked_mul(mm.cols) != Some(mm.data.len()) {
         return Err(Problem::invalid(
             "map.data",

@@ -15,9 +15,12 @@ use crate::service::problem::Problem;
 #[serde(deny_unknown_fields)]
 pub(crate) struct SpectrumRequest {
     /// Id of a stored mesh.
+    #[schema(pattern = "^[0-9a-fA-F]{64}$")]
     pub mesh: String,
-    /// Number of eigenpairs (including the null space), default 100.
+    /// Number of eigenpairs (including the null space), default 100; at most the server's
+    /// `max_k` (default 300) and the mesh's vertex count − 1.
     #[serde(default = "default_k")]
+    #[schema(minimum = 1, maximum = 1000)]
     pub k: usize,
     /// Also return the eigenvectors (|V|×k), default false.
     #[serde(default)]
