@@ -2,6 +2,7 @@
 //! they own ([`super::routes`]); the `/match` answer is the library's
 //! [`crate::pipeline::report::MatchReport`].
 
+use serde_json::{Value, json};
 use utoipa::OpenApi;
 
 use super::cache::CacheStatus;
@@ -36,7 +37,111 @@ use crate::pipeline::report::Matrix;
 )]
 struct ApiDoc;
 
+/// Paths that answer without a key and outside admission (the liveness and readiness probes).
+const OPEN_PATHS: [&str; 2] = ["/healthz", "/readyz"];
+
+/// The pattern of a mesh id.
+const MESH_ID_PATTERN: &str = "^[0-9a-fA-F]{64}$";
+
+/// A problem answer (`application/problem+json`) described by `description`, with a
+/// `Retry-After` header when `retry` is set.
+fn problem_answer(description: &str, retry: bool) -> Value {
+    let mut answer = json!({
+        "description": description,
+        "content": {"application/problem+json": {"schema": {"$ref": "#/components/schemas/Problem"}}},
+    });
+    if retry {
+        answer["headers"] = json!({"retry-after": {
+            "description": "Seconds to wait before retrying",
+            "schema": {"type": "integer", "minimum": 0},
+        }});
+    }
+    answer
+}
+
+/// What the handlers' annotations cannot say, added to the generated document:
+///
+/// * the bearer scheme (API keys), optional on every operation but the open probes (the
+///   server runs without keys unless it has a key file), and the answers of the layers in
+///   front of the handlers: 401, 403, 414, 429 and 503 on every operation but the open
+///   probes, 405 on every operation;
+/// * the `/meshes` body: required, any of the mesh media types, bytes;
+/// * the pattern of the `{id}` path parameter.
+fn complete(doc: &mut Value) {
+    doc["components"]["securitySchemes"] = json!({"bearer": {
+        "type": "http",
+        "scheme": "bearer",
+        "description": "An API key, `Authorization: Bearer <key>`. Needed only when the server has a key file; without one it runs open and ignores the header.",
+    }});
+    let auth = [
+        (
+            401,
+            "No API key, or one the server does not know (only when the server has a key file); sent with `WWW-Authenticate: Bearer`",
+            false,
+        ),
+        (
+            403,
+            "The key's role does not allow this request, the mesh belongs to another key, or the request comes from a foreign web origin",
+            false,
+        ),
+        (414, "The request target (path and query) is longer than 8 KiB", false),
+        (
+            429,
+            "This client is over one of its own limits (connections from its address, meshes stored under its key); retry after `Retry-After` seconds",
+            true,
+        ),
+        (
+            503,
+            "Overloaded (the compute queue or the request slots are full) or shutting down; retry after `Retry-After` seconds",
+            true,
+        ),
+    ];
+    let Some(paths) = doc["paths"].as_object_mut() else { return };
+    for (path, item) in paths.iter_mut() {
+        let open = OPEN_PATHS.contains(&path.as_str());
+        let Some(ops) = item.as_object_mut() else { continue };
+        for op in ops.values_mut() {
+            if !open {
+                op["security"] = json!([{"bearer": []}, {}]);
+            }
+            let Some(responses) = op["responses"].as_object_mut() else { continue };
+            let extra = auth.iter().filter(|_| !open).chain(&[(
+                405,
+                "Method not allowed on this path (the `Allow` header lists the methods)",
+                false,
+            )]);
+            for &(status, description, retry) in extra {
+                responses
+                    .entry(status.to_string())
+                    .or_insert_with(|| problem_answer(description, retry));
+            }
+        }
+    }
+    let id = &mut doc["paths"]["/meshes/{id}"];
+    for method in ["get", "delete"] {
+        if let Some(params) = id[method]["parameters"].as_array_mut() {
+            for p in params {
+                p["schema"]["pattern"] = json!(MESH_ID_PATTERN);
+            }
+        }
+    }
+    let upload = &mut doc["paths"]["/meshes"]["post"]["requestBody"];
+    upload["required"] = json!(true);
+    if let Some(content) = upload["content"].as_object_mut() {
+        for media in content.values_mut() {
+            media["schema"] = json!({"type": "string", "format": "binary"});
+        }
+    }
+}
+
+/// The OpenAPI document as a JSON value.
+fn document() -> Value {
+    let mut doc = serde_json::to_value(ApiDoc::openapi()).unwrap_or(Value::Null);
+    complete(&mut doc);
+    doc
+}
+
 /// The OpenAPI document as pretty JSON.
 pub fn openapi_json() -> String {
-    ApiDoc::openapi().to_pretty_json().unwrap_or_else(|_| "{}".into())
+    serde_json::to_string_pretty(&document()).unwrap_or_else(|_| "{}".into())
 }
