@@ -9,18 +9,32 @@ use axum::http::{HeaderValue, StatusCode, header};
 use axum::response::{IntoResponse, Response};
 
 use super::{BusyProblems, Shared, bytes_rejection, compute, parse_id, stored};
-use crate::mesh::{self, Format, MeshOptions};
+use crate::mesh::{self, Format, MeshError, MeshOptions};
 use crate::service::AppState;
 use crate::service::problem::Problem;
 use crate::service::store::{MeshInfo, StoredMesh};
+
+/// A mesh format name, as the `format` query parameter spells it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Deserialize, utoipa::ToSchema)]
+#[serde(rename_all = "lowercase")]
+#[allow(dead_code)]
+pub(crate) enum FormatName {
+    /// Object File Format.
+    Off,
+    /// Polygon File Format (ascii or binary).
+    Ply,
+    /// Wavefront OBJ.
+    Obj,
+}
 
 /// Query of `POST /meshes`.
 #[derive(Debug, serde::Deserialize, utoipa::IntoParams)]
 #[serde(deny_unknown_fields)]
 #[into_params(parameter_in = Query)]
 pub(crate) struct UploadQuery {
-    /// Mesh format (`off`, `ply`, `obj`); overrides the Content-Type. Omitted with a generic
-    /// Content-Type (or none), the format is sniffed from the content.
+    /// Mesh format (`off`, `ply`, `obj`, lowercase); overrides the Content-Type. Omitted with
+    /// a generic Content-Type (or none), the format is sniffed from the content.
+    #[param(value_type = Option<FormatName>)]
     pub format: Option<String>,
 }
 
@@ -42,10 +56,12 @@ pub(crate) fn format_hint(
     field: &str,
 ) -> Result<Option<Format>, Problem> {
     if let Some(f) = explicit {
-        return f
-            .parse::<Format>()
-            .map(Some)
-            .map_err(|e| Problem::unsupported(e.to_string()).with_field("format"));
+        // Exactly the documented names (`Format`'s parser would also take `OFF` or `.off`).
+        return match f {
+            "off" | "ply" | "obj" => f.parse::<Format>().map(Some),
+            _ => Err(MeshError::UnknownFormatName { found: f.chars().take(64).collect() }),
+        }
+        .map_err(|e| Problem::unsupported(e.to_string()).with_field("format"));
     }
     if let Some(mt) = media_type {
         if let Some(f) = Format::from_mime(mt) {
@@ -99,7 +115,7 @@ pub(crate) async fn import(
         content(("application/octet-stream"), ("model/obj"), ("model/ply"), ("model/off"), ("text/plain"))
     ),
     responses(
-        (status = 201, description = "Stored (the same content always gets the same id)", body = MeshInfo,
+        (status = 201, description = "Stored (the same geometry always gets the same id, whatever the format). `format` is the format of this upload; `GET /meshes/{id}` reports the format of the upload that first stored the geometry.", body = MeshInfo,
             headers(("location" = String, description = "/meshes/{id}"))),
         (status = 400, description = "Malformed query", body = Problem, content_type = "application/problem+json"),
         (status = 415, description = "Unknown format", body = Problem, content_type = "application/problem+json"),
@@ -123,9 +139,12 @@ pub(crate) async fn upload_mesh(State(state): Shared, req: Request) -> Result<Re
     let fmt = format_hint(query.format.as_deref(), ct.as_deref(), None, "body")?;
     let bytes = Bytes::from_request(req, &()).await.map_err(bytes_rejection)?;
     let m = import(&state, bytes, fmt, "body").await?;
+    // The store keeps the first upload's record; the answer names this upload's format.
+    let format = m.info.format.clone();
     let m = state.meshes.insert(Arc::new(m));
-    let loc = format!("/meshes/{}", m.info.id);
-    let mut resp = (StatusCode::CREATED, Json(m.info.clone())).into_response();
+    let info = MeshInfo { format, ..m.info.clone() };
+    let loc = format!("/meshes/{}", info.id);
+    let mut resp = (StatusCode::CREATED, Json(info)).into_response();
     if let Ok(v) = HeaderValue::from_str(&loc) {
         resp.headers_mut().insert(header::LOCATION, v);
     }
@@ -139,7 +158,7 @@ pub(crate) async fn upload_mesh(State(state): Shared, req: Request) -> Result<Re
     tag = "meshes",
     params(("id" = String, Path, description = "Mesh id (64 hex digits)")),
     responses(
-        (status = 200, description = "The mesh", body = MeshInfo),
+        (status = 200, description = "The mesh; `format` is that of the upload that first stored it", body = MeshInfo),
         (status = 404, description = "Unknown or evicted id", body = Problem, content_type = "application/problem+json"),
     )
 )]
