@@ -19,7 +19,9 @@ use faer::{Accum, Mat, MatMut, MatRef, Par, Side};
 /// **minimum-norm** solution. The inverse map is `fm_least_squares(B, A)` (k_X×k_Y).
 pub fn fm_least_squares(a: MatRef<'_, f64>, b: MatRef<'_, f64>) -> Result<Mat<f64>, FmapError> {
     let (kx, ky, _q) = check_descriptors(a, b)?;
-    let svd = a.thin_svd().map_err(|e| FmapError::Decomposition(format!("SVD of A: {e:?}")))?;
+    let svd = a.thin_svd().map_err(|e| {
+        FmapError::Decomposition(format!("SVD of A: {}", crate::util::solver_failure(&e)))
+    })?;
     let (u, s, v) = (svd.U(), svd.S().column_vector(), svd.V());
     let r = s.nrows();
     let smax = if r > 0 { s[0] } else { 0.0 };
@@ -77,9 +79,12 @@ pub fn fm_regularized(
             sys[(j, j)] += mu * mask[(i, j)] + tau;
             rhs[(j, 0)] = bat[(i, j)];
         }
-        let llt = sys
-            .llt(Side::Lower)
-            .map_err(|e| FmapError::Decomposition(format!("Cholesky of row system {i}: {e:?}")))?;
+        let llt = sys.llt(Side::Lower).map_err(|e| {
+            FmapError::Decomposition(format!(
+                "Cholesky of row system {i}: {}",
+                crate::util::solver_failure(&e)
+            ))
+        })?;
         llt.solve_in_place(rhs.as_mut());
         for j in 0..kx {
             c[(i, j)] = rhs[(j, 0)];

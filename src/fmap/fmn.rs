@@ -70,16 +70,18 @@ pub struct FmnResult {
 }
 
 fn sym_eig(m: &Mat<f64>) -> Result<(Mat<f64>, Vec<f64>), FmapError> {
-    let e = m
-        .self_adjoint_eigen(Side::Lower)
-        .map_err(|e| FmapError::Decomposition(format!("eigendecomposition: {e:?}")))?;
+    let e = m.self_adjoint_eigen(Side::Lower).map_err(|e| {
+        FmapError::Decomposition(format!("eigendecomposition: {}", crate::util::solver_failure(&e)))
+    })?;
     let s = e.S().column_vector();
     Ok((e.U().to_owned(), (0..s.nrows()).map(|i| s[i].max(0.0)).collect()))
 }
 
 /// Nuclear norm via singular values.
 fn nuclear(z: &Mat<f64>) -> Result<f64, FmapError> {
-    let s = z.singular_values().map_err(|e| FmapError::Decomposition(format!("SVD: {e:?}")))?;
+    let s = z.singular_values().map_err(|e| {
+        FmapError::Decomposition(format!("SVD: {}", crate::util::solver_failure(&e)))
+    })?;
     Ok(s.iter().sum())
 }
 
@@ -168,7 +170,9 @@ pub fn fmn(
                 tmp[(i, j)] = z[(i, j)] + lam[(i, j)] / rho;
             }
         }
-        let svd = tmp.svd().map_err(|e| FmapError::Decomposition(format!("SVD in SVT: {e:?}")))?;
+        let svd = tmp.svd().map_err(|e| {
+            FmapError::Decomposition(format!("SVD in SVT: {}", crate::util::solver_failure(&e)))
+        })?;
         let (u, sv, v) = (svd.U(), svd.S().column_vector(), svd.V());
         let tau = opts.lambda / rho;
         let mut us = u.to_owned();

@@ -37,7 +37,7 @@ use faer::{Mat, MatRef};
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum FmapError {
     /// An input has the wrong shape. Shapes are `(rows, cols)`; vectors are `(len, 1)`.
-    #[error("shape mismatch for {what}: expected {expected:?}, got {got:?}")]
+    #[error("shape mismatch for {what}: expected {}×{}, got {}×{}", expected.0, expected.1, got.0, got.1)]
     ShapeMismatch {
         /// Which input.
         what: &'static str,

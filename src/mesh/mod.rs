@@ -266,7 +266,7 @@ pub enum MeshError {
         body_bytes: u64,
     },
     /// PLY: the body does not match the header (the PLY reader's message).
-    #[error("ply: bad data in element '{element}' (line {line:?}): {message}")]
+    #[error("ply: bad data in element '{element}'{}: {message}", line.map(|l| format!(" (line {l})")).unwrap_or_default())]
     PlyBadBody {
         /// Element being read.
         element: String,

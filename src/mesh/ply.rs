@@ -127,11 +127,78 @@ fn min_element_bytes(def: &ElementDef, encoding: Encoding) -> u64 {
     size.max(1)
 }
 
+/// The PLY name of a scalar type (`uchar`, `float`, ...).
+fn scalar_name(t: &ScalarType) -> &'static str {
+    match t {
+        ScalarType::Char => "char",
+        ScalarType::UChar => "uchar",
+        ScalarType::Short => "short",
+        ScalarType::UShort => "ushort",
+        ScalarType::Int => "int",
+        ScalarType::UInt => "uint",
+        ScalarType::Float => "float",
+        ScalarType::Double => "double",
+    }
+}
+
+/// A property type as a PLY header writes it (`float`, `list uchar int`).
+fn type_name(t: &PropertyType) -> String {
+    match t {
+        PropertyType::Scalar(s) => scalar_name(s).to_owned(),
+        PropertyType::List(count, item) => {
+            format!("list {} {}", scalar_name(count), scalar_name(item))
+        }
+    }
+}
+
 fn unsupported(element: &str, property: &str, t: &PropertyType) -> MeshError {
     MeshError::PlyUnsupportedType {
         element: element.to_owned(),
         property: property.to_owned(),
-        found: format!("{t:?}"),
+        found: type_name(t),
+    }
+}
+
+/// The PLY reader's message in plain words: its first sentence, with the offending token
+/// when it names one, never its internal (debug) description of the parse state.
+fn plain_message(e: &ParseError) -> String {
+    let text = e.to_string();
+    // "Line 3: Couldn't parse line.\n\tString: '...'\n\tError: ..." (the line is reported apart).
+    let text = match text.split_once(": ") {
+        Some((head, rest)) if head.starts_with("Line ") => rest,
+        _ => text.as_str(),
+    };
+    let first = text.lines().next().unwrap_or("").trim();
+    let value = text
+        .split("Value: '")
+        .nth(1)
+        .and_then(|v| v.split('\'').next())
+        .map(|v| v.chars().take(64).collect::<String>());
+    let summary = if first.starts_with("Expected magic number") {
+        "expected the magic number 'ply' on the first line".to_owned()
+    } else if first.starts_with("Couldn't parse line") {
+        "the header line is not a PLY header line".to_owned()
+    } else if first.starts_with("Property") && first.ends_with("found without preceding element.") {
+        "a property line comes before any element line".to_owned()
+    } else if first.starts_with("Found contradicting format definition") {
+        "the header has two different format lines".to_owned()
+    } else if first.starts_with("Expected element of type") {
+        "the line has fewer values than the header declares".to_owned()
+    } else if first.starts_with("Couldn't read element line")
+        || first.starts_with("Couldn't parse element line")
+        || first.starts_with("Parse error")
+    {
+        "the line does not match the header's properties".to_owned()
+    } else if first.contains("is unsupported by the destination element") {
+        "a property has a type this reader cannot use".to_owned()
+    } else if first.contains('{') || first.contains('(') {
+        "the PLY reader could not read it".to_owned()
+    } else {
+        first.trim_end_matches('.').to_owned()
+    };
+    match value {
+        Some(v) => format!("{summary} ('{v}' is not a number of the declared type)"),
+        None => summary,
     }
 }
 
@@ -184,7 +251,7 @@ fn body_error(e: &ParseError, def: &ElementDef, body_bytes: u64) -> MeshError {
         MeshError::PlyBadBody {
             element: def.name.clone(),
             line: e.line(),
-            message: e.to_string().chars().take(300).collect(),
+            message: plain_message(e),
         }
     }
 }
@@ -196,7 +263,7 @@ pub(crate) fn parse(bytes: &[u8], opts: &MeshOptions) -> Result<PolyMesh, MeshEr
         Parser::<Skip>::new().read_header(&mut reader).map_err(|e| MeshError::BadHeader {
             format: Format::Ply,
             line: e.line().unwrap_or_else(|| reader.line()).max(1),
-            found: e.to_string().chars().take(300).collect(),
+            found: plain_message(&e),
         })?;
     let body_start = reader.get_ref().position();
     let body_bytes = (bytes.len() as u64).saturating_sub(body_start);

@@ -185,12 +185,12 @@ impl Cholesky {
                 ..Default::default()
             },
         )
-        .map_err(|e| err(format!("{e:?}")))?;
+        .map_err(|e| err(crate::util::solver_failure(&e).to_owned()))?;
         let mut values = vec![0.0; symbolic.len_val()];
         let mut mem = MemBuffer::try_new(
             symbolic.factorize_numeric_llt_scratch::<f64>(par, Default::default()),
         )
-        .map_err(|e| err(format!("{e:?}")))?;
+        .map_err(|e| err(crate::util::solver_failure(&e).to_owned()))?;
         symbolic
             .factorize_numeric_llt(
                 &mut values,
@@ -201,7 +201,7 @@ impl Cholesky {
                 MemStack::new(&mut mem),
                 Default::default(),
             )
-            .map_err(|e| err(format!("{e:?}")))?;
+            .map_err(|e| err(crate::util::solver_failure(&e).to_owned()))?;
         let gather = match symbolic.raw() {
             SymbolicCholeskyRaw::Simplicial(sym) => {
                 let fwd = symbolic.perm().map(|p| p.arrays().0.to_vec()).unwrap_or_default();

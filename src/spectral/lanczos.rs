@@ -194,7 +194,7 @@ pub(crate) fn block_lanczos(
         let T = Mat::<f64>::from_fn(m, m, |r, c| 0.5 * (H[(r, c)] + H[(c, r)]));
         let evd = T
             .self_adjoint_eigen(Side::Lower)
-            .map_err(|e| SpectralError::Dense(format!("{e:?}")))?;
+            .map_err(|e| SpectralError::Dense(crate::util::solver_failure(&e).to_owned()))?;
         let s = evd.S().column_vector();
         let U = evd.U();
         // descending order

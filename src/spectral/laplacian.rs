@@ -167,7 +167,7 @@ impl Laplacian {
             }
         }
         let stiffness = SparseColMat::try_new_from_triplets(n, n, &triplets)
-            .map_err(|e| OperatorError::Assembly(format!("{e:?}")))?;
+            .map_err(|e| OperatorError::Assembly(crate::util::solver_failure(&e).to_owned()))?;
         let (n_components, components) = mesh.components();
         let key =
             BasisKey { mesh: mesh.content_hash(), mass: options.mass, mollify: options.mollify };

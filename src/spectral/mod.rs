@@ -307,7 +307,7 @@ pub fn eigenbasis(
         let Sd = dense_scaled_stiffness(&lap.stiffness, &sqrt_m);
         let evd = Sd
             .self_adjoint_eigen(Side::Lower)
-            .map_err(|e| SpectralError::Dense(format!("{e:?}")))?;
+            .map_err(|e| SpectralError::Dense(crate::util::solver_failure(&e).to_owned()))?;
         // Skip the n_comp smallest (the null space), keep the next nev.
         let U = evd.U();
         let avail = n - n_comp;
@@ -614,7 +614,8 @@ fn shifted(
         }
         trip.push(Triplet::new(j, j, -sigma * mass[j]));
     }
-    SparseColMat::try_new_from_triplets(n, n, &trip).map_err(|e| format!("{e:?}"))
+    SparseColMat::try_new_from_triplets(n, n, &trip)
+        .map_err(|e| crate::util::solver_failure(&e).to_owned())
 }
 
 fn scale_rows(mut w: MatMut<'_, f64>, s: &[f64]) {
@@ -681,7 +682,8 @@ fn polish(
     let G = Mat::<f64>::from_fn(r, r, |i, j| 0.5 * (G[(i, j)] + G[(j, i)]));
     let llt = G.llt(Side::Lower).map_err(|e| {
         SpectralError::Dense(format!(
-            "Gram matrix of the Ritz block is not positive definite: {e:?}"
+            "Gram matrix of the Ritz block: {}",
+            crate::util::solver_failure(&e)
         ))
     })?;
     let L = llt.L();
@@ -691,8 +693,9 @@ fn polish(
     let mut Ct = C.transpose().to_owned();
     faer::linalg::triangular_solve::solve_lower_triangular_in_place(L, Ct.as_mut(), par);
     let C = Mat::<f64>::from_fn(r, r, |i, j| 0.5 * (Ct[(i, j)] + Ct[(j, i)]));
-    let evd =
-        C.self_adjoint_eigen(Side::Lower).map_err(|e| SpectralError::Dense(format!("{e:?}")))?;
+    let evd = C
+        .self_adjoint_eigen(Side::Lower)
+        .map_err(|e| SpectralError::Dense(crate::util::solver_failure(&e).to_owned()))?;
     let lam: Vec<f64> = (0..r).map(|i| evd.S().column_vector()[i]).collect();
     // Z = L⁻ᵀ U
     let mut Z = evd.U().to_owned();

@@ -13,3 +13,22 @@ fn never() -> bool {
 pub(crate) fn cancel_or_never(cancel: Option<&dyn Fn() -> bool>) -> &dyn Fn() -> bool {
     cancel.unwrap_or(&never)
 }
+
+/// A linear-algebra failure (an error of `faer`) in plain words, for error messages that
+/// reach users: never the error's debug text.
+pub(crate) fn solver_failure(e: &impl std::fmt::Debug) -> &'static str {
+    let d = format!("{e:?}");
+    if d.contains("NoConvergence") {
+        "did not converge"
+    } else if d.contains("NonPositivePivot") {
+        "the matrix is not positive definite"
+    } else if d.contains("OutOfMemory") {
+        "out of memory"
+    } else if d.contains("IndexOverflow") {
+        "the matrix is too large"
+    } else if d.contains("OutOfBounds") {
+        "an index is out of bounds"
+    } else {
+        "the factorization failed"
+    }
+}
