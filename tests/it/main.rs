@@ -5,6 +5,7 @@ mod support;
 
 mod cli_match;
 mod cli_spectrum;
+mod contract;
 mod demo;
 mod deploy;
 mod descriptors;

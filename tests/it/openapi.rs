@@ -94,6 +94,24 @@ fn response_schema(spec: &Value, s: &Seen) -> Option<Value> {
     Some(schema)
 }
 
+/// Whether `body` is valid against the documented `media` request body of `method path`.
+fn request_valid(spec: &Value, path: &str, method: &str, media: &str, body: &Value) -> bool {
+    let content = &spec["paths"][path][method]["requestBody"]["content"][media];
+    assert!(content.is_object(), "{method} {path} documents no {media} body");
+    let mut schema = content["schema"].clone();
+    schema.as_object_mut().unwrap().insert("components".into(), spec["components"].clone());
+    jsonschema::validator_for(&schema).unwrap().is_valid(body)
+}
+
+/// Whether `options` is valid as the `options` part of the multipart `/match`.
+fn options_part_valid(spec: &Value, options: &Value) -> bool {
+    let mp = &spec["paths"]["/match"]["post"]["requestBody"]["content"]["multipart/form-data"];
+    let name = mp["schema"]["$ref"].as_str().unwrap().rsplit('/').next().unwrap();
+    let mut schema = spec["components"]["schemas"][name]["properties"]["options"].clone();
+    schema.as_object_mut().unwrap().insert("components".into(), spec["components"].clone());
+    jsonschema::validator_for(&schema).unwrap().is_valid(options)
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn server_and_spec_agree() {
     let spec = generated();
@@ -133,7 +151,16 @@ async fn server_and_spec_agree() {
     record(&mut seen, "/meshes/{id}", "delete", c.delete(u(&format!("/meshes/{tmp}")))).await;
     record(&mut seen, "/meshes/{id}", "delete", c.delete(u(&format!("/meshes/{tmp}")))).await;
 
-    let post = |p: &str, v: Value| c.post(u(p)).json(&v);
+    // Every JSON body sent below is checked against the documented request schema first:
+    // `post` sends schema-valid bodies, `post_bad` bodies the schema refuses.
+    let post = |p: &str, v: Value| {
+        assert!(request_valid(&spec, p, "post", "application/json", &v), "{p}: {v} is not valid");
+        c.post(u(p)).json(&v)
+    };
+    let post_bad = |p: &str, v: Value| {
+        assert!(!request_valid(&spec, p, "post", "application/json", &v), "{p}: {v} is valid");
+        c.post(u(p)).json(&v)
+    };
     record(
         &mut seen,
         "/spectrum",
@@ -142,7 +169,8 @@ async fn server_and_spec_agree() {
     )
     .await;
     record(&mut seen, "/spectrum", "post", post("/spectrum", json!({"mesh": ida, "k": 10}))).await;
-    record(&mut seen, "/spectrum", "post", post("/spectrum", json!({"mesh": ida, "k": -1}))).await;
+    record(&mut seen, "/spectrum", "post", post_bad("/spectrum", json!({"mesh": ida, "k": -1})))
+        .await;
     record(&mut seen, "/spectrum", "post", post("/spectrum", json!({"mesh": tmp, "k": 3}))).await;
     record(
         &mut seen,
@@ -164,7 +192,7 @@ async fn server_and_spec_agree() {
         &mut seen,
         "/fmap",
         "post",
-        post("/fmap", json!({"source": ida, "target": idb, "method": "magic"})),
+        post_bad("/fmap", json!({"source": ida, "target": idb, "method": "magic"})),
     )
     .await;
     let cf = record(
@@ -186,7 +214,7 @@ async fn server_and_spec_agree() {
     )
     .await;
     record(&mut seen, "/pointmap", "post", post("/pointmap", json!({"source": ida, "target": idb, "map": cf["c2"], "direction": "target_to_source", "adjoint": true}))).await;
-    record(&mut seen, "/pointmap", "post", post("/pointmap", json!({"source": ida, "target": idb, "map": {"rows": 1, "cols": 1, "data": [1.0], "order": "col-major"}, "direction": "source_to_target"}))).await;
+    record(&mut seen, "/pointmap", "post", post_bad("/pointmap", json!({"source": ida, "target": idb, "map": {"rows": 1, "cols": 1, "data": [1.0], "order": "col-major"}, "direction": "source_to_target"}))).await;
     let opts = json!({"k": 20, "k_init": 10, "method": "fm", "refine": "icp"});
     record(
         &mut seen,
@@ -195,10 +223,13 @@ async fn server_and_spec_agree() {
         post("/match", json!({"source": ida, "target": idb, "options": opts})),
     )
     .await;
+    let options = json!({"k": 20, "k_init": 10});
+    assert!(options_part_valid(&spec, &options));
+    assert!(!options_part_valid(&spec, &Value::Null));
     let form = Form::new()
         .part("source", Part::text(off_text(&src)).file_name("a.off"))
         .part("target", Part::text(obj_text(&tgt)).file_name("b.obj"))
-        .part("options", Part::text(json!({"k": 20, "k_init": 10}).to_string()));
+        .part("options", Part::text(options.to_string()));
     record(&mut seen, "/match", "post", c.post(u("/match")).multipart(form)).await;
     let form =
         Form::new().part("source", Part::text("garbage")).part("target", Part::text("garbage"));
@@ -210,6 +241,48 @@ async fn server_and_spec_agree() {
         c.post(u("/match")).header("content-type", "image/png").body("x"),
     )
     .await;
+    // The inputs the contract refuses: the schema refuses them, and so does the server (with
+    // a 422 naming the field); the integral float is an integer to both.
+    let refused = [
+        ("/spectrum", json!([ida, 5]), "body"),
+        ("/spectrum", json!({"mesh": ida, "k": 0}), "k"),
+        ("/spectrum", json!({"mesh": ida, "k": 114.5}), "k"),
+        ("/spectrum", json!({"mesh": ida, "k": 12, "kk": 1}), "kk"),
+        ("/spectrum", json!({"mesh": "not-an-id", "k": 12}), "mesh"),
+        ("/cfm", json!({"source": ida, "target": idb, "iterations": 0}), "iterations"),
+        (
+            "/fmap",
+            json!({"source": ida, "target": idb, "descriptors": {"count": 0}}),
+            "descriptors.count",
+        ),
+        (
+            "/fmap",
+            json!({"source": ida, "target": idb, "descriptors": {"landmarks": [[0, 1, 2]]}}),
+            "descriptors.landmarks[0]",
+        ),
+        ("/fmap", json!({"source": ida, "target": idb, "descriptors": [1]}), "descriptors"),
+        (
+            "/match",
+            json!({"source": ida, "target": idb, "options": {"k_init": 1}}),
+            "options.k_init",
+        ),
+        ("/match", json!({"source": ida, "target": idb, "options": null}), "options"),
+    ];
+    for (path, body, field) in refused {
+        let p: &'static str = Box::leak(path.to_owned().into_boxed_str());
+        let v = record(&mut seen, p, "post", post_bad(path, body.clone())).await;
+        assert_eq!(
+            (v["status"].as_u64(), v["field"].as_str()),
+            (Some(422), Some(field)),
+            "{path} {body}: {v}"
+        );
+    }
+    let v =
+        record(&mut seen, "/spectrum", "post", post("/spectrum", json!({"mesh": ida, "k": 12.0})))
+            .await;
+    assert_eq!(v["k"], 12, "{v}");
+    // Methods a path does not have: 405, documented on the path's operations.
+    record(&mut seen, "/spectrum", "post", c.put(u("/spectrum"))).await;
     for p in ["/healthz", "/readyz", "/metrics", "/openapi.json", "/openapi.yaml"] {
         let path: &'static str = Box::leak(p.to_owned().into_boxed_str());
         record(&mut seen, path, "get", c.get(u(p))).await;

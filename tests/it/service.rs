@@ -25,9 +25,11 @@ async fn full_flow_upload_match_and_cache() {
     assert_eq!(a["components"], 1);
     assert_eq!(a["boundary_edges"], 0);
     assert!(a["area"].as_f64().unwrap() > 0.0);
-    // The same content (even in another format, sniffed) gives the same id.
-    let again = srv.upload(&obj_text(&src), "application/octet-stream").await;
-    // (the stored record is the first upload's).
+    // The same content (even in another format, sniffed) gives the same id; the answer
+    // reports this upload's format, the stored record stays the first upload's.
+    let mut again = srv.upload(&obj_text(&src), "application/octet-stream").await;
+    assert_eq!(again["format"], "obj");
+    again["format"] = json!("off");
     assert_eq!(again, a);
     let b = srv.upload(&to, "text/plain").await;
     let (ida, idb) = (a["id"].as_str().unwrap(), b["id"].as_str().unwrap());
