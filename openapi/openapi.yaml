@@ -54,25 +54,33 @@ components:
           description: Descriptors (default WKS with 100 energies).
         iterations:
           description: Largest number of NCG iterations (default 80).
-          minimum: 0
+          maximum: 100000
+          minimum: 1
           type: integer
         k:
-          description: Basis size on both shapes (default 30).
-          minimum: 0
+          description: |-
+            Basis size on both shapes (default 30), at most the server's `max_k` (default 300) and
+            the smaller mesh's vertex count − 1.
+          maximum: 1000
+          minimum: 1
           type: integer
         mu1:
           description: Coupling weight μ1 (default 10).
           format: double
+          minimum: 0
           type: number
         mu2:
           description: Funnel weight μ2 (default 0.01).
           format: double
+          minimum: 0
           type: number
         source:
           description: Id of the stored source mesh X.
+          pattern: ^[0-9a-fA-F]{64}$
           type: string
         target:
           description: Id of the stored target mesh Y.
+          pattern: ^[0-9a-fA-F]{64}$
           type: string
       required:
       - source
@@ -135,19 +143,23 @@ components:
       properties:
         count:
           description: Number of energies (WKS) or times (HKS), default 100 (ignored by SHOT).
-          minimum: 0
+          maximum: 1000
+          minimum: 1
           type: integer
         kind:
           $ref: '#/components/schemas/DescriptorKind'
           description: Family (default `wks`).
         landmarks:
-          description: |-
-            Optional landmark pairs `[source_vertex, target_vertex]` (0-based); each adds 10
-            landmark kernel columns of the same family.
+          description: Landmark pairs `[source_vertex, target_vertex]` (0-based)
           items:
+            description: '`[source_vertex, target_vertex]`'
             items:
+              description: A 0-based vertex index
+              maximum: 4294967294
               minimum: 0
               type: integer
+            maxItems: 2
+            minItems: 2
             type: array
           type: array
       type: object
@@ -165,8 +177,11 @@ components:
           $ref: '#/components/schemas/DescriptorSpec'
           description: Descriptors (default WKS with 100 energies).
         k:
-          description: Basis size on both shapes (default 30).
-          minimum: 0
+          description: |-
+            Basis size on both shapes (default 30), at most the server's `max_k` (default 300) and
+            the smaller mesh's vertex count − 1.
+          maximum: 1000
+          minimum: 1
           type: integer
         method:
           $ref: '#/components/schemas/FmapMethod'
@@ -174,12 +189,15 @@ components:
         mu:
           description: Mask weight μ of `fm` (default 0.1).
           format: double
+          minimum: 0
           type: number
         source:
           description: Id of the stored source mesh X.
+          pattern: ^[0-9a-fA-F]{64}$
           type: string
         target:
           description: Id of the stored target mesh Y.
+          pattern: ^[0-9a-fA-F]{64}$
           type: string
       required:
       - source
@@ -234,6 +252,13 @@ components:
       - cache
       - seconds
       type: object
+    FormatName:
+      description: A mesh format name, as the `format` query parameter spells it.
+      enum:
+      - off
+      - ply
+      - obj
+      type: string
     Health:
       description: Answer of the probes.
       properties:
@@ -258,6 +283,48 @@ components:
       enum:
       - source_to_target
       - target_to_source
+      type: string
+    MapMatrix:
+      additionalProperties: false
+      description: |-
+        The functional map of `POST /pointmap`: a dense matrix, row-major, as `/fmap` and `/cfm`
+        return it (`rows × cols` entries; its `direction` text is ignored).
+      properties:
+        cols:
+          description: 'Columns: k_X for `C1`, k_Y for `C2` (same limits).'
+          maximum: 1000
+          minimum: 1
+          type: integer
+        data:
+          description: '`rows × cols` entries, row after row.'
+          items:
+            format: double
+            type: number
+          type: array
+        direction:
+          description: What the matrix maps (ignored).
+          type:
+          - string
+          - 'null'
+        order:
+          $ref: '#/components/schemas/MapOrder'
+          description: '`row-major` (the default).'
+        rows:
+          description: |-
+            Rows: k_Y for `C1`, k_X for `C2` (at most the server's `max_k` and the mesh's vertex
+            count − 1).
+          maximum: 1000
+          minimum: 1
+          type: integer
+      required:
+      - rows
+      - cols
+      - data
+      type: object
+    MapOrder:
+      description: 'Order of the entries of a [`MapMatrix`]: row after row.'
+      enum:
+      - row-major
       type: string
     MatchDescriptors:
       description: Descriptor family of `/match` (the pipeline's `--descriptors`).
@@ -334,9 +401,11 @@ components:
           description: Options.
         source:
           description: Id of the stored source mesh X.
+          pattern: ^[0-9a-fA-F]{64}$
           type: string
         target:
           description: Id of the stored target mesh Y.
+          pattern: ^[0-9a-fA-F]{64}$
           type: string
       required:
       - source
@@ -350,31 +419,25 @@ components:
       - fmn
       type: string
     MatchMultipart:
+      additionalProperties: false
       description: |-
-        `POST /match` with uploads: parts `source` and `target` (mesh files; the format from
-        the part's Content-Type, its file name, or sniffed) and an optional JSON part `options`.
+        `POST /match` with uploads: parts `source` and `target` (mesh files, OFF, PLY or OBJ; the
+        format from the part's Content-Type, its file name, or sniffed) and an optional part
+        `options`, a JSON object. Each part at most once; no other parts.
       properties:
         options:
-          oneOf:
-          - type: 'null'
-          - $ref: '#/components/schemas/MatchOptionsSpec'
-            description: Options as JSON.
+          $ref: '#/components/schemas/MatchOptionsSpec'
+          description: Options, a JSON object (as `options` of the JSON form; not `null`).
         source:
           contentMediaType: application/octet-stream
           description: Source mesh file.
-          items:
-            format: int32
-            minimum: 0
-            type: integer
-          type: array
+          format: binary
+          type: string
         target:
           contentMediaType: application/octet-stream
           description: Target mesh file.
-          items:
-            format: int32
-            minimum: 0
-            type: integer
-          type: array
+          format: binary
+          type: string
       required:
       - source
       - target
@@ -389,23 +452,32 @@ components:
           - $ref: '#/components/schemas/MatchDescriptors'
             description: Descriptor family (default `wks`, as `cfm match`).
         k:
-          description: Final basis size (default 100).
-          minimum: 0
+          description: |-
+            Final basis size (default 100); at least `k_init`, and at most the server's `max_k`
+            (default 300) and the smaller mesh's vertex count − 1.
+          maximum: 1000
+          minimum: 2
           type:
           - integer
           - 'null'
         k_init:
-          description: Basis size of the initial maps (default 20).
-          minimum: 0
+          description: Basis size of the initial maps (default 20); at most `k`.
+          maximum: 1000
+          minimum: 2
           type:
           - integer
           - 'null'
         landmarks:
-          description: Landmark pairs `[source_vertex, target_vertex]` (0-based).
+          description: Landmark pairs `[source_vertex, target_vertex]` (0-based)
           items:
+            description: '`[source_vertex, target_vertex]`'
             items:
+              description: A 0-based vertex index
+              maximum: 4294967294
               minimum: 0
               type: integer
+            maxItems: 2
+            minItems: 2
             type: array
           type: array
         method:
@@ -655,13 +727,15 @@ components:
           $ref: '#/components/schemas/MapDirection'
           description: Which map `map` is.
         map:
-          $ref: '#/components/schemas/Matrix'
+          $ref: '#/components/schemas/MapMatrix'
           description: The functional map, in the unit-area bases (as returned by `/fmap` and `/cfm`).
         source:
           description: Id of the stored source mesh X.
+          pattern: ^[0-9a-fA-F]{64}$
           type: string
         target:
           description: Id of the stored target mesh Y.
+          pattern: ^[0-9a-fA-F]{64}$
           type: string
       required:
       - source
@@ -724,7 +798,7 @@ components:
           - string
           - 'null'
         retry_after:
-          description: Seconds to wait before retrying (503 only; also sent as `Retry-After`).
+          description: Seconds to wait before retrying (429 and 503; also sent as `Retry-After`).
           format: int64
           minimum: 0
           type:
@@ -755,11 +829,15 @@ components:
           description: Also return the eigenvectors (|V|×k), default false.
           type: boolean
         k:
-          description: Number of eigenpairs (including the null space), default 100.
-          minimum: 0
+          description: |-
+            Number of eigenpairs (including the null space), default 100; at most the server's
+            `max_k` (default 300) and the mesh's vertex count − 1.
+          maximum: 1000
+          minimum: 1
           type: integer
         mesh:
           description: Id of a stored mesh.
+          pattern: ^[0-9a-fA-F]{64}$
           type: string
       required:
       - mesh
@@ -804,6 +882,11 @@ components:
       - cache
       - seconds
       type: object
+  securitySchemes:
+    bearer:
+      description: 'An API key, `Authorization: Bearer <key>`. Needed only when the server has a key file; without one it runs open and ignores the header.'
+      scheme: bearer
+      type: http
 info:
   description: Dense shape correspondence with (coupled) functional maps. Every error is an RFC 9457 problem (application/problem+json). A request that runs past the server's deadline is cancelled and answered 504 (the one status of cancellation). Functional maps are in the unit-area eigenbases (the basis of a mesh scaled to area 1), so answers do not depend on the meshes' units; C1 is k_Y×k_X and maps source coefficients to target coefficients.
   license:
@@ -835,18 +918,42 @@ paths:
               schema:
                 $ref: '#/components/schemas/Problem'
           description: Malformed JSON
+        '401':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: 'No API key, or one the server does not know (only when the server has a key file); sent with `WWW-Authenticate: Bearer`'
+        '403':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: The key's role does not allow this request, the mesh belongs to another key, or the request comes from a foreign web origin
         '404':
           content:
             application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
           description: Unknown mesh id
+        '405':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: Method not allowed on this path (the `Allow` header lists the methods)
         '413':
           content:
             application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
           description: Body larger than the limit
+        '414':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: The request target (path and query) is longer than 8 KiB
         '415':
           content:
             application/problem+json:
@@ -858,7 +965,19 @@ paths:
             application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
-          description: Invalid parameter (names it)
+          description: 'Invalid parameter (names it): a value the schema does not allow, a key given twice, or one that does not fit the meshes or the configuration (k at most the server''s max_k and the vertex count − 1, landmark vertices that exist)'
+        '429':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: This client is over one of its own limits (connections from its address, meshes stored under its key); retry after `Retry-After` seconds
+          headers:
+            retry-after:
+              description: Seconds to wait before retrying
+              schema:
+                minimum: 0
+                type: integer
         '503':
           content:
             application/problem+json:
@@ -871,6 +990,9 @@ paths:
               schema:
                 $ref: '#/components/schemas/Problem'
           description: 'Deadline exceeded: the request was cancelled'
+      security:
+      - bearer: []
+      - {}
       summary: Coupled functional maps `C1`, `C2` (paper eq. 10).
       tags:
       - compute
@@ -896,18 +1018,42 @@ paths:
               schema:
                 $ref: '#/components/schemas/Problem'
           description: Malformed JSON
+        '401':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: 'No API key, or one the server does not know (only when the server has a key file); sent with `WWW-Authenticate: Bearer`'
+        '403':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: The key's role does not allow this request, the mesh belongs to another key, or the request comes from a foreign web origin
         '404':
           content:
             application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
           description: Unknown mesh id
+        '405':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: Method not allowed on this path (the `Allow` header lists the methods)
         '413':
           content:
             application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
           description: Body larger than the limit
+        '414':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: The request target (path and query) is longer than 8 KiB
         '415':
           content:
             application/problem+json:
@@ -919,7 +1065,19 @@ paths:
             application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
-          description: Invalid parameter (names it)
+          description: 'Invalid parameter (names it): a value the schema does not allow, a key given twice, or one that does not fit the meshes or the configuration (k at most the server''s max_k and the vertex count − 1, landmark vertices that exist)'
+        '429':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: This client is over one of its own limits (connections from its address, meshes stored under its key); retry after `Retry-After` seconds
+          headers:
+            retry-after:
+              description: Seconds to wait before retrying
+              schema:
+                minimum: 0
+                type: integer
         '503':
           content:
             application/problem+json:
@@ -932,6 +1090,9 @@ paths:
               schema:
                 $ref: '#/components/schemas/Problem'
           description: 'Deadline exceeded: the request was cancelled'
+      security:
+      - bearer: []
+      - {}
       summary: A functional map `C1` (source → target coefficients) by a closed-form method.
       tags:
       - compute
@@ -945,6 +1106,12 @@ paths:
               schema:
                 $ref: '#/components/schemas/Health'
           description: Alive
+        '405':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: Method not allowed on this path (the `Allow` header lists the methods)
       summary: 'Liveness: the process answers.'
       tags:
       - probes
@@ -979,18 +1146,42 @@ paths:
               schema:
                 $ref: '#/components/schemas/Problem'
           description: Malformed JSON or multipart
+        '401':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: 'No API key, or one the server does not know (only when the server has a key file); sent with `WWW-Authenticate: Bearer`'
+        '403':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: The key's role does not allow this request, the mesh belongs to another key, or the request comes from a foreign web origin
         '404':
           content:
             application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
           description: Unknown mesh id
+        '405':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: Method not allowed on this path (the `Allow` header lists the methods)
         '413':
           content:
             application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
           description: Body larger than the limit
+        '414':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: The request target (path and query) is longer than 8 KiB
         '415':
           content:
             application/problem+json:
@@ -1003,6 +1194,18 @@ paths:
               schema:
                 $ref: '#/components/schemas/Problem'
           description: Invalid mesh or parameter (names it)
+        '429':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: This client is over one of its own limits (connections from its address, meshes stored under its key); retry after `Retry-After` seconds
+          headers:
+            retry-after:
+              description: Seconds to wait before retrying
+              schema:
+                minimum: 0
+                type: integer
         '503':
           content:
             application/problem+json:
@@ -1015,6 +1218,9 @@ paths:
               schema:
                 $ref: '#/components/schemas/Problem'
           description: 'Deadline exceeded: the request was cancelled'
+      security:
+      - bearer: []
+      - {}
       summary: 'Dense correspondence between two meshes: the object `cfm match` prints.'
       tags:
       - compute
@@ -1023,28 +1229,44 @@ paths:
       operationId: upload_mesh
       parameters:
       - description: |-
-          Mesh format (`off`, `ply`, `obj`); overrides the Content-Type. Omitted with a generic
-          Content-Type (or none), the format is sniffed from the content.
+          Mesh format (`off`, `ply`, `obj`, lowercase); overrides the Content-Type. Omitted with
+          a generic Content-Type (or none), the format is sniffed from the content.
         in: query
         name: format
         required: false
         schema:
-          type: string
+          $ref: '#/components/schemas/FormatName'
       requestBody:
         content:
-          application/octet-stream: {}
-          model/obj: {}
-          model/off: {}
-          model/ply: {}
-          text/plain: {}
+          application/octet-stream:
+            schema:
+              format: binary
+              type: string
+          model/obj:
+            schema:
+              format: binary
+              type: string
+          model/off:
+            schema:
+              format: binary
+              type: string
+          model/ply:
+            schema:
+              format: binary
+              type: string
+          text/plain:
+            schema:
+              format: binary
+              type: string
         description: A mesh file (OFF, PLY or OBJ). The format comes from the `format` query parameter, the Content-Type (model/obj, model/ply, model/off, ...), or is sniffed.
+        required: true
       responses:
         '201':
           content:
             application/json:
               schema:
                 $ref: '#/components/schemas/MeshInfo'
-          description: Stored (the same content always gets the same id)
+          description: Stored (the same geometry always gets the same id, whatever the format). `format` is the format of this upload; `GET /meshes/{id}` reports the format of the upload that first stored the geometry.
           headers:
             location:
               description: /meshes/{id}
@@ -1056,12 +1278,36 @@ paths:
               schema:
                 $ref: '#/components/schemas/Problem'
           description: Malformed query
+        '401':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: 'No API key, or one the server does not know (only when the server has a key file); sent with `WWW-Authenticate: Bearer`'
+        '403':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: The key's role does not allow this request, the mesh belongs to another key, or the request comes from a foreign web origin
+        '405':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: Method not allowed on this path (the `Allow` header lists the methods)
         '413':
           content:
             application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
           description: Body larger than the limit
+        '414':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: The request target (path and query) is longer than 8 KiB
         '415':
           content:
             application/problem+json:
@@ -1074,6 +1320,18 @@ paths:
               schema:
                 $ref: '#/components/schemas/Problem'
           description: Invalid mesh (names the face, vertex or line)
+        '429':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: This client is over one of its own limits (connections from its address, meshes stored under its key); retry after `Retry-After` seconds
+          headers:
+            retry-after:
+              description: Seconds to wait before retrying
+              schema:
+                minimum: 0
+                type: integer
         '503':
           content:
             application/problem+json:
@@ -1086,6 +1344,9 @@ paths:
               schema:
                 $ref: '#/components/schemas/Problem'
           description: 'Deadline exceeded: the request was cancelled'
+      security:
+      - bearer: []
+      - {}
       summary: Uploads a mesh file; stores it under its content hash.
       tags:
       - meshes
@@ -1098,16 +1359,68 @@ paths:
         name: id
         required: true
         schema:
+          pattern: ^[0-9a-fA-F]{64}$
           type: string
       responses:
         '204':
           description: Removed
+        '401':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: 'No API key, or one the server does not know (only when the server has a key file); sent with `WWW-Authenticate: Bearer`'
+        '403':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: The key's role does not allow this request, the mesh belongs to another key, or the request comes from a foreign web origin
         '404':
           content:
             application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
           description: Unknown or evicted id
+        '405':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: Method not allowed on this path (the `Allow` header lists the methods)
+        '414':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: The request target (path and query) is longer than 8 KiB
+        '429':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: This client is over one of its own limits (connections from its address, meshes stored under its key); retry after `Retry-After` seconds
+          headers:
+            retry-after:
+              description: Seconds to wait before retrying
+              schema:
+                minimum: 0
+                type: integer
+        '503':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: Overloaded (the compute queue or the request slots are full) or shutting down; retry after `Retry-After` seconds
+          headers:
+            retry-after:
+              description: Seconds to wait before retrying
+              schema:
+                minimum: 0
+                type: integer
+      security:
+      - bearer: []
+      - {}
       summary: Removes a stored mesh (its cached bases stay until evicted).
       tags:
       - meshes
@@ -1119,6 +1432,7 @@ paths:
         name: id
         required: true
         schema:
+          pattern: ^[0-9a-fA-F]{64}$
           type: string
       responses:
         '200':
@@ -1126,13 +1440,64 @@ paths:
             application/json:
               schema:
                 $ref: '#/components/schemas/MeshInfo'
-          description: The mesh
+          description: The mesh; `format` is that of the upload that first stored it
+        '401':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: 'No API key, or one the server does not know (only when the server has a key file); sent with `WWW-Authenticate: Bearer`'
+        '403':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: The key's role does not allow this request, the mesh belongs to another key, or the request comes from a foreign web origin
         '404':
           content:
             application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
           description: Unknown or evicted id
+        '405':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: Method not allowed on this path (the `Allow` header lists the methods)
+        '414':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: The request target (path and query) is longer than 8 KiB
+        '429':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: This client is over one of its own limits (connections from its address, meshes stored under its key); retry after `Retry-After` seconds
+          headers:
+            retry-after:
+              description: Seconds to wait before retrying
+              schema:
+                minimum: 0
+                type: integer
+        '503':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: Overloaded (the compute queue or the request slots are full) or shutting down; retry after `Retry-After` seconds
+          headers:
+            retry-after:
+              description: Seconds to wait before retrying
+              schema:
+                minimum: 0
+                type: integer
+      security:
+      - bearer: []
+      - {}
       summary: A stored mesh's summary.
       tags:
       - meshes
@@ -1146,6 +1511,57 @@ paths:
               schema:
                 type: string
           description: Requests and latencies by route and status, queue depth, running jobs, cache hits/misses/bytes
+        '401':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: 'No API key, or one the server does not know (only when the server has a key file); sent with `WWW-Authenticate: Bearer`'
+        '403':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: The key's role does not allow this request, the mesh belongs to another key, or the request comes from a foreign web origin
+        '405':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: Method not allowed on this path (the `Allow` header lists the methods)
+        '414':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: The request target (path and query) is longer than 8 KiB
+        '429':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: This client is over one of its own limits (connections from its address, meshes stored under its key); retry after `Retry-After` seconds
+          headers:
+            retry-after:
+              description: Seconds to wait before retrying
+              schema:
+                minimum: 0
+                type: integer
+        '503':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: Overloaded (the compute queue or the request slots are full) or shutting down; retry after `Retry-After` seconds
+          headers:
+            retry-after:
+              description: Seconds to wait before retrying
+              schema:
+                minimum: 0
+                type: integer
+      security:
+      - bearer: []
+      - {}
       summary: Prometheus metrics (text format 0.0.4).
       tags:
       - probes
@@ -1159,6 +1575,57 @@ paths:
               schema:
                 type: object
           description: The OpenAPI 3.1 document
+        '401':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: 'No API key, or one the server does not know (only when the server has a key file); sent with `WWW-Authenticate: Bearer`'
+        '403':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: The key's role does not allow this request, the mesh belongs to another key, or the request comes from a foreign web origin
+        '405':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: Method not allowed on this path (the `Allow` header lists the methods)
+        '414':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: The request target (path and query) is longer than 8 KiB
+        '429':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: This client is over one of its own limits (connections from its address, meshes stored under its key); retry after `Retry-After` seconds
+          headers:
+            retry-after:
+              description: Seconds to wait before retrying
+              schema:
+                minimum: 0
+                type: integer
+        '503':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: Overloaded (the compute queue or the request slots are full) or shutting down; retry after `Retry-After` seconds
+          headers:
+            retry-after:
+              description: Seconds to wait before retrying
+              schema:
+                minimum: 0
+                type: integer
+      security:
+      - bearer: []
+      - {}
       summary: This OpenAPI document, as JSON.
       tags:
       - probes
@@ -1170,8 +1637,59 @@ paths:
           content:
             application/yaml:
               schema:
-                type: string
+                type: object
           description: The OpenAPI 3.1 document
+        '401':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: 'No API key, or one the server does not know (only when the server has a key file); sent with `WWW-Authenticate: Bearer`'
+        '403':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: The key's role does not allow this request, the mesh belongs to another key, or the request comes from a foreign web origin
+        '405':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: Method not allowed on this path (the `Allow` header lists the methods)
+        '414':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: The request target (path and query) is longer than 8 KiB
+        '429':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: This client is over one of its own limits (connections from its address, meshes stored under its key); retry after `Retry-After` seconds
+          headers:
+            retry-after:
+              description: Seconds to wait before retrying
+              schema:
+                minimum: 0
+                type: integer
+        '503':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: Overloaded (the compute queue or the request slots are full) or shutting down; retry after `Retry-After` seconds
+          headers:
+            retry-after:
+              description: Seconds to wait before retrying
+              schema:
+                minimum: 0
+                type: integer
+      security:
+      - bearer: []
+      - {}
       summary: This OpenAPI document, as YAML (the committed openapi/openapi.yaml).
       tags:
       - probes
@@ -1197,18 +1715,42 @@ paths:
               schema:
                 $ref: '#/components/schemas/Problem'
           description: Malformed JSON
+        '401':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: 'No API key, or one the server does not know (only when the server has a key file); sent with `WWW-Authenticate: Bearer`'
+        '403':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: The key's role does not allow this request, the mesh belongs to another key, or the request comes from a foreign web origin
         '404':
           content:
             application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
           description: Unknown mesh id
+        '405':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: Method not allowed on this path (the `Allow` header lists the methods)
         '413':
           content:
             application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
           description: Body larger than the limit
+        '414':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: The request target (path and query) is longer than 8 KiB
         '415':
           content:
             application/problem+json:
@@ -1220,7 +1762,19 @@ paths:
             application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
-          description: Invalid parameter (names it, e.g. map.data[12])
+          description: 'Invalid parameter (names it, e.g. map.data): besides what the schema states, `rows × cols` must be the number of entries, and rows and cols at most the configured `max_k` and the mesh''s vertex count − 1'
+        '429':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: This client is over one of its own limits (connections from its address, meshes stored under its key); retry after `Retry-After` seconds
+          headers:
+            retry-after:
+              description: Seconds to wait before retrying
+              schema:
+                minimum: 0
+                type: integer
         '503':
           content:
             application/problem+json:
@@ -1233,6 +1787,9 @@ paths:
               schema:
                 $ref: '#/components/schemas/Problem'
           description: 'Deadline exceeded: the request was cancelled'
+      security:
+      - bearer: []
+      - {}
       summary: The point map of a functional map.
       tags:
       - compute
@@ -1246,6 +1803,12 @@ paths:
               schema:
                 $ref: '#/components/schemas/Health'
           description: Ready
+        '405':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: Method not allowed on this path (the `Allow` header lists the methods)
         '503':
           content:
             application/json:
@@ -1277,18 +1840,42 @@ paths:
               schema:
                 $ref: '#/components/schemas/Problem'
           description: Malformed JSON
+        '401':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: 'No API key, or one the server does not know (only when the server has a key file); sent with `WWW-Authenticate: Bearer`'
+        '403':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: The key's role does not allow this request, the mesh belongs to another key, or the request comes from a foreign web origin
         '404':
           content:
             application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
           description: Unknown mesh id
+        '405':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: Method not allowed on this path (the `Allow` header lists the methods)
         '413':
           content:
             application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
           description: Body larger than the limit
+        '414':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: The request target (path and query) is longer than 8 KiB
         '415':
           content:
             application/problem+json:
@@ -1300,7 +1887,19 @@ paths:
             application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
-          description: Invalid parameter (names it)
+          description: 'Invalid parameter (names it): a value the schema does not allow, a key given twice, or one that does not fit the meshes or the configuration (k at most the server''s max_k and the vertex count − 1, landmark vertices that exist)'
+        '429':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: This client is over one of its own limits (connections from its address, meshes stored under its key); retry after `Retry-After` seconds
+          headers:
+            retry-after:
+              description: Seconds to wait before retrying
+              schema:
+                minimum: 0
+                type: integer
         '503':
           content:
             application/problem+json:
@@ -1313,6 +1912,9 @@ paths:
               schema:
                 $ref: '#/components/schemas/Problem'
           description: 'Deadline exceeded: the request was cancelled'
+      security:
+      - bearer: []
+      - {}
       summary: Eigenvalues (and optionally eigenvectors) of a stored mesh's Laplacian.
       tags:
       - compute

@@ -33,7 +33,7 @@ use crate::pipeline::report::Matrix;
         health::openapi_json,
         health::openapi_yaml,
     ),
-    components(schemas(Problem, MeshInfo, CacheStatus, Matrix))
+    components(schemas(Problem, MeshInfo, CacheStatus, Matrix, meshes::FormatName))
 )]
 struct ApiDoc;
 
@@ -65,7 +65,8 @@ fn problem_answer(description: &str, retry: bool) -> Value {
 ///   server runs without keys unless it has a key file), and the answers of the layers in
 ///   front of the handlers: 401, 403, 414, 429 and 503 on every operation but the open
 ///   probes, 405 on every operation;
-/// * the `/meshes` body: required, any of the mesh media types, bytes;
+/// * the `/meshes` body: required, any of the mesh media types, bytes; no parts but the
+///   documented ones in the multipart `/match`;
 /// * the pattern of the `{id}` path parameter.
 fn complete(doc: &mut Value) {
     doc["components"]["securitySchemes"] = json!({"bearer": {
@@ -125,6 +126,8 @@ fn complete(doc: &mut Value) {
             }
         }
     }
+    // The multipart /match has no other parts (the server answers 422 naming one).
+    doc["components"]["schemas"]["MatchMultipart"]["additionalProperties"] = json!(false);
     let upload = &mut doc["paths"]["/meshes"]["post"]["requestBody"];
     upload["required"] = json!(true);
     if let Some(content) = upload["content"].as_object_mut() {

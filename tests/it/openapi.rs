@@ -305,6 +305,8 @@ async fn server_and_spec_agree() {
         let Some(schema) = response_schema(&spec, s) else { continue };
         let instance: Value = if s.content_type.contains("json") {
             serde_json::from_str(&s.body).unwrap()
+        } else if s.content_type.contains("yaml") {
+            yaml_serde::from_str(&s.body).unwrap()
         } else {
             Value::String(s.body.clone())
         };

@@ -69,7 +69,7 @@ pub(crate) async fn openapi_json(State(state): Shared) -> Response {
 
 /// This OpenAPI document, as YAML (the committed openapi/openapi.yaml).
 #[utoipa::path(get, path = "/openapi.yaml", tag = "probes",
-    responses((status = 200, description = "The OpenAPI 3.1 document", body = String, content_type = "application/yaml")))]
+    responses((status = 200, description = "The OpenAPI 3.1 document", body = Object, content_type = "application/yaml")))]
 pub(crate) async fn openapi_yaml() -> Response {
     ([(header::CONTENT_TYPE, "application/yaml")], crate::service::OPENAPI_YAML).into_response()
 }
