@@ -152,7 +152,7 @@ set +e
   cd "$report"
   PYTHONPATH=$root/.ci${PYTHONPATH:+:$PYTHONPATH} SCHEMATHESIS_HOOKS=schemathesis_hooks \
     timeout --signal=INT --kill-after=20 "$max_time" \
-    "$venv/bin/schemathesis" run "${schema[@]}" \
+    "$venv/bin/schemathesis" --config-file "$root/.ci/schemathesis.toml" run "${schema[@]}" \
     --checks all --max-examples "$max_examples" --seed "$seed" --workers 2 --continue-on-failure \
     --request-timeout 40 --generation-database none --no-color \
     --suppress-health-check too_slow,filter_too_much,data_too_large \

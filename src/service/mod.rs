@@ -24,7 +24,7 @@
 //!
 //! | error | status |
 //! |---|---|
-//! | malformed JSON, multipart or query | 400 `malformed-request` |
+//! | malformed JSON (also data after the value), multipart or query | 400 `malformed-request` |
 //! | no API key, or an unknown one | 401 `unauthorized` + `WWW-Authenticate` |
 //! | a role too low, another key's mesh, a foreign `Origin` | 403 `forbidden` |
 //! | the body did not arrive within the body timeout | 408 `request-timeout` |
@@ -35,6 +35,7 @@
 //! | body above the limit; `MeshError::TooManyBytes` | 413 `too-large` |
 //! | body not JSON; unknown mesh format (`MeshError::UnknownFormat…`) | 415 `unsupported-format` |
 //! | other `MeshError`; `MatchError::Operator` | 422 `invalid-mesh` |
+//! | a body the document's schema refuses, a key or multipart part twice (`routes::strict`) | 422 `invalid-parameter` naming the field |
 //! | invalid request parameter; `DescriptorError`, `ShotError`; `FmapError::InvalidParameter`; `MatchError::{InvalidK, LandmarkOutOfRange, NoLandmarks, UserDescriptors}` | 422 `invalid-parameter` |
 //! | other `FmapError`; `MatchError::{Spectral, Shot, Refine}` | 422 `computation-failed` |
 //! | `JobError::Overloaded` (queue full), too many requests in flight, the body budget spent, all connections busy, stopping | 503 `overloaded` + `Retry-After` |
