@@ -131,12 +131,15 @@ def _id_field(rng, value):
 
 
 def _int(v):
+    """An integer as JSON Schema counts them (integral floats such as 840.0 included)."""
+    if isinstance(v, float):
+        return v.is_integer()
     return isinstance(v, int) and not isinstance(v, bool)
 
 
 def _fold(obj, key, cap, low=0):
     if isinstance(obj, dict) and _int(obj.get(key)) and obj[key] > cap:
-        obj[key] = low + obj[key] % (cap + 1 - low)
+        obj[key] = low + int(obj[key]) % (cap + 1 - low)
 
 
 def _sizes(rng, obj, keys):
@@ -156,7 +159,7 @@ def _sizes(rng, obj, keys):
 def _landmarks(obj):
     marks = obj.get("landmarks") if isinstance(obj, dict) else None
     if isinstance(marks, list):
-        obj["landmarks"] = [[v % 500 if _int(v) else v for v in pair] if isinstance(pair, list) else pair
+        obj["landmarks"] = [[int(v) % 500 if _int(v) else v for v in pair] if isinstance(pair, list) else pair
                             for pair in marks]
 
 

@@ -59,10 +59,11 @@ components:
           type: integer
         k:
           description: |-
-            Basis size on both shapes (default 30), at most the server's `max_k` (default 300) and
-            the smaller mesh's vertex count − 1.
+            Basis size on both shapes (default 30): at least 2 (the descriptors need an eigenvalue
+            above zero), at most the server's `max_k` (default 300) and the smaller mesh's vertex
+            count − 1.
           maximum: 1000
-          minimum: 1
+          minimum: 2
           type: integer
         mu1:
           description: Coupling weight μ1 (default 10).
@@ -178,10 +179,11 @@ components:
           description: Descriptors (default WKS with 100 energies).
         k:
           description: |-
-            Basis size on both shapes (default 30), at most the server's `max_k` (default 300) and
-            the smaller mesh's vertex count − 1.
+            Basis size on both shapes (default 30): at least 2 (the descriptors need an eigenvalue
+            above zero), at most the server's `max_k` (default 300) and the smaller mesh's vertex
+            count − 1.
           maximum: 1000
-          minimum: 1
+          minimum: 2
           type: integer
         method:
           $ref: '#/components/schemas/FmapMethod'

@@ -55,10 +55,11 @@ fn the_internals_pattern_catches_what_it_should() {
 #[test]
 fn the_document_states_the_limits() {
     let spec = spec();
-    for (s, f) in [("SpectrumRequest", "k"), ("FmapRequest", "k"), ("CfmRequest", "k")] {
-        let k = &schema(&spec, s)["properties"][f];
-        assert_eq!(k["minimum"], 1, "{s}.{f}: {k}");
-        assert_eq!(k["maximum"], 1000, "{s}.{f}: {k}");
+    // The descriptors of /fmap and /cfm need an eigenvalue above zero: k = 2 at least.
+    for (s, min) in [("SpectrumRequest", 1), ("FmapRequest", 2), ("CfmRequest", 2)] {
+        let k = &schema(&spec, s)["properties"]["k"];
+        assert_eq!(k["minimum"], min, "{s}.k: {k}");
+        assert_eq!(k["maximum"], 1000, "{s}.k: {k}");
     }
     assert_eq!(schema(&spec, "CfmRequest")["properties"]["iterations"]["minimum"], 1);
     assert_eq!(schema(&spec, "DescriptorSpec")["properties"]["count"]["minimum"], 1);

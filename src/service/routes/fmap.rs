@@ -95,10 +95,11 @@ pub(crate) struct FmapRequest {
     /// Id of the stored target mesh Y.
     #[schema(pattern = "^[0-9a-fA-F]{64}$")]
     pub target: String,
-    /// Basis size on both shapes (default 30), at most the server's `max_k` (default 300) and
-    /// the smaller mesh's vertex count − 1.
+    /// Basis size on both shapes (default 30): at least 2 (the descriptors need an eigenvalue
+    /// above zero), at most the server's `max_k` (default 300) and the smaller mesh's vertex
+    /// count − 1.
     #[serde(default = "default_fmap_k")]
-    #[schema(minimum = 1, maximum = 1000)]
+    #[schema(minimum = 2, maximum = 1000)]
     pub k: usize,
     /// Descriptors (default WKS with 100 energies).
     #[serde(default)]
@@ -159,10 +160,11 @@ pub(crate) struct CfmRequest {
     /// Id of the stored target mesh Y.
     #[schema(pattern = "^[0-9a-fA-F]{64}$")]
     pub target: String,
-    /// Basis size on both shapes (default 30), at most the server's `max_k` (default 300) and
-    /// the smaller mesh's vertex count − 1.
+    /// Basis size on both shapes (default 30): at least 2 (the descriptors need an eigenvalue
+    /// above zero), at most the server's `max_k` (default 300) and the smaller mesh's vertex
+    /// count − 1.
     #[serde(default = "default_fmap_k")]
-    #[schema(minimum = 1, maximum = 1000)]
+    #[schema(minimum = 2, maximum = 1000)]
     pub k: usize,
     /// Descriptors (default WKS with 100 energies).
     #[serde(default)]
