@@ -968,6 +968,12 @@ paths:
               schema:
                 $ref: '#/components/schemas/Problem'
           description: Method not allowed on this path (the `Allow` header lists the methods)
+        '408':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: The body did not arrive within the server's body timeout; the connection is closed
         '413':
           content:
             application/problem+json:
@@ -1068,6 +1074,12 @@ paths:
               schema:
                 $ref: '#/components/schemas/Problem'
           description: Method not allowed on this path (the `Allow` header lists the methods)
+        '408':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: The body did not arrive within the server's body timeout; the connection is closed
         '413':
           content:
             application/problem+json:
@@ -1196,6 +1208,12 @@ paths:
               schema:
                 $ref: '#/components/schemas/Problem'
           description: Method not allowed on this path (the `Allow` header lists the methods)
+        '408':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: The body did not arrive within the server's body timeout; the connection is closed
         '413':
           content:
             application/problem+json:
@@ -1322,6 +1340,12 @@ paths:
               schema:
                 $ref: '#/components/schemas/Problem'
           description: Method not allowed on this path (the `Allow` header lists the methods)
+        '408':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: The body did not arrive within the server's body timeout; the connection is closed
         '413':
           content:
             application/problem+json:
@@ -1443,7 +1467,7 @@ paths:
             application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
-          description: Overloaded (the compute queue or the request slots are full) or shutting down; retry after `Retry-After` seconds
+          description: Overloaded (the compute queue, the request slots, the body budget or the connections are full) or stopping; retry after `Retry-After` seconds
           headers:
             retry-after:
               description: Seconds to wait before retrying
@@ -1522,7 +1546,7 @@ paths:
             application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
-          description: Overloaded (the compute queue or the request slots are full) or shutting down; retry after `Retry-After` seconds
+          description: Overloaded (the compute queue, the request slots, the body budget or the connections are full) or stopping; retry after `Retry-After` seconds
           headers:
             retry-after:
               description: Seconds to wait before retrying
@@ -1586,7 +1610,7 @@ paths:
             application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
-          description: Overloaded (the compute queue or the request slots are full) or shutting down; retry after `Retry-After` seconds
+          description: Overloaded (the compute queue, the request slots, the body budget or the connections are full) or stopping; retry after `Retry-After` seconds
           headers:
             retry-after:
               description: Seconds to wait before retrying
@@ -1650,7 +1674,7 @@ paths:
             application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
-          description: Overloaded (the compute queue or the request slots are full) or shutting down; retry after `Retry-After` seconds
+          description: Overloaded (the compute queue, the request slots, the body budget or the connections are full) or stopping; retry after `Retry-After` seconds
           headers:
             retry-after:
               description: Seconds to wait before retrying
@@ -1714,7 +1738,7 @@ paths:
             application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
-          description: Overloaded (the compute queue or the request slots are full) or shutting down; retry after `Retry-After` seconds
+          description: Overloaded (the compute queue, the request slots, the body budget or the connections are full) or stopping; retry after `Retry-After` seconds
           headers:
             retry-after:
               description: Seconds to wait before retrying
@@ -1773,6 +1797,12 @@ paths:
               schema:
                 $ref: '#/components/schemas/Problem'
           description: Method not allowed on this path (the `Allow` header lists the methods)
+        '408':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: The body did not arrive within the server's body timeout; the connection is closed
         '413':
           content:
             application/problem+json:
@@ -1901,6 +1931,12 @@ paths:
               schema:
                 $ref: '#/components/schemas/Problem'
           description: Method not allowed on this path (the `Allow` header lists the methods)
+        '408':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: The body did not arrive within the server's body timeout; the connection is closed
         '413':
           content:
             application/problem+json:

@@ -64,7 +64,7 @@ fn problem_answer(description: &str, retry: bool) -> Value {
 /// * the bearer scheme (API keys), optional on every operation but the open probes (the
 ///   server runs without keys unless it has a key file), and the answers of the layers in
 ///   front of the handlers: 401, 403, 414, 429 and 503 on every operation but the open
-///   probes, 405 on every operation;
+///   probes, 408 on every operation with a body, 405 on every operation;
 /// * the `/meshes` body: required, any of the mesh media types, bytes; no parts but the
 ///   documented ones in the multipart `/match`;
 /// * the pattern of the `{id}` path parameter.
@@ -93,7 +93,7 @@ fn complete(doc: &mut Value) {
         ),
         (
             503,
-            "Overloaded (the compute queue or the request slots are full) or shutting down; retry after `Retry-After` seconds",
+            "Overloaded (the compute queue, the request slots, the body budget or the connections are full) or stopping; retry after `Retry-After` seconds",
             true,
         ),
     ];
@@ -101,11 +101,20 @@ fn complete(doc: &mut Value) {
     for (path, item) in paths.iter_mut() {
         let open = OPEN_PATHS.contains(&path.as_str());
         let Some(ops) = item.as_object_mut() else { continue };
-        for op in ops.values_mut() {
+        for (method, op) in ops.iter_mut() {
             if !open {
                 op["security"] = json!([{"bearer": []}, {}]);
             }
+            let has_body = method == "post";
             let Some(responses) = op["responses"].as_object_mut() else { continue };
+            if has_body {
+                responses.entry("408").or_insert_with(|| {
+                    problem_answer(
+                        "The body did not arrive within the server's body timeout; the connection is closed",
+                        false,
+                    )
+                });
+            }
             let extra = auth.iter().filter(|_| !open).chain(&[(
                 405,
                 "Method not allowed on this path (the `Allow` header lists the methods)",

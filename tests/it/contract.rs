@@ -104,6 +104,7 @@ fn the_document_states_the_limits() {
             for status in ["401", "403", "414", "429", "503"] {
                 assert!(r.get(status).is_some(), "{method} {path}: no {status}");
             }
+            assert_eq!(r.get("408").is_some(), method == "post", "{method} {path}: 408");
         }
     }
 }
