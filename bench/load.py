@@ -475,18 +475,24 @@ class LoadTest:
         while time.monotonic() - t0 < a.hold:
             fds.append((round(time.monotonic() - t0), self.probe.fds()))
             await asyncio.sleep(1.0)
-        stop.set()
-        good = await wb
-        outcomes = bucket_outcomes(conns)
-        await close_all(conns)
-        peak = await rss.stop()
-        self.add_rows("slow", good, peak)
+        good, outcomes, peak = await self.end_hostile("slow", stop, wb, conns, rss)
         rec = {"hostile": outcomes, "hold_s": a.hold, "fds": fds, "peak_rss_kib": peak,
                "well_behaved": {k: summarize(v) for k, v in good.items()}}
         print(f"  {a.slow_conns} slow bodies, held {a.hold} s: {outcomes}")
         print(f"  server fds during the hold: {fds[0][1] if fds else '-'} .. "
               f"{max((x[1] or 0) for x in fds) if fds else '-'}")
         return rec
+
+    async def end_hostile(self, name, stop, wb, conns, rss):
+        """Stops the well-behaved client and closes the hostile connections of scenario
+        `name`; records its rows; returns (well-behaved results, hostile outcomes, peak RSS)."""
+        stop.set()
+        good = await wb
+        outcomes = bucket_outcomes(conns)
+        await close_all(conns)
+        peak = await rss.stop()
+        self.add_rows(name, good, peak)
+        return good, outcomes, peak
 
     async def sc_idle(self):
         a = self.args
@@ -507,12 +513,7 @@ class LoadTest:
             if t >= a.idle_seconds:
                 break
             await asyncio.sleep(1.0)
-        stop.set()
-        good = await wb
-        outcomes = bucket_outcomes(conns)
-        await close_all(conns)
-        peak = await rss.stop()
-        self.add_rows("idle", good, peak)
+        good, outcomes, peak = await self.end_hostile("idle", stop, wb, conns, rss)
         print(f"  {a.idle_conns} idle connections, {connected} connected (server fds before: {fds0})")
         step = max(1, len(timeline) // 8)
         for p in timeline[::step] + ([timeline[-1]] if (len(timeline) - 1) % step else []):
