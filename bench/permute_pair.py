@@ -1,6 +1,6 @@
 """Writes a permuted, rotated, scaled and translated copy of a pair's target and its truth.
 
-    python bench/permute_pair.py DATA_DIR PAIR_ID OUT_DIR [--seed 1]
+    python bench/permute_pair.py DATA_DIR PAIR_ID OUT_DIR [--seed 1] [--subdivide L]
 
 Reads the pair from DATA_DIR/pairs.tsv (shape_A = source X, shape_B = target Y, ground truth
 B -> A). Writes OUT_DIR/PAIR_ID.src.off (A as it is), OUT_DIR/PAIR_ID.tgt.off (B with its
@@ -9,6 +9,10 @@ random factor in [0.5, 2] and translated) and OUT_DIR/PAIR_ID.truth.txt (lines
 `target_vertex source_vertex` in the new target numbering, 0-based). Prints
 `PAIR_ID nv_src nv_tgt n_truth_rows`. Deterministic for a given seed. Output goes outside the
 repository (the data is research-licensed).
+
+With --subdivide L both shapes are first midpoint-subdivided L times (each triangle into four,
+about 4^L times the vertices, the original vertices keeping their numbers, so the truth rows
+stay valid), and the files are named PAIR_ID_sL.*: the large pairs of bench/MATCH.md.
 """
 
 import argparse
@@ -18,6 +22,7 @@ import sys
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from make_big_mesh import midpoint_subdivide  # noqa: E402
 from offmesh import read_off, write_off  # noqa: E402
 
 
@@ -38,6 +43,7 @@ def main():
     ap.add_argument("pair")
     ap.add_argument("out")
     ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--subdivide", type=int, default=0)
     a = ap.parse_args()
     rows = [line.rstrip("\n").split("\t") for line in open(os.path.join(a.data, "pairs.tsv"))]
     head, rows = rows[0], rows[1:]
@@ -47,6 +53,10 @@ def main():
     rec = rec[0]
     va, fa = read_off(os.path.join(a.data, rec["shape_A"]))
     vb, fb = read_off(os.path.join(a.data, rec["shape_B"]))
+    for _ in range(a.subdivide):
+        va, fa = midpoint_subdivide(va, fa)
+        vb, fb = midpoint_subdivide(vb, fb)
+    name = a.pair if a.subdivide == 0 else f"{a.pair}_s{a.subdivide}"
     gt = np.loadtxt(os.path.join(a.data, rec["gt_file"]), dtype=np.int64)
     if rec["gt_format"] == "dense":
         pairs = np.column_stack([np.arange(len(gt)), gt])
@@ -62,11 +72,11 @@ def main():
     shift = rng.normal(size=3)
     vb_new = scale * vb_new @ rot.T + shift
     os.makedirs(a.out, exist_ok=True)
-    write_off(os.path.join(a.out, f"{a.pair}.src.off"), va, fa)
-    write_off(os.path.join(a.out, f"{a.pair}.tgt.off"), vb_new, fb_new)
+    write_off(os.path.join(a.out, f"{name}.src.off"), va, fa)
+    write_off(os.path.join(a.out, f"{name}.tgt.off"), vb_new, fb_new)
     truth = np.column_stack([perm[pairs[:, 0]], pairs[:, 1]])
-    np.savetxt(os.path.join(a.out, f"{a.pair}.truth.txt"), truth, fmt="%d")
-    print(a.pair, len(va), len(vb_new), len(truth))
+    np.savetxt(os.path.join(a.out, f"{name}.truth.txt"), truth, fmt="%d")
+    print(name, len(va), len(vb_new), len(truth))
 
 
 if __name__ == "__main__":

@@ -405,6 +405,14 @@ components:
           items:
             $ref: '#/components/schemas/MatchRetryCandidate'
           type: array
+        proxy:
+          oneOf:
+          - type: 'null'
+          - $ref: '#/components/schemas/MatchProxy'
+            description: |-
+              Present when the pair was matched through coarse proxies (meshes above the
+              `proxy_above` threshold): the vertex counts the pipeline ran on. The point maps are
+              lifted to every vertex; `c1`, `c2` and the other diagnostics are the proxies'.
         spectral_energy:
           description: |-
             ZoomOut energy of the final maps, `Σ_y m_y ‖Ψ[y] − (Φ C1ᵀ)[π_YX(y)]‖²` on unit-area
@@ -526,6 +534,21 @@ components:
           type:
           - number
           - 'null'
+      type: object
+    MatchProxy:
+      description: The meshes a proxied match ran on.
+      properties:
+        source_vertices:
+          description: Vertices of the source the pipeline ran on (its proxy, or the source itself).
+          minimum: 0
+          type: integer
+        target_vertices:
+          description: Vertices of the target the pipeline ran on.
+          minimum: 0
+          type: integer
+      required:
+      - source_vertices
+      - target_vertices
       type: object
     MatchRefine:
       description: Refinement of `/match`.

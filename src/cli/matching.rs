@@ -10,7 +10,7 @@ use cfm::geodesic::{GeodesicError, HeatGeodesics, HeatOptions};
 use cfm::mesh::{self, MeshOptions};
 use cfm::pipeline::report::Matrix;
 use cfm::pipeline::{
-    self, DescriptorOptions, Descriptors, MatchOptions, Method, Refinement, ZoomOutPlan,
+    self, DescriptorOptions, Descriptors, MatchOptions, Method, ProxyPlan, Refinement, ZoomOutPlan,
 };
 use cfm::spectral::laplacian::{Laplacian, LaplacianOptions};
 use faer::Mat;
@@ -86,6 +86,14 @@ pub struct MatchArgs {
     /// start (false).
     #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
     cfm_init_oriented: bool,
+    /// Meshes with more vertices than this are matched through a coarse proxy of
+    /// `--proxy-vertices` vertices (quadric edge collapses; the point maps are lifted to every
+    /// vertex); 0 = never.
+    #[arg(long, default_value_t = ProxyPlan::default().above)]
+    proxy_above: usize,
+    /// Vertices of a proxy (at least 4).
+    #[arg(long, default_value_t = ProxyPlan::default().vertices)]
+    proxy_vertices: usize,
     /// Threads of faer's parallel kernels (0 = all cores). The default is 1: faer's split of
     /// the pipeline's many small products and factorisations was measured slower than one
     /// thread (bench/MATCH.md). Independent coarse tasks run on two threads either way: the
@@ -227,8 +235,15 @@ pub fn run_match(a: MatchArgs) -> Result<(), String> {
         retry_below: (a.retry_below > -1.0).then_some(a.retry_below),
         cfm_init_oriented: a.cfm_init_oriented,
         landmarks,
+        proxy: ProxyPlan {
+            above: if a.proxy_above == 0 { usize::MAX } else { a.proxy_above },
+            vertices: a.proxy_vertices,
+        },
         ..Default::default()
     };
+    if a.proxy_vertices < 4 {
+        return Err(format!("--proxy-vertices needs at least 4, got {}", a.proxy_vertices));
+    }
     if a.retry_below.is_nan() {
         return Err("--retry-below needs a number (−1 or less turns the retry off), got NaN".into());
     }
@@ -277,6 +292,11 @@ pub struct EvalArgs {
     /// and `c2`).
     #[arg(long)]
     target: Option<PathBuf>,
+    /// Evaluate about this many truth rows, evenly spaced in the file (every ⌈rows/N⌉-th row;
+    /// 0 = all): one heat solve per distinct source vertex of the rows is what a large mesh
+    /// pays for.
+    #[arg(long, default_value_t = 0)]
+    rows: usize,
 }
 
 /// The vertex-index array `map[key]`: `None` when the key is absent or null, an error when it
@@ -340,8 +360,12 @@ pub fn run_eval(a: EvalArgs) -> Result<(), String> {
     }
     let truth_text =
         std::fs::read_to_string(&a.truth).map_err(|e| format!("{}: {e}", a.truth.display()))?;
-    let truth = eval::parse_truth(&truth_text, t2s.len(), src.n_vertices())
+    let mut truth = eval::parse_truth(&truth_text, t2s.len(), src.n_vertices())
         .map_err(|e| format!("{}: {e}", a.truth.display()))?;
+    if a.rows > 0 && truth.len() > a.rows {
+        let every = truth.len().div_ceil(a.rows);
+        truth = truth.into_iter().step_by(every).collect();
+    }
     let lap = Laplacian::new(&src, &LaplacianOptions::default())
         .map_err(|e| GeodesicError::from(e).to_string())?;
     let geo = HeatGeodesics::new(&src, &lap, &HeatOptions::default()).map_err(|e| e.to_string())?;

@@ -2,6 +2,7 @@
 
 use std::time::Duration;
 
+use cfm::pipeline::ProxyPlan;
 use cfm::service::{self, AppState, ServiceConfig};
 
 #[derive(Debug, clap::Args)]
@@ -22,11 +23,18 @@ pub struct ServeArgs {
     #[arg(long, env = "CFM_STORE_BYTES", default_value_t = 512 << 20)]
     store_bytes: u64,
     /// Largest request body in bytes.
-    #[arg(long, env = "CFM_BODY_LIMIT", default_value_t = 64 << 20)]
+    #[arg(long, env = "CFM_BODY_LIMIT", default_value_t = 192 << 20)]
     body_limit: usize,
     /// Largest mesh vertex count.
-    #[arg(long, env = "CFM_MAX_VERTICES", default_value_t = 250_000)]
+    #[arg(long, env = "CFM_MAX_VERTICES", default_value_t = 2_000_000)]
     max_vertices: usize,
+    /// `/match` runs meshes with more vertices than this through a coarse proxy of
+    /// `--proxy-vertices` vertices (the point maps are lifted to every vertex); 0 = never.
+    #[arg(long, env = "CFM_PROXY_ABOVE", default_value_t = ProxyPlan::default().above)]
+    proxy_above: usize,
+    /// Vertices of a proxy (at least 4).
+    #[arg(long, env = "CFM_PROXY_VERTICES", default_value_t = ProxyPlan::default().vertices)]
+    proxy_vertices: usize,
     /// Largest basis size k a request may ask for.
     #[arg(long, env = "CFM_MAX_K", default_value_t = 300)]
     max_k: usize,
@@ -69,7 +77,7 @@ pub struct ServeArgs {
     grace: f64,
     /// Bytes of request bodies held at once; a request is charged twice its body's length
     /// before the body is read, and waits (then 503) when the budget is spent.
-    #[arg(long, env = "CFM_BODY_BUDGET", default_value_t = 256 << 20)]
+    #[arg(long, env = "CFM_BODY_BUDGET", default_value_t = 512 << 20)]
     body_budget: u64,
     /// Seconds a client has to send its request headers (and to start its next request on a
     /// kept-alive connection).
@@ -164,6 +172,10 @@ pub fn run(a: ServeArgs) -> Result<(), String> {
         cache_dir_bytes: a.cache_dir_bytes,
         body_limit: a.body_limit,
         max_vertices: a.max_vertices,
+        proxy: ProxyPlan {
+            above: if a.proxy_above == 0 { usize::MAX } else { a.proxy_above },
+            vertices: a.proxy_vertices,
+        },
         max_k: a.max_k.max(1),
         deadline: Duration::from_secs_f64(a.deadline),
         max_inflight: a.max_inflight.max(1),

@@ -1,5 +1,5 @@
 //! Triangle meshes: import from bytes (OFF, PLY, OBJ), validation, topology, consistent outward
-//! windings ([`orient`]), content hash.
+//! windings ([`orient`]), content hash, coarse proxies ([`simplify`]).
 //!
 //! # Conventions
 //!
@@ -24,6 +24,7 @@ mod obj;
 mod off;
 pub mod orient;
 mod ply;
+pub mod simplify;
 pub mod synthetic;
 mod text;
 mod topology;

@@ -32,6 +32,10 @@ pub struct Diagnostics {
     /// first run first; empty when the orientation score of the first run's probe was not
     /// below the threshold.
     pub orientation_retry: Vec<RetryCandidate>,
+    /// The vertex counts (source, target) of the meshes the pipeline ran on when the pair was
+    /// matched through proxies ([`super::ProxyPlan`]; a mesh below the threshold counts its
+    /// own vertices); `None` at full resolution.
+    pub proxy: Option<(usize, usize)>,
 }
 
 /// Where a candidate of the orientation retry started from.

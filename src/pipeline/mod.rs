@@ -32,6 +32,9 @@
 //!    FAUST 012 → BCICP 001 (−0.32; the mirror repair, 0.68, is kept), and on no other pair,
 //!    whose default maps score 0.82–0.99 (bench/MATCH.md).
 //!
+//! Meshes above [`MatchOptions::proxy`]'s threshold (60 000 vertices by default) are matched
+//! through coarse proxies, and the point maps lifted to every vertex ([`proxy`]).
+//!
 //! [`Method::Cfm`] (started from the oriented FM maps), [`Method::FmReg`] and [`Method::Fmn`]
 //! return two independently computed maps, `target_to_source` from `C1` and
 //! `source_to_target` from `C2`.
@@ -43,6 +46,7 @@
 mod diagnostics;
 mod initial;
 mod options;
+pub mod proxy;
 mod refinement;
 pub mod report;
 mod retry;
@@ -54,6 +58,7 @@ pub use options::{
     BijectivePlan, DescriptorOptions, Descriptors, MatchError, MatchOptions, Method, Refinement,
     ZoomOutPlan,
 };
+pub use proxy::{Proxies, ProxyPlan};
 pub use retry::reflective_self_map;
 
 use crate::fmap;
@@ -89,8 +94,11 @@ pub fn basis(
     )
 }
 
-/// Matches `source` (X) to `target` (Y); see the module docs. `cancel`, when given, is polled
-/// in every long loop; [`MatchError::Cancelled`] when it says so.
+/// Matches `source` (X) to `target` (Y); see the module docs. A mesh above the threshold of
+/// `opts.proxy` is matched through its proxy ([`Proxies`]): the pipeline runs on the proxies
+/// and both point maps are lifted to every vertex (stages `proxy` and `lift` in `seconds`,
+/// the proxies' sizes in [`Diagnostics::proxy`]). `cancel`, when given, is polled in every
+/// long loop; [`MatchError::Cancelled`] when it says so.
 pub fn match_shapes(
     source: &TriMesh,
     target: &TriMesh,
@@ -100,19 +108,27 @@ pub fn match_shapes(
     let cancel = crate::util::cancel_or_never(cancel);
     options::check_options(source, target, opts)?;
     let t = Instant::now();
+    let proxies = Proxies::new(source, target, &opts.proxy)?;
+    let proxy_secs = t.elapsed().as_secs_f64();
+    let (ws, wt) = proxies.working(source, target);
+    let wopts = proxies.working_options(source, target, opts);
+    let t = Instant::now();
     // The two eigenbases on two threads, stopped together.
     let (bx, by) = crate::util::join::join_cancellable(
         cancel,
-        |c| basis(source, opts.k, "source", Some(c)),
-        |c| basis(target, opts.k, "target", Some(c)),
+        |c| basis(ws, opts.k, "source", Some(c)),
+        |c| basis(wt, opts.k, "target", Some(c)),
         Result::is_err,
     );
     let by = by.unwrap_or(Err(MatchError::Cancelled));
     let (bx, by) = (bx?, by?);
     let secs = t.elapsed().as_secs_f64();
-    let mut r = match_bases(source, target, &bx, &by, opts, Some(cancel))?;
+    let mut r = match_bases(ws, wt, &bx, &by, &wopts, Some(cancel))?;
     r.seconds.insert(0, ("eigenbases", secs));
-    Ok(r)
+    if proxies.any() {
+        r.seconds.insert(0, ("proxy", proxy_secs));
+    }
+    Ok(proxies.lift(source, target, r))
 }
 
 /// The pipeline after the eigenbases: `bx` and `by` are the bases of `source` and `target`
@@ -261,6 +277,7 @@ impl Started {
             coupling_residual: fmap::coupling_residual(r.c1.as_ref(), r.c2.as_ref()),
             descriptors: self.init.descriptors,
             orientation_retry: Vec::new(),
+            proxy: None,
         };
         MatchResult {
             target_to_source: r.t2s,

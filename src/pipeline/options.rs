@@ -10,9 +10,12 @@ use crate::descriptors::{self, DescriptorError};
 use crate::fmap::fm::{LapMask, PyFmOptions};
 use crate::fmap::{self, FmapError};
 use crate::mesh::TriMesh;
+use crate::mesh::simplify::SimplifyError;
 use crate::refine::{IcpOptions, RefineError, ZoomOutOptions};
 use crate::spectral::laplacian::OperatorError;
 use crate::spectral::{self, SpectralBasis, SpectralError};
+
+use super::proxy::ProxyPlan;
 
 /// How the initial functional maps are computed.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
@@ -255,6 +258,9 @@ pub struct MatchOptions {
     /// [`TriMesh::outward_orientation`]; a surface without a clear outward side (a flat or
     /// saddle-like open piece) gets none, and the retry is best off there. See bench/MATCH.md.
     pub retry_below: Option<f64>,
+    /// Which meshes are matched through coarse proxies and how coarse ([`ProxyPlan`]): the
+    /// default leaves meshes up to 60 000 vertices as they are.
+    pub proxy: ProxyPlan,
 }
 
 impl Default for MatchOptions {
@@ -283,6 +289,7 @@ impl Default for MatchOptions {
             cfm_init_oriented: true,
             refine: Refinement::default(),
             retry_below: Some(0.5),
+            proxy: ProxyPlan::default(),
         }
     }
 }
@@ -389,6 +396,14 @@ pub enum MatchError {
     /// A start map handed to [`super::match_bases_from`] does not fit the meshes.
     #[error("start map: {0}")]
     StartMap(String),
+    /// The proxy of a large mesh could not be built ([`ProxyPlan`]).
+    #[error("proxy of the {which}: {source}")]
+    Proxy {
+        /// "source" or "target".
+        which: &'static str,
+        /// Cause.
+        source: SimplifyError,
+    },
     /// The caller's cancel flag was raised.
     #[error("cancelled")]
     Cancelled,

@@ -138,6 +138,21 @@ pub struct DiagnosticsReport {
     /// The candidates of the orientation retry, the first run first (empty when its score
     /// was not below `retry_below`).
     pub orientation_retry: Vec<RetryReport>,
+    /// Present when the pair was matched through coarse proxies (meshes above the
+    /// `proxy_above` threshold): the vertex counts the pipeline ran on. The point maps are
+    /// lifted to every vertex; `c1`, `c2` and the other diagnostics are the proxies'.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub proxy: Option<ProxyReport>,
+}
+
+/// The meshes a proxied match ran on.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[cfg_attr(feature = "service", derive(utoipa::ToSchema), schema(as = MatchProxy))]
+pub struct ProxyReport {
+    /// Vertices of the source the pipeline ran on (its proxy, or the source itself).
+    pub source_vertices: usize,
+    /// Vertices of the target the pipeline ran on.
+    pub target_vertices: usize,
 }
 
 impl From<&Diagnostics> for DiagnosticsReport {
@@ -151,6 +166,7 @@ impl From<&Diagnostics> for DiagnosticsReport {
             spectral_energy: finite(d.spectral_energy),
             orientation: finite(d.orientation),
             orientation_retry: d.orientation_retry.iter().map(RetryReport::from).collect(),
+            proxy: d.proxy.map(|(s, t)| ProxyReport { source_vertices: s, target_vertices: t }),
         }
     }
 }

@@ -2,6 +2,8 @@
 
 use std::time::Duration;
 
+use crate::pipeline::ProxyPlan;
+
 /// Limits and sizes of the service. [`ServiceConfig::default`] gives the documented defaults.
 #[derive(Debug, Clone)]
 pub struct ServiceConfig {
@@ -19,10 +21,16 @@ pub struct ServiceConfig {
     /// and an upload the cap cannot hold beside the other meshes is refused (507). Must be
     /// positive.
     pub cache_dir_bytes: u64,
-    /// Largest request body in bytes (default 64 MiB).
+    /// Largest request body in bytes (default 192 MiB: a multipart `/match` of two binary PLY
+    /// meshes of a million vertices each).
     pub body_limit: usize,
-    /// Largest mesh vertex count (default 250 000).
+    /// Largest mesh vertex count (default 2 000 000). `/match` runs meshes above
+    /// [`ServiceConfig::proxy`]'s threshold through proxies, so its cost stays bounded; the
+    /// other routes work at full resolution.
     pub max_vertices: usize,
+    /// When `/match` uses coarse proxies (default [`ProxyPlan::default`]: above 60 000
+    /// vertices, proxies of 30 000).
+    pub proxy: ProxyPlan,
     /// Largest basis size k a request may ask for (default 300).
     pub max_k: usize,
     /// Deadline of one request; past it the answer is 504 and its job is cancelled
@@ -34,7 +42,7 @@ pub struct ServiceConfig {
     /// Least `Retry-After` of 503 answers, in seconds; the service suggests more when its
     /// queue is deep (the measured job time × jobs ahead / workers; default 1).
     pub retry_after_secs: u64,
-    /// Bytes of request bodies held at once (default 256 MiB). A request with a body is
+    /// Bytes of request bodies held at once (default 512 MiB). A request with a body is
     /// charged twice its length (the body and what parsing it allocates) before its body is
     /// read; beyond the budget it waits up to [`ServiceConfig::budget_wait`], then gets 503.
     pub body_budget: u64,
@@ -86,13 +94,14 @@ impl Default for ServiceConfig {
             cache_bytes: 1 << 30,
             store_bytes: 512 << 20,
             cache_dir_bytes: Self::DEFAULT_CACHE_DIR_BYTES,
-            body_limit: 64 << 20,
-            max_vertices: 250_000,
+            body_limit: 192 << 20,
+            max_vertices: 2_000_000,
+            proxy: ProxyPlan::default(),
             max_k: 300,
             deadline: Duration::from_secs(120),
             max_inflight: 64,
             retry_after_secs: 1,
-            body_budget: 256 << 20,
+            body_budget: 512 << 20,
             budget_wait: Duration::from_secs(10),
             header_timeout: Duration::from_secs(10),
             body_timeout: Duration::from_secs(60),

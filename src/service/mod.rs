@@ -37,7 +37,7 @@
 //! | other `MeshError`; `MatchError::Operator` | 422 `invalid-mesh` |
 //! | a body the document's schema refuses, a key or multipart part twice (`routes::strict`) | 422 `invalid-parameter` naming the field |
 //! | invalid request parameter; `DescriptorError`, `ShotError`; `FmapError::InvalidParameter`; `MatchError::{InvalidK, LandmarkOutOfRange, NoLandmarks, UserDescriptors}` | 422 `invalid-parameter` |
-//! | other `FmapError`; `MatchError::{Spectral, Shot, Refine}` | 422 `computation-failed` |
+//! | other `FmapError`; `MatchError::{Spectral, Shot, Proxy, Refine}` | 422 `computation-failed` |
 //! | `JobError::Overloaded` (queue full), too many requests in flight, the body budget spent, all connections busy, stopping | 503 `overloaded` + `Retry-After` |
 //! | the meshes fill the cache directory's cap, or its disk is full | 507 `insufficient-storage` |
 //! | cancellation: the deadline passed (`JobError::Cancelled`, `MatchError::Cancelled`, a cancelled search) | 504 `deadline-exceeded` |

@@ -295,7 +295,9 @@ impl From<MatchError> for Problem {
             MatchError::Operator { which, .. } => {
                 Self::invalid_mesh(e.to_string()).with_field(which)
             }
-            MatchError::Spectral { which, .. } | MatchError::Shot { which, .. } => {
+            MatchError::Spectral { which, .. }
+            | MatchError::Shot { which, .. }
+            | MatchError::Proxy { which, .. } => {
                 Self::computation_failed(e.to_string()).with_field(which)
             }
             MatchError::Descriptor(d) => d.into(),

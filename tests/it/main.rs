@@ -26,6 +26,7 @@ mod operators;
 mod orientation;
 mod persistence;
 mod pointmap;
+mod proxy;
 mod retry;
 mod service;
 mod shot;

@@ -1,5 +1,7 @@
 //! `POST /match`: the whole pipeline ([`pipeline::match_bases`]) on two uploads or two stored
-//! meshes, answered with the [`MatchReport`] that `cfm match` prints.
+//! meshes, answered with the [`MatchReport`] that `cfm match` prints. Meshes above the
+//! server's proxy threshold ([`crate::service::ServiceConfig::proxy`]) are matched through
+//! their proxies ([`pipeline::Proxies`]), as by `cfm match`.
 
 use std::sync::Arc;
 use std::time::Instant;
@@ -13,7 +15,7 @@ use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
 use super::meshes::{format_hint, import};
-use super::{BusyProblems, JsonRequest, Shared, compute, pair_bases, stored, strict};
+use super::{BusyProblems, JsonRequest, Shared, compute, stored, strict};
 use crate::mesh::Format;
 use crate::pipeline::report::MatchReport;
 use crate::pipeline::{self, Descriptors, MatchOptions, Method, Refinement};
@@ -320,29 +322,52 @@ pub(crate) async fn match_shapes(State(state): Shared, req: Request) -> Result<R
             read_seconds: 0.0,
         }
     };
-    let opts = match_options(&input.options);
+    let mut opts = match_options(&input.options);
+    opts.proxy = state.config.proxy;
     check_options(&state, &opts, &input.source, &input.target)?;
     let t = Instant::now();
-    let ((bx, cx), (by, cy)) =
-        pair_bases(&state, &input.source, &input.target, opts.k, opts.k).await?;
+    // Meshes above the proxy threshold: their proxies (compute), whose bases are cached under
+    // the proxies' own content hashes.
+    let (nx, ny) = (input.source.mesh.n_vertices(), input.target.mesh.n_vertices());
+    let proxies = if opts.proxy.applies(nx) || opts.proxy.applies(ny) {
+        let (ms, mt, plan) = (input.source.mesh.clone(), input.target.mesh.clone(), opts.proxy);
+        compute(&state, move |_| pipeline::Proxies::new(&ms, &mt, &plan)).await??
+    } else {
+        pipeline::Proxies::default()
+    };
+    let working = |p: &Option<crate::mesh::simplify::Proxy>, m: &StoredMesh| match p {
+        Some(p) => {
+            let mesh = Arc::new(p.mesh.clone());
+            let id = mesh.content_hash();
+            (mesh, id)
+        }
+        None => (m.mesh.clone(), m.id),
+    };
+    let (ws, wt) =
+        (working(&proxies.source, &input.source), working(&proxies.target, &input.target));
+    let t_proxy = t.elapsed().as_secs_f64();
+    let t = Instant::now();
+    let ((bx, cx), (by, cy)) = tokio::try_join!(
+        state.bases.get(&state.pool, ws.0.clone(), pipeline::basis_key(ws.1), opts.k, "source"),
+        state.bases.get(&state.pool, wt.0.clone(), pipeline::basis_key(wt.1), opts.k, "target"),
+    )?;
     let t_bases = t.elapsed().as_secs_f64();
     let (src, tgt) = (input.source.clone(), input.target.clone());
-    let o2 = opts.clone();
+    let o2 = proxies.working_options(&src.mesh, &tgt.mesh, &opts);
     let r = compute(&state, move |c| {
-        pipeline::match_bases(&src.mesh, &tgt.mesh, &bx, &by, &o2, Some(&|| c.is_set()))
+        let r = pipeline::match_bases(&ws.0, &wt.0, &bx, &by, &o2, Some(&|| c.is_set()))?;
+        Ok::<_, pipeline::MatchError>(proxies.lift(&src.mesh, &tgt.mesh, r))
     })
     .await??;
-    let report = MatchReport::new(
-        &input.labels.0,
-        &input.labels.1,
-        &opts,
-        r,
-        &[
-            ("read", input.read_seconds),
-            ("eigenbases", t_bases),
-            ("total", t_start.elapsed().as_secs_f64()),
-        ],
-    );
+    let mut stages = vec![
+        ("read", input.read_seconds),
+        ("eigenbases", t_bases),
+        ("total", t_start.elapsed().as_secs_f64()),
+    ];
+    if r.diagnostics.proxy.is_some() {
+        stages.push(("proxy", t_proxy));
+    }
+    let report = MatchReport::new(&input.labels.0, &input.labels.1, &opts, r, &stages);
     let mut resp = Json(report).into_response();
     let tags = format!("source={}, target={}", cache_tag(cx), cache_tag(cy));
     if let Ok(v) = HeaderValue::from_str(&tags) {
