@@ -7,6 +7,10 @@
 # docker/smoke.sh runs the same build command and the same start command (it reads the ENV,
 # ENTRYPOINT and CMD lines below) outside Docker in CI, so a wrong path or flag fails there.
 FROM rust:1.95-slim-bookworm AS builder
+# meshoptimizer (the proxies of large meshes) is C++, built by the meshopt crate.
+RUN apt-get update \
+    && apt-get install -y --no-install-recommends g++ \
+    && rm -rf /var/lib/apt/lists/*
 WORKDIR /src
 COPY Cargo.toml Cargo.lock ./
 RUN mkdir -p src \
