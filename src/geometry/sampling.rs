@@ -57,20 +57,43 @@ pub fn farthest_points<E>(
 /// # Panics
 /// If `first` is out of range while `count > 0`.
 pub fn euclidean_farthest_points(points: &[[f64; 3]], count: usize, first: usize) -> Vec<u32> {
-    let count = count.min(points.len());
-    let far = farthest_points(points.len(), count, first, |v| {
-        let c = points[v];
-        Ok::<_, std::convert::Infallible>(
-            points
-                .iter()
-                .map(|p| (p[0] - c[0]).powi(2) + (p[1] - c[1]).powi(2) + (p[2] - c[2]).powi(2))
-                .collect(),
-        )
-    });
-    match far {
-        Ok(s) => s.into_iter().map(|v| v as u32).collect(),
-        Err(never) => match never {},
+    let n = points.len();
+    let count = count.min(n);
+    if count == 0 {
+        return Vec::new();
     }
+    assert!(first < n, "farthest_points: first = {first} out of range ({n} vertices)");
+    // [`farthest_points`] with the distance row, the running minimum and the arg-max fused
+    // into one pass per sample (the same samples: the same squared distances, the first
+    // untaken vertex of largest minimum distance).
+    let mut chosen = Vec::with_capacity(count);
+    chosen.push(first as u32);
+    let mut taken = vec![false; n];
+    taken[first] = true;
+    let mut mind = vec![f64::INFINITY; n];
+    let mut last = first;
+    while chosen.len() < count {
+        let c = points[last];
+        let (mut best, mut best_d) = (usize::MAX, f64::NEG_INFINITY);
+        for (v, (p, m)) in points.iter().zip(mind.iter_mut()).enumerate() {
+            let d = (p[0] - c[0]).powi(2) + (p[1] - c[1]).powi(2) + (p[2] - c[2]).powi(2);
+            if d < *m {
+                *m = d;
+            }
+            if *m > best_d && !taken[v] {
+                best = v;
+                best_d = *m;
+            }
+        }
+        if best == usize::MAX {
+            // Every untaken vertex is at distance NaN (not finite input): the first of them.
+            best = taken.iter().position(|&t| !t).expect("count <= n leaves a vertex");
+        }
+        taken[best] = true;
+        chosen.push(best as u32);
+        last = best;
+    }
+    chosen
 }
 
 /// The vertex farthest from the vertices' centroid (ties → lowest index; 0 for an empty
@@ -106,4 +129,41 @@ pub fn random_sample(n: usize, count: usize, seed: u64) -> Vec<u32> {
     }
     idx.truncate(count);
     idx
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The fused Euclidean sampler picks what the generic one picks under the squared
+    /// distance, ties (duplicated points, a regular grid) included.
+    #[test]
+    fn fused_euclidean_sampling_equals_the_generic_one() {
+        let mut rng = SplitMix64::new(5);
+        let mut pts: Vec<[f64; 3]> =
+            (0..500).map(|_| [rng.next_signed(), rng.next_signed(), rng.next_signed()]).collect();
+        pts.extend_from_within(100..200);
+        pts.extend((0..125).map(|i| [(i % 5) as f64, (i / 5 % 5) as f64, (i / 25) as f64]));
+        for first in [0, 17, 650] {
+            let fused = euclidean_farthest_points(&pts, 400, first);
+            let generic = farthest_points(pts.len(), 400, first, |v| {
+                let c = pts[v];
+                Ok::<_, ()>(
+                    pts.iter()
+                        .map(|p| {
+                            (p[0] - c[0]).powi(2) + (p[1] - c[1]).powi(2) + (p[2] - c[2]).powi(2)
+                        })
+                        .collect(),
+                )
+            })
+            .unwrap();
+            let generic: Vec<u32> = generic.into_iter().map(|v| v as u32).collect();
+            assert_eq!(fused, generic, "first = {first}");
+        }
+        // All points: every vertex once.
+        let all = euclidean_farthest_points(&pts, pts.len() + 5, 3);
+        let mut sorted = all.clone();
+        sorted.sort_unstable();
+        assert_eq!(sorted, (0..pts.len() as u32).collect::<Vec<_>>());
+    }
 }
