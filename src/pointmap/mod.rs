@@ -13,10 +13,14 @@
 //! Nearest neighbours are exact (Euclidean, in f64): blocked matrix products in f32 select
 //! candidates under a rigorous error bound, which are then rescored in f64, see
 //! [`nearest_rows`]. Ties go to the lowest reference index, and the result is deterministic
-//! (sequential, fixed block order).
+//! (sequential, fixed block order). Large hinted searches prune whole leaves of a ball tree
+//! by the triangle inequality ([`nearest_rows_pruned`]), with the same results.
 
 use faer::linalg::matmul::matmul;
 use faer::{Accum, Mat, MatRef, Par};
+
+mod prune;
+pub use prune::{PRUNE_MIN_QUERIES, PRUNE_MIN_REFS, PruneOptions, nearest_rows_pruned};
 
 /// Query rows per block of [`nearest_rows`].
 pub const QUERY_BLOCK: usize = 256; // a multiple of 64 (one bit mask word per 64 queries)
@@ -85,6 +89,12 @@ pub const PREFIX_MIN_DIM: usize = 32;
 /// against 5.7–6.1 ms, interleaved). Smaller p keeps too many candidates: rescoring them costs
 /// more than the GEMM columns it saves.
 ///
+/// From [`PRUNE_MIN_QUERIES`] queries and [`PRUNE_MIN_REFS`] reference rows on, the search
+/// runs by [`nearest_rows_pruned`] instead (ball-tree leaves skipped by the triangle
+/// inequality; the same indices): on the real spectral embeddings of `benches/nn_bench.rs`
+/// (d = 100, the previous ZoomOut iteration's map as hint) 1.5× faster at 19248 rows and 3.4×
+/// at 52565 (10.2 → 3.0 s). [`nearest_rows_blocked`] is the search without pruning.
+///
 /// `cancel` as in [`nearest_rows`]: `None` is returned only when it fired.
 ///
 /// # Panics
@@ -95,17 +105,54 @@ pub fn nearest_rows_hinted(
     hint: &[u32],
     cancel: Option<&dyn Fn() -> bool>,
 ) -> Option<Vec<u32>> {
-    assert_eq!(
-        hint.len(),
-        queries.nrows(),
-        "nearest_rows_hinted: {} hints for {} queries",
-        hint.len(),
-        queries.nrows()
-    );
-    if let Some(&h) = hint.iter().find(|&&h| h as usize >= refs.nrows()) {
-        panic!("nearest_rows_hinted: hint {h} out of range ({} reference rows)", refs.nrows());
+    check_hint(hint, queries.nrows(), refs.nrows());
+    let cancel = cancel.unwrap_or(&|| false);
+    if prune::applies(queries.nrows(), refs.nrows(), refs.ncols()) {
+        return prune::search(queries, refs, Some(hint), &PruneOptions::default(), cancel);
     }
-    nearest_impl(queries, refs, Some(hint), cancel.unwrap_or(&|| false))
+    nearest_impl(queries, refs, Some(hint), cancel)
+}
+
+/// The blocked brute-force search of [`nearest_rows`] (`hint = None`) and
+/// [`nearest_rows_hinted`] (`Some`), without the pruning that [`nearest_rows_hinted`] uses from
+/// [`PRUNE_MIN_QUERIES`] queries and [`PRUNE_MIN_REFS`] reference rows on: the same indices,
+/// in ≈ 2·m·n·p flops (p the filter columns) whatever the data. Memory and `cancel` as in
+/// [`nearest_rows`].
+///
+/// # Panics
+/// As [`nearest_rows_hinted`].
+pub fn nearest_rows_blocked(
+    queries: MatRef<'_, f64>,
+    refs: MatRef<'_, f64>,
+    hint: Option<&[u32]>,
+    cancel: Option<&dyn Fn() -> bool>,
+) -> Option<Vec<u32>> {
+    if let Some(h) = hint {
+        check_hint(h, queries.nrows(), refs.nrows());
+    }
+    nearest_impl(queries, refs, hint, cancel.unwrap_or(&|| false))
+}
+
+/// Panics unless `hint` holds one index below `n` for each of `m` queries.
+fn check_hint(hint: &[u32], m: usize, n: usize) {
+    assert_eq!(hint.len(), m, "nearest_rows_hinted: {} hints for {m} queries", hint.len());
+    if let Some(&h) = hint.iter().find(|&&h| h as usize >= n) {
+        panic!("nearest_rows_hinted: hint {h} out of range ({n} reference rows)");
+    }
+}
+
+/// Panics unless `queries` and `refs` have the same columns, `refs` has rows when `queries`
+/// has, and at most 2³² of them.
+fn check_shapes(queries: MatRef<'_, f64>, refs: MatRef<'_, f64>) {
+    let (m, n, d) = (queries.nrows(), refs.nrows(), refs.ncols());
+    assert_eq!(
+        queries.ncols(),
+        d,
+        "nearest_rows: queries have {} columns, refs {d}",
+        queries.ncols()
+    );
+    assert!(n > 0 || m == 0, "nearest_rows: no reference rows");
+    assert!(n <= u32::MAX as usize, "nearest_rows: more than 2^32 reference rows");
 }
 
 /// As [`nearest_rows`] (no hints) or [`nearest_rows_hinted`], with
@@ -156,14 +203,7 @@ fn nearest_impl(
     cancel: &dyn Fn() -> bool,
 ) -> Option<Vec<u32>> {
     let (m, n, d) = (queries.nrows(), refs.nrows(), refs.ncols());
-    assert_eq!(
-        queries.ncols(),
-        d,
-        "nearest_rows: queries have {} columns, refs {d}",
-        queries.ncols()
-    );
-    assert!(n > 0 || m == 0, "nearest_rows: no reference rows");
-    assert!(n <= u32::MAX as usize, "nearest_rows: more than 2^32 reference rows");
+    check_shapes(queries, refs);
     let mut out = vec![0u32; m];
     if m == 0 {
         return Some(out);
@@ -228,11 +268,7 @@ fn nearest_impl(
     let mut cands: Vec<Vec<(u32, f32)>> = vec![Vec::with_capacity(MAX_CANDIDATES); bq];
     let mut overflow = vec![false; bq];
     let mut fallback: Vec<usize> = Vec::new();
-    // Score threshold of a query with exact upper bound `ub` on its nearest distance: the
-    // partial distance is `s + ‖q̃_p‖²`, so `s ≤ ub − ‖q̃_p‖²`, widened by the f32 bound and
-    // by the rounding of ‖q̃_p‖² (from f32 values), of ub and of the threshold itself.
-    let hint_thr =
-        |ub: f64, qn2: f64, sl: f64| -> f32 { (ub - qn2 + sl + 8.0 * u * (ub.abs() + qn2)) as f32 };
+    let hint_thr = hint_threshold;
     for q0 in (0..m).step_by(bq) {
         if cancel() {
             return None;
@@ -262,12 +298,8 @@ fn nearest_impl(
             }
         }
         for i in 0..qb {
-            let qn = qn2[i].sqrt();
-            // |s̃ − s| ≤ δ = u·(5 R² + (2p + 9) ‖q‖ R) (module docs); the threshold test
-            // allows 2δ plus the rounding of the threshold itself, so use 3δ, with margin.
-            let delta = 1.25 * u * (5.0 * r_max * r_max + (2.0 * p as f64 + 9.0) * qn * r_max);
-            slack[i] = (3.0 * delta) as f32;
-            slack64[i] = 3.0 * delta;
+            slack64[i] = filter_slack(r_max, qn2[i], p);
+            slack[i] = slack64[i] as f32;
             best[i] = f32::INFINITY;
             thr[i] = f32::INFINITY;
             cands[i].clear();
@@ -440,6 +472,25 @@ fn nearest_impl(
         out[i] = win.1;
     }
     Some(out)
+}
+
+/// The slack of the f32 filter for a query with f32 partial norm² `qn2` (over the `p` filter
+/// columns, centred) against references of largest norm `r_max`: `|s̃ − s| ≤ δ = u·(5 R² +
+/// (2p + 9) ‖q‖ R)` (u the f32 unit roundoff, [`nearest_rows`]); a threshold test allows 2δ plus
+/// the rounding of the threshold itself, so this is 3δ, with margin.
+fn filter_slack(r_max: f64, qn2: f64, p: usize) -> f64 {
+    let u = f32::EPSILON as f64 / 2.0;
+    let delta = 1.25 * u * (5.0 * r_max * r_max + (2.0 * p as f64 + 9.0) * qn2.sqrt() * r_max);
+    3.0 * delta
+}
+
+/// Score threshold of the f32 filter for a query with exact upper bound `ub` on its nearest
+/// distance, f32 partial norm² `qn2` and slack `sl` ([`filter_slack`]): the partial distance is
+/// `s + ‖q̃_p‖²`, so `s ≤ ub − ‖q̃_p‖²`, widened by the f32 bound and by the rounding of ‖q̃_p‖²
+/// (from f32 values), of ub and of the threshold itself. `+∞` when `ub` is.
+fn hint_threshold(ub: f64, qn2: f64, sl: f64) -> f32 {
+    let u = f32::EPSILON as f64 / 2.0;
+    (ub - qn2 + sl + 8.0 * u * (ub.abs() + qn2)) as f32
 }
 
 /// `Σ_c (q_c − r_c)²` in f64 with eight interleaved partial sums, the one distance every exact
