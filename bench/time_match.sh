@@ -9,7 +9,9 @@
 # pyFM on cat/lion, and, when present, gorilla/man with and without the retry and
 # faust_012_001k (held-out, from bench/make_heldout.py) with and without it. With BASE set to
 # a second cfm binary (e.g. a build of an earlier commit), every cfm run is followed by the
-# same run of BASE, labelled "base". Prints one line per run: label and seconds.
+# same run of BASE, labelled "base". With LARGE set to pair names of D (e.g. "tosca_horse0_horse7
+# scape_010_055_s1"), each round also times cfm and pyFM on each of them. Prints one line per
+# run: label and seconds.
 set -euo pipefail
 HERE="$(cd "$(dirname "$0")" && pwd)"
 B="${1:-${CARGO_TARGET_DIR:-$HERE/../target}/release/cfm}"
@@ -49,4 +51,9 @@ for _ in $(seq "$ROUNDS"); do
         cfm "f012 cfm" "${h[@]}"
         cfm "f012 cfm-noretry" "${h[@]}" --retry-below -1
     fi
+    for p in ${LARGE:-}; do
+        l=("$D/$p.src.off" "$D/$p.tgt.off")
+        cfm "$p cfm" "${l[@]}"
+        echo "$p pyfm $(pyfm "${l[@]}")"
+    done
 done

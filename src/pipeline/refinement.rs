@@ -6,6 +6,8 @@
 //! on two threads: the two samplings, the two halves of every ZoomOut search
 //! ([`pointmap::nearest_rows_two_threads`]) and the two final searches.
 
+use std::time::Instant;
+
 use faer::{Mat, MatRef};
 
 use super::options::{BijectivePlan, MatchError, MatchOptions, Method, Refinement, ZoomOutPlan};
@@ -113,6 +115,9 @@ pub(crate) struct SampledProbe {
     pub c1: Mat<f64>,
     /// π_YX = R1(C1) at full resolution, n_Y indices into X: the first full-resolution map.
     pub t2s: Vec<u32>,
+    /// Seconds of its parts: `sampling` (the farthest-point samples), `zoomout_samples` (the
+    /// ZoomOut on them) and `probe_search` (the first full-resolution search).
+    pub seconds: [(&'static str, f64); 3],
 }
 
 /// The ZoomOut of C1 from k_init to `k` on the plan's samples, then π_YX = R1(C1) at full
@@ -130,13 +135,23 @@ pub(crate) fn probe_sampled(
         return Ok(None);
     };
     let (phi, psi) = (ux.eigenvectors.as_ref(), uy.eigenvectors.as_ref());
+    let t = Instant::now();
     let (sx, sy) = samples_of_both(source, target, ns);
+    let t_sampling = t.elapsed().as_secs_f64();
+    let t = Instant::now();
     let r = refine::zoomout_subsampled(phi, psi, c1_init, &sx, &sy, &plan.options(k), cancel)?;
+    let t_zoomout = t.elapsed().as_secs_f64();
+    let t = Instant::now();
     // For each Y vertex a guess of its X match (the match of its nearest Y sample), the hint
     // of the first full-resolution search.
     let seed = seed_from_samples(target.vertices(), &sx, &sy, &r.sample_map);
     let t2s = pointmap_maybe_hinted(phi, psi, r.c1.as_ref(), Some(&seed), cancel)?;
-    Ok(Some(SampledProbe { c1: r.c1, t2s }))
+    let seconds = [
+        ("sampling", t_sampling),
+        ("zoomout_samples", t_zoomout),
+        ("probe_search", t.elapsed().as_secs_f64()),
+    ];
+    Ok(Some(SampledProbe { c1: r.c1, t2s, seconds }))
 }
 
 /// The rest of the sampled ZoomOut after [`probe_sampled`]: `plan.full_iters` full-resolution
@@ -151,7 +166,7 @@ pub(crate) fn finish_sampled(
     cancel: &dyn Fn() -> bool,
 ) -> Result<Refined, MatchError> {
     let (phi, psi) = (ux.eigenvectors.as_ref(), uy.eigenvectors.as_ref());
-    let SampledProbe { mut c1, t2s: mut pi } = probe;
+    let SampledProbe { mut c1, t2s: mut pi, .. } = probe;
     for it in 0..plan.full_iters {
         if it > 0 {
             pi = pointmap_maybe_hinted(phi, psi, c1.as_ref(), Some(&pi), cancel)?;

@@ -202,7 +202,9 @@ pub struct MatchReport {
     /// Diagnostics.
     pub diagnostics: DiagnosticsReport,
     /// Seconds per stage: the caller's (`read`, `eigenbases`, `total`) and the pipeline's
-    /// (`descriptors`, `initial_maps`, `refine_and_pointmaps`, `orientation_retry`, …).
+    /// (`descriptors`, `initial_maps`, `refine_and_pointmaps`, `orientation_retry`, …; on the
+    /// default path `refine_and_pointmaps` is also split into `sampling`, `zoomout_samples`,
+    /// `probe_search` and `full_resolution`; with proxies `proxy` and `lift`).
     pub seconds: BTreeMap<String, f64>,
 }
 

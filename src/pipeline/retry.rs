@@ -70,6 +70,7 @@ pub(crate) fn run_with_retry(
     };
     let score = map_orientation(source, target, &p.t2s);
     let first_probe = t.elapsed().as_secs_f64();
+    let first_probe_seconds = p.seconds;
     let band = opts.descriptors.band(opts.k);
     let mut candidates =
         vec![Candidate { start: RetryStart::Descriptors, band, run: first, probe: p, score }];
@@ -114,7 +115,11 @@ pub(crate) fn run_with_retry(
     let t = Instant::now();
     let units = (&chosen.run.ux, &chosen.run.uy);
     let r = finish_sampled(source.vertices(), units, chosen.probe, &plan, cancel)?;
-    seconds.push(("refine_and_pointmaps", first_probe + t.elapsed().as_secs_f64()));
+    let t_finish = t.elapsed().as_secs_f64();
+    seconds.push(("refine_and_pointmaps", first_probe + t_finish));
+    // Where the first run's refinement went (a retry's candidates are in orientation_retry).
+    seconds.extend(first_probe_seconds);
+    seconds.push(("full_resolution", t_finish));
     let mut result = chosen.run.finish(meshes, r);
     if fired {
         seconds.push(("orientation_retry", retry_seconds));

@@ -60,7 +60,7 @@ pub(crate) fn block_lanczos(
     let b = prm.block;
     let m = prm.m;
     let nev = prm.nev;
-    debug_assert!(m % b == 0 && m > nev && nev > 0);
+    debug_assert!(m.is_multiple_of(b) && m > nev && nev > 0);
     // Each restart keeps `p` Ritz vectors: the wanted ones plus 40% of the rest (60% of the
     // spare room is refilled per cycle). Measured against 50% on FAUST and the TOSCA horse:
     // same or fewer operator applications.
