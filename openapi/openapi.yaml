@@ -597,7 +597,9 @@ components:
             type: number
           description: |-
             Seconds per stage: the caller's (`read`, `eigenbases`, `total`) and the pipeline's
-            (`descriptors`, `initial_maps`, `refine_and_pointmaps`, `orientation_retry`, …).
+            (`descriptors`, `initial_maps`, `refine_and_pointmaps`, `orientation_retry`, …; on the
+            default path `refine_and_pointmaps` is also split into `sampling`, `zoomout_samples`,
+            `probe_search` and `full_resolution`; with proxies `proxy` and `lift`).
           propertyNames:
             type: string
           type: object
