@@ -87,6 +87,9 @@ fn compact(mesh: &TriMesh, kept: &[u32]) -> Result<Proxy, SimplifyError> {
             key.sort_unstable();
             seen.insert(key)
         })
+        // The area from the cross product, not the import's Heron formula: the two differ on
+        // near-collinear triples, and with the Heron area the proxy of the horse ×16
+        // (bench/MATCH.md) kept a sliver whose basis failed the residual check.
         .filter(|t| {
             let [a, b, c] = [0, 1, 2].map(|i| p[t[i] as usize]);
             let (u, v, w) = (sub(b, a), sub(c, a), sub(c, b));

@@ -197,7 +197,7 @@ pub fn lift_pointmap(from: (&TriMesh, &Proxy), to: (&TriMesh, &Proxy), map: &[u3
     let nearest = nearest_3d(pv, full_from.vertices());
     // Blended positions; a vertex whose corners' images tear gets its heaviest corner's image.
     let mut out = vec![u32::MAX; full_from.n_vertices()];
-    let mut blended: Vec<(usize, [f64; 3])> = Vec::new();
+    let (mut blended, mut queries): (Vec<usize>, Vec<[f64; 3]>) = (Vec::new(), Vec::new());
     for (v, &p) in nearest.iter().enumerate() {
         let x = full_from.vertices()[v];
         let mut best = (f64::INFINITY, [1.0, 0.0, 0.0], [p, p, p]);
@@ -210,22 +210,23 @@ pub fn lift_pointmap(from: (&TriMesh, &Proxy), to: (&TriMesh, &Proxy), map: &[u3
         }
         let (_, w, f) = best;
         let z = f.map(image);
-        let dist = |a: [f64; 3], b: [f64; 3]| {
-            ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
+        let far = |i: usize, j: usize| {
+            let d = [0, 1, 2].map(|c| z[i][c] - z[j][c]);
+            (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt() > reach
         };
-        let used: Vec<usize> = (0..3).filter(|&i| w[i] > 0.0).collect();
-        let torn = used.iter().any(|&i| used.iter().any(|&j| dist(z[i], z[j]) > reach));
+        let torn =
+            [(0, 1), (0, 2), (1, 2)].iter().any(|&(i, j)| w[i] > 0.0 && w[j] > 0.0 && far(i, j));
+        let corners = w.iter().filter(|&&wi| wi > 0.0).count();
         let heavy = (0..3).fold(0, |b, i| if w[i] > w[b] { i } else { b });
-        if torn || used.len() == 1 {
+        if torn || corners == 1 {
             out[v] = proxy_to.original[map[f[heavy] as usize] as usize];
         } else {
-            let blend = [0, 1, 2].map(|c| w[0] * z[0][c] + w[1] * z[1][c] + w[2] * z[2][c]);
-            blended.push((v, blend));
+            blended.push(v);
+            queries.push([0, 1, 2].map(|c| w[0] * z[0][c] + w[1] * z[1][c] + w[2] * z[2][c]));
         }
     }
-    let queries: Vec<[f64; 3]> = blended.iter().map(|&(_, z)| z).collect();
     let snapped = nearest_3d(full_to.vertices(), &queries);
-    for (&(v, _), &s) in blended.iter().zip(&snapped) {
+    for (&v, &s) in blended.iter().zip(&snapped) {
         out[v] = s;
     }
     out
@@ -233,13 +234,6 @@ pub fn lift_pointmap(from: (&TriMesh, &Proxy), to: (&TriMesh, &Proxy), map: &[u3
 
 /// The mean edge length of a mesh (each face's three edges, shared edges counted twice).
 fn mean_edge(m: &TriMesh) -> f64 {
-    let v = m.vertices();
-    let mut sum = 0.0;
-    for f in m.faces() {
-        for i in 0..3 {
-            let (a, b) = (v[f[i] as usize], v[f[(i + 1) % 3] as usize]);
-            sum += ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt();
-        }
-    }
-    sum / (3 * m.n_faces()).max(1) as f64
+    let l = crate::geometry::face_edge_lengths(m.vertices(), m.faces());
+    l.iter().map(|e| e[0] + e[1] + e[2]).sum::<f64>() / (3 * l.len()).max(1) as f64
 }
