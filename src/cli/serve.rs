@@ -1,9 +1,9 @@
 //! `cfm serve`: the REST service (see `cfm::service` and the README's "Service" section).
 
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use cfm::pipeline::ProxyPlan;
-use cfm::service::{self, AppState, ServiceConfig};
+use cfm::service::{self, AppState, Backend, NatsConfig, ServiceConfig};
 
 #[derive(Debug, clap::Args)]
 pub struct ServeArgs {
@@ -110,9 +110,65 @@ pub struct ServeArgs {
     /// the monitoring network reaches.
     #[arg(long, env = "CFM_METRICS_ADDR", value_name = "ADDR")]
     metrics_addr: Option<String>,
+    /// NATS server URL (`nats://host:4222`, several separated by commas): the shared backend
+    /// of several replicas. Uploaded meshes, eigenbases and jobs go to JetStream buckets and a
+    /// work-queue stream (docs/SCALING.md); the in-memory caches stay in front. Without it the
+    /// server keeps everything in memory (and --cache-dir) and `/jobs` answers 501.
+    #[arg(long, env = "CFM_NATS_URL", value_name = "URL")]
+    nats: Option<String>,
+    /// With --nats: prefix of the bucket, stream and subject names.
+    #[arg(long, env = "CFM_NATS_PREFIX", default_value = "cfm", value_parser = nats_prefix)]
+    nats_prefix: String,
+    /// With --nats: this replica's name in job records (default: the host name and the pid).
+    #[arg(long, env = "CFM_REPLICA_NAME")]
+    replica_name: Option<String>,
+    /// With --nats: JetStream replicas of each bucket and of the stream (1, 3 or 5; at most the
+    /// NATS cluster's size).
+    #[arg(long, env = "CFM_NATS_REPLICAS", default_value_t = 1, value_parser = clap::value_parser!(u8).range(1..=5))]
+    nats_replicas: u8,
+    /// With --nats: seconds after which bases, results, job records and queued jobs expire
+    /// (0 = never; meshes never expire).
+    #[arg(long, env = "CFM_NATS_MAX_AGE", default_value_t = 30 * 86_400)]
+    nats_max_age: u64,
+    /// With --nats: byte cap of the mesh bucket (JetStream reserves the caps of all buckets in
+    /// its storage at creation; the server's `max_file_store` must hold them).
+    #[arg(long, env = "CFM_NATS_MESH_BYTES", default_value_t = 4 << 30)]
+    nats_mesh_bytes: i64,
+    /// With --nats: byte cap of the basis bucket.
+    #[arg(long, env = "CFM_NATS_BASIS_BYTES", default_value_t = 16 << 30)]
+    nats_basis_bytes: i64,
+    /// With --nats: byte cap of the result bucket.
+    #[arg(long, env = "CFM_NATS_RESULT_BYTES", default_value_t = 4 << 30)]
+    nats_result_bytes: i64,
+    /// With --nats: jobs this replica runs at once (0 = --workers).
+    #[arg(long, env = "CFM_JOB_WORKERS", default_value_t = 0)]
+    job_workers: usize,
+    /// With --nats: seconds a job may go unacknowledged before the stream gives it to another
+    /// replica (a running job renews it every third of it; a replica that dies loses its jobs
+    /// to the others after this long).
+    #[arg(long, env = "CFM_JOB_ACK_WAIT", default_value_t = 30.0)]
+    job_ack_wait: f64,
+    /// With --nats: deliveries of a job at most (a job that fails for the moment is tried
+    /// again; after this many it is recorded as failed).
+    #[arg(long, env = "CFM_JOB_MAX_DELIVER", default_value_t = 5, value_parser = clap::value_parser!(i64).range(1..))]
+    job_max_deliver: i64,
+    /// With --nats: seconds a job may run (then it is recorded as failed).
+    #[arg(long, env = "CFM_JOB_DEADLINE", default_value_t = 3600.0)]
+    job_deadline: f64,
+    /// With --nats: results up to this many bytes are included in `GET /jobs/{id}`; larger
+    /// ones only through `result_url`.
+    #[arg(long, env = "CFM_JOB_INLINE_BYTES", default_value_t = 1 << 20)]
+    job_inline_bytes: usize,
     /// Log format on stderr: `text` or `json` (one JSON object per line).
     #[arg(long, env = "CFM_LOG_FORMAT", value_enum, default_value = "text")]
     log_format: LogFormat,
+}
+
+/// A prefix of JetStream names: 1 to 32 of `A-Z a-z 0-9 _ -`.
+fn nats_prefix(s: &str) -> Result<String, String> {
+    let ok = (1..=32).contains(&s.len())
+        && s.bytes().all(|c| c.is_ascii_alphanumeric() || c == b'_' || c == b'-');
+    if ok { Ok(s.to_owned()) } else { Err("1 to 32 of A-Z a-z 0-9 _ -".into()) }
 }
 
 #[derive(Debug, Clone, Copy, clap::ValueEnum)]
@@ -203,12 +259,39 @@ pub fn run(a: ServeArgs) -> Result<(), String> {
         .enable_all()
         .build()
         .map_err(|e| format!("cannot start the runtime: {e}"))?;
+    let nats = match &a.nats {
+        Some(url) => {
+            let mut n = NatsConfig::new(url.clone());
+            n.prefix = a.nats_prefix.clone();
+            n.replica = a.replica_name.clone().unwrap_or_else(|| {
+                let host = std::fs::read_to_string("/etc/hostname").unwrap_or_default();
+                let host = host.trim();
+                let host = if host.is_empty() { "cfm" } else { host };
+                format!("{host}-{}", std::process::id())
+            });
+            n.replicas = usize::from(a.nats_replicas);
+            n.max_age = Duration::from_secs(a.nats_max_age);
+            n.mesh_bytes = a.nats_mesh_bytes;
+            n.basis_bytes = a.nats_basis_bytes;
+            n.result_bytes = a.nats_result_bytes;
+            n.job_workers = if a.job_workers == 0 { config.workers } else { a.job_workers };
+            n.ack_wait = seconds("--job-ack-wait", a.job_ack_wait)?;
+            n.max_deliver = a.job_max_deliver;
+            n.job_deadline = seconds("--job-deadline", a.job_deadline)?;
+            n.inline_bytes = a.job_inline_bytes;
+            Some(n)
+        }
+        None => None,
+    };
     rt.block_on(async move {
-        let state = match &a.cache_dir {
-            Some(dir) => AppState::with_cache_dir(config, dir)
-                .map_err(|e| format!("--cache-dir {}: {e}", dir.display()))?,
-            None => AppState::new(config),
+        let backend = match nats {
+            Some(n) => Some(Backend::start(n).await?),
+            None => None,
         };
+        let state = AppState::build(config, a.cache_dir.as_deref(), backend).map_err(|e| {
+            format!("--cache-dir {}: {e}", a.cache_dir.as_deref().unwrap_or(std::path::Path::new("")).display())
+        })?;
+        service::start_worker(&state);
         let listener = tokio::net::TcpListener::bind(&a.addr)
             .await
             .map_err(|e| format!("cannot listen on {}: {e}", a.addr))?;
@@ -249,9 +332,12 @@ pub fn run(a: ServeArgs) -> Result<(), String> {
         // then answer those still running 503 (exit 0 either way: the stop was asked for).
         let (tx, rx) = tokio::sync::watch::channel(false);
         let grace_secs = a.grace;
+        let stop_at = std::sync::Arc::new(std::sync::Mutex::new(None));
+        let at = stop_at.clone();
         tokio::spawn(async move {
             termination().await;
             tracing::info!(target: "cfm::http", grace_secs, "shutting down");
+            *at.lock().unwrap_or_else(|e| e.into_inner()) = Some(Instant::now());
             let _ = tx.send(true);
         });
         let stop = |mut rx: tokio::sync::watch::Receiver<bool>| async move {
@@ -261,7 +347,11 @@ pub fn run(a: ServeArgs) -> Result<(), String> {
             let app = service::metrics_router(state.clone());
             tokio::spawn(service::serve_router(l, state.clone(), app, stop(rx.clone())));
         }
-        service::serve(listener, state, stop(rx)).await.map_err(|e| e.to_string())?;
+        service::serve(listener, state.clone(), stop(rx)).await.map_err(|e| e.to_string())?;
+        // The jobs in hand: finished within the grace period, else handed back.
+        let until = stop_at.lock().unwrap_or_else(|e| e.into_inner()).unwrap_or_else(Instant::now)
+            + Duration::from_secs_f64(grace_secs);
+        state.worker.drain(until).await;
         tracing::info!(target: "cfm::http", "stopped");
         Ok::<(), String>(())
     })?;

@@ -57,6 +57,34 @@ pub trait BasisTier: Send + Sync + std::fmt::Debug {
     }
 }
 
+/// Several tiers consulted in order: a basis found in a later tier is also saved in the
+/// earlier ones, and a computed basis is saved in all (e.g. the cache directory in front of
+/// the NATS backend).
+#[derive(Debug)]
+pub struct TierChain(pub Vec<Arc<dyn BasisTier>>);
+
+impl BasisTier for TierChain {
+    fn load(&self, key: &BasisKey, k: usize) -> Option<SpectralBasis> {
+        for (i, t) in self.0.iter().enumerate() {
+            if let Some(b) = t.load(key, k) {
+                for earlier in &self.0[..i] {
+                    earlier.save(&b);
+                }
+                return Some(b);
+            }
+        }
+        None
+    }
+    fn save(&self, basis: &SpectralBasis) {
+        for t in &self.0 {
+            t.save(basis);
+        }
+    }
+    fn keys(&self) -> Vec<(BasisKey, u64)> {
+        self.0.first().map(|t| t.keys()).unwrap_or_default()
+    }
+}
+
 type FlightResult = Option<Result<(Arc<SpectralBasis>, bool), Problem>>;
 
 struct Flight {

@@ -58,7 +58,9 @@ mod cache;
 mod config;
 mod conn;
 mod disk;
+mod jobs;
 mod metrics;
+pub mod nats;
 mod pool;
 mod problem;
 mod routes;
@@ -82,9 +84,11 @@ use tower_http::request_id::{
 };
 
 pub use api::openapi_json;
-pub use cache::{BasisCache, BasisTier, CacheStats};
+pub use cache::{BasisCache, BasisTier, CacheStats, TierChain};
 pub use config::ServiceConfig;
+pub use jobs::{JobStats, Worker};
 pub use metrics::{Metrics, Refusal};
+pub use nats::{Backend, NatsConfig};
 pub use pool::{Pool, PoolStats};
 use problem::Problem;
 pub use store::{MeshInfo, MeshStore, Removal, Remover};
@@ -105,6 +109,12 @@ pub struct AppState {
     pub meshes: store::MeshStore,
     /// Request metrics.
     pub metrics: metrics::Metrics,
+    /// The shared backend of several replicas (`--nats`), if any.
+    pub backend: Option<Arc<nats::Backend>>,
+    /// Job counters.
+    pub jobs: jobs::JobStats,
+    /// The jobs this replica holds.
+    pub worker: Arc<jobs::Worker>,
     /// Permits of requests in flight ([`ServiceConfig::max_inflight`]).
     pub inflight: Arc<Semaphore>,
     /// The budget of request bodies held at once, in KiB ([`ServiceConfig::body_budget`]).
@@ -145,12 +155,42 @@ impl AppState {
         config: ServiceConfig,
         dir: &std::path::Path,
     ) -> Result<Arc<Self>, crate::spectral::store::StoreError> {
-        let disk = Arc::new(crate::spectral::store::BasisStore::open_with_cap(
-            dir,
-            config.cache_dir_bytes,
-        )?);
-        let meshes = store::MeshStore::persistent(config.store_bytes, disk.clone())?;
-        Ok(Self::with_stores(config, Some(disk), meshes))
+        Self::build(config, Some(dir), None)
+    }
+    /// A fresh state with an optional cache directory (as [`AppState::with_cache_dir`]) and an
+    /// optional NATS backend: with one, uploaded meshes are also kept in the shared store and
+    /// looked up there when not in memory, the backend is the last tier of the basis cache
+    /// (behind the cache directory), and `/jobs` works ([`jobs`]).
+    pub fn build(
+        config: ServiceConfig,
+        dir: Option<&std::path::Path>,
+        backend: Option<Arc<nats::Backend>>,
+    ) -> Result<Arc<Self>, crate::spectral::store::StoreError> {
+        let mut tiers: Vec<Arc<dyn cache::BasisTier>> = Vec::new();
+        let meshes = match dir {
+            Some(dir) => {
+                let disk = Arc::new(crate::spectral::store::BasisStore::open_with_cap(
+                    dir,
+                    config.cache_dir_bytes,
+                )?);
+                tiers.push(disk.clone());
+                store::MeshStore::persistent(config.store_bytes, disk)?
+            }
+            None => store::MeshStore::new(config.store_bytes),
+        };
+        if let Some(b) = &backend {
+            tiers.push(b.clone());
+        }
+        let tier: Option<Arc<dyn cache::BasisTier>> = match tiers.len() {
+            0 => None,
+            1 => tiers.pop(),
+            _ => Some(Arc::new(cache::TierChain(tiers))),
+        };
+        let mut state = Self::with_stores(config, tier, meshes);
+        if let Some(s) = Arc::get_mut(&mut state) {
+            s.backend = backend;
+        }
+        Ok(state)
     }
     fn with_stores(
         config: ServiceConfig,
@@ -162,6 +202,9 @@ impl AppState {
             bases: Arc::new(cache::BasisCache::new(config.cache_bytes, tier)),
             meshes,
             metrics: metrics::Metrics::default(),
+            backend: None,
+            jobs: jobs::JobStats::default(),
+            worker: Arc::default(),
             inflight: Arc::new(Semaphore::new(config.max_inflight)),
             body_budget: Arc::new(Semaphore::new(Self::kib(config.body_budget))),
             connections: Arc::default(),
@@ -280,7 +323,7 @@ fn panic_response(_: Box<dyn std::any::Any + Send + 'static>) -> Response {
 
 /// The service's router over `state`.
 pub fn router(state: Arc<AppState>) -> Router {
-    use routes::{fmap, health, matching, meshes, spectrum};
+    use routes::{fmap, health, jobs, matching, meshes, spectrum};
     let compute = Router::new()
         .route("/meshes", post(meshes::upload_mesh))
         .route("/meshes/{id}", get(meshes::get_mesh).delete(meshes::delete_mesh))
@@ -289,6 +332,9 @@ pub fn router(state: Arc<AppState>) -> Router {
         .route("/cfm", post(fmap::cfm))
         .route("/pointmap", post(fmap::pointmap))
         .route("/match", post(matching::match_shapes))
+        .route("/jobs", post(jobs::submit))
+        .route("/jobs/{id}", get(jobs::status).delete(jobs::cancel))
+        .route("/results/{id}", get(jobs::result))
         .route_layer(middleware::from_fn_with_state(state.clone(), admission::admit))
         .route_layer(middleware::from_fn_with_state(state.clone(), admission::read_body));
     let probes = Router::new()
@@ -322,6 +368,13 @@ pub fn metrics_router(state: Arc<AppState>) -> Router {
         .route("/readyz", get(health::readyz))
         .fallback(not_found)
         .with_state(state)
+}
+
+/// Starts taking jobs from the NATS backend, if the state has one (until the server stops).
+pub fn start_worker(state: &Arc<AppState>) {
+    if let Some(b) = &state.backend {
+        tokio::spawn(jobs::run_worker(state.clone(), b.clone(), state.worker.clone()));
+    }
 }
 
 /// Serves the service's [`router`] on `listener` until `shutdown` completes, with the

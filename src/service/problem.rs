@@ -25,7 +25,7 @@ pub(crate) const PROBLEM_JSON: &str = "application/problem+json";
 /// A problem details object (RFC 9457). `type` is a URN naming the problem class; `field`
 /// (an extension member) names the offending request field, multipart part or parameter
 /// when there is one.
-#[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
+#[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize, ToSchema)]
 pub struct Problem {
     /// Problem class, e.g. `urn:cfm:problem:invalid-mesh`.
     #[serde(rename = "type")]
@@ -136,6 +136,25 @@ impl Problem {
             Self::new(StatusCode::SERVICE_UNAVAILABLE, "overloaded", "Service overloaded", detail);
         p.retry_after = retry_after;
         p
+    }
+    /// 503 `backend-unavailable`: the shared store (NATS) cannot be reached or failed.
+    pub(crate) fn backend_unavailable(detail: impl Into<String>, retry_after: Option<u64>) -> Self {
+        let mut p = Self::new(
+            StatusCode::SERVICE_UNAVAILABLE,
+            "backend-unavailable",
+            "Shared store unavailable",
+            detail,
+        );
+        p.retry_after = retry_after;
+        p
+    }
+    /// 409 `conflict`: the request does not fit the resource's state.
+    pub(crate) fn conflict(detail: impl Into<String>) -> Self {
+        Self::new(StatusCode::CONFLICT, "conflict", "Conflict", detail)
+    }
+    /// 501 `not-configured`: the route needs a part of the server it was started without.
+    pub(crate) fn not_configured(detail: impl Into<String>) -> Self {
+        Self::new(StatusCode::NOT_IMPLEMENTED, "not-configured", "Not configured", detail)
     }
     /// 401: no API key, or one the server does not know (sent with `WWW-Authenticate`).
     pub(crate) fn unauthorized(detail: impl Into<String>) -> Self {

@@ -11,6 +11,8 @@
 
 mod files;
 
+pub(crate) use files::{decode_mesh, encode_mesh};
+
 use std::collections::hash_map::Entry;
 use std::collections::{BTreeSet, HashMap};
 use std::sync::{Arc, Mutex, MutexGuard, Weak};
@@ -418,6 +420,11 @@ impl MeshStore {
         self.inner.cache.invalidate(id);
         self.inner.cache.run_pending_tasks();
         Removal::Removed
+    }
+
+    /// Whether the mesh `id` is stored (in memory or, with a cache directory, on disk).
+    pub fn contains(&self, id: &MeshId) -> bool {
+        self.inner.cache.contains_key(id) || self.lock().records.contains_key(id)
     }
 
     /// Whether `owner` holds a claim on the mesh `id`.

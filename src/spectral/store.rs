@@ -316,11 +316,7 @@ impl BasisStore {
 
     /// Path of the entry of `key`.
     pub fn path_of(&self, key: &BasisKey) -> PathBuf {
-        let mass = match key.mass {
-            MassKind::Lumped => "lumped",
-            MassKind::Voronoi => "voronoi",
-        };
-        self.dir.join(format!("{}-{}-{}.basis", key.mesh, mass, u8::from(key.mollify)))
+        self.dir.join(entry_name(key))
     }
 
     /// Reads and verifies the entry of `key`: `Ok(None)` if there is none, an error if it is
@@ -493,6 +489,16 @@ pub(crate) fn sync_dir(dir: &Path) {
     if let Ok(d) = fs::File::open(dir) {
         let _ = d.sync_all();
     }
+}
+
+/// The file name of the entry of `key`: `<mesh hash>-<mass>-<mollify>.basis` (also the object
+/// name of a basis in the NATS backend of the service).
+pub fn entry_name(key: &BasisKey) -> String {
+    let mass = match key.mass {
+        MassKind::Lumped => "lumped",
+        MassKind::Voronoi => "voronoi",
+    };
+    format!("{}-{}-{}.basis", key.mesh, mass, u8::from(key.mollify))
 }
 
 /// The key of an entry file name `<mesh hash>-<mass>-<mollify>.basis` ([`BasisStore::path_of`]).

@@ -408,8 +408,8 @@ impl Pair {
         k: usize,
         spec: &DescriptorSpec,
     ) -> Result<Arc<Pair>, Problem> {
-        let sx = stored(state, "source", source)?;
-        let sy = stored(state, "target", target)?;
+        let sx = stored(state, "source", source).await?;
+        let sy = stored(state, "target", target).await?;
         let (nx, ny) = (sx.mesh.n_vertices(), sy.mesh.n_vertices());
         check_k(state, "k", k, nx.min(ny))?;
         check_descriptors(spec, nx, ny)?;
@@ -580,8 +580,8 @@ pub(crate) async fn pointmap(
     State(state): Shared,
     JsonRequest(t, r): JsonRequest<PointmapRequest>,
 ) -> Result<Json<PointmapResponse>, Problem> {
-    let sx = stored(&state, "source", &r.source)?;
-    let sy = stored(&state, "target", &r.target)?;
+    let sx = stored(&state, "source", &r.source).await?;
+    let sy = stored(&state, "target", &r.target).await?;
     let mm = &r.map;
     if mm.rows.checked_mul(mm.cols) != Some(mm.data.len()) {
         return Err(Problem::invalid(

@@ -16,7 +16,7 @@ use crate::service::{AppState, Phase};
 /// Answer of the probes.
 #[derive(Debug, Serialize, ToSchema)]
 pub(crate) struct Health {
-    /// `ok` (healthz); `ready`, `overloaded` or `stopping` (readyz).
+    /// `ok` (healthz); `ready`, `overloaded`, `backend-unavailable` or `stopping` (readyz).
     pub status: String,
     /// Jobs waiting for a worker.
     pub queue_depth: usize,
@@ -31,6 +31,10 @@ pub(crate) struct Health {
     /// What is saturated (`compute queue`, `requests in flight`, `body budget`,
     /// `connections`); empty when ready.
     pub saturated: Vec<String>,
+    /// With the NATS backend (`--nats`): why it cannot serve now; absent when it can (or when
+    /// the server has none).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub backend: Option<String>,
 }
 
 fn health(state: &AppState, status: &str) -> Health {
@@ -60,6 +64,7 @@ fn health(state: &AppState, status: &str) -> Health {
         body_budget_free_bytes: free,
         connections,
         saturated,
+        backend: state.backend.as_ref().and_then(|b| b.unavailable()),
     }
 }
 
@@ -72,16 +77,19 @@ pub(crate) async fn healthz(State(state): Shared) -> Json<Health> {
 
 /// Readiness: 200 while a request would be taken; 503 while the compute queue, the requests
 /// in flight, the body budget or the connections are saturated (`overloaded`, naming them),
-/// or the server is stopping (`stopping`).
+/// the NATS backend cannot serve (`backend-unavailable`, with the reason in `backend`), or the
+/// server is stopping (`stopping`).
 #[utoipa::path(get, path = "/readyz", tag = "probes",
     responses(
         (status = 200, description = "Ready", body = Health),
-        (status = 503, description = "Saturated or stopping", body = Health),
+        (status = 503, description = "Saturated, the shared backend unreachable, or stopping", body = Health),
     ))]
 pub(crate) async fn readyz(State(state): Shared) -> Response {
     let mut h = health(&state, "ready");
     if state.phase() != Phase::Running {
         h.status = "stopping".into();
+    } else if h.backend.is_some() {
+        h.status = "backend-unavailable".into();
     } else if !h.saturated.is_empty() {
         h.status = "overloaded".into();
     }

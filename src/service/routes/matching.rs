@@ -64,7 +64,7 @@ pub(crate) enum MatchRefine {
 }
 
 /// Options of `/match`, with the defaults of `cfm match`.
-#[derive(Debug, Clone, Default, Deserialize, ToSchema)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 pub(crate) struct MatchOptionsSpec {
     /// Initial-map method (default `fm`, as `cfm match`).
@@ -124,7 +124,7 @@ pub(crate) struct MatchMultipart {
 }
 
 /// The pipeline's options for `spec` (the defaults of `cfm match` where it says nothing).
-fn match_options(spec: &MatchOptionsSpec) -> MatchOptions {
+pub(crate) fn match_options(spec: &MatchOptionsSpec) -> MatchOptions {
     let mut o = MatchOptions::default();
     if let Some(k) = spec.k {
         o.k = k;
@@ -161,6 +161,47 @@ fn match_options(spec: &MatchOptionsSpec) -> MatchOptions {
     o
 }
 
+/// `spec` with every option it leaves out set to its default (what a job's id is derived
+/// from).
+pub(crate) fn resolved(spec: &MatchOptionsSpec) -> MatchOptionsSpec {
+    let o = match_options(spec);
+    MatchOptionsSpec {
+        method: Some(match o.method {
+            Method::Cfm => MatchMethod::Cfm,
+            Method::Fmn => MatchMethod::Fmn,
+            // `/match` has no `fm-reg`; the default is `fm`.
+            Method::Fm | Method::FmReg => MatchMethod::Fm,
+        }),
+        k: Some(o.k),
+        k_init: Some(o.k_init),
+        descriptors: Some(match o.descriptors.family {
+            Descriptors::Wks => MatchDescriptors::Wks,
+            Descriptors::Hks => MatchDescriptors::Hks,
+            Descriptors::Landmarks => MatchDescriptors::Landmarks,
+            Descriptors::Shot => MatchDescriptors::Shot,
+        }),
+        refine: Some(match o.refine {
+            Refinement::None => MatchRefine::None,
+            Refinement::ZoomOut(_) => MatchRefine::Zoomout,
+            Refinement::Icp(_) => MatchRefine::Icp,
+        }),
+        landmarks: spec.landmarks.clone(),
+        retry_below: Some(o.retry_below.unwrap_or(-1.0)),
+    }
+}
+
+/// The checks of `/match` on `spec` for the pair `source`, `target` (422 naming the option).
+pub(crate) fn check_spec(
+    state: &AppState,
+    spec: &MatchOptionsSpec,
+    source: &StoredMesh,
+    target: &StoredMesh,
+) -> Result<(), Problem> {
+    let mut opts = match_options(spec);
+    opts.proxy = state.config.proxy;
+    check_options(state, &opts, source, target)
+}
+
 /// 422 (naming the option) unless `2 ≤ k_init ≤ k ≤` the largest basis size and every
 /// landmark is a vertex.
 fn check_options(
@@ -193,12 +234,12 @@ fn check_options(
     Ok(())
 }
 
-struct MatchInput {
-    source: Arc<StoredMesh>,
-    target: Arc<StoredMesh>,
-    labels: (String, String),
-    options: MatchOptionsSpec,
-    read_seconds: f64,
+pub(crate) struct MatchInput {
+    pub source: Arc<StoredMesh>,
+    pub target: Arc<StoredMesh>,
+    pub labels: (String, String),
+    pub options: MatchOptionsSpec,
+    pub read_seconds: f64,
 }
 
 async fn match_input_multipart(state: &AppState, req: Request) -> Result<MatchInput, Problem> {
@@ -274,6 +315,63 @@ async fn match_input_multipart(state: &AppState, req: Request) -> Result<MatchIn
     })
 }
 
+/// Matches `input` as `/match` does (proxies above the server's threshold, cached bases, the
+/// pipeline on the pool): the report and where the two bases came from. `t_start` is when
+/// the request began (for `seconds.total`).
+pub(crate) async fn match_pair(
+    state: &AppState,
+    input: MatchInput,
+    t_start: Instant,
+) -> Result<(MatchReport, (CacheStatus, CacheStatus)), Problem> {
+    let mut opts = match_options(&input.options);
+    opts.proxy = state.config.proxy;
+    check_options(state, &opts, &input.source, &input.target)?;
+    let t = Instant::now();
+    // Meshes above the proxy threshold: their proxies (compute), whose bases are cached under
+    // the proxies' own content hashes.
+    let (nx, ny) = (input.source.mesh.n_vertices(), input.target.mesh.n_vertices());
+    let proxies = if opts.proxy.applies(nx) || opts.proxy.applies(ny) {
+        let (ms, mt, plan) = (input.source.mesh.clone(), input.target.mesh.clone(), opts.proxy);
+        compute(state, move |_| pipeline::Proxies::new(&ms, &mt, &plan)).await??
+    } else {
+        pipeline::Proxies::default()
+    };
+    let working = |p: &Option<crate::mesh::simplify::Proxy>, m: &StoredMesh| match p {
+        Some(p) => {
+            let mesh = Arc::new(p.mesh.clone());
+            let id = mesh.content_hash();
+            (mesh, id)
+        }
+        None => (m.mesh.clone(), m.id),
+    };
+    let (ws, wt) =
+        (working(&proxies.source, &input.source), working(&proxies.target, &input.target));
+    let t_proxy = t.elapsed().as_secs_f64();
+    let t = Instant::now();
+    let ((bx, cx), (by, cy)) = tokio::try_join!(
+        state.bases.get(&state.pool, ws.0.clone(), pipeline::basis_key(ws.1), opts.k, "source"),
+        state.bases.get(&state.pool, wt.0.clone(), pipeline::basis_key(wt.1), opts.k, "target"),
+    )?;
+    let t_bases = t.elapsed().as_secs_f64();
+    let (src, tgt) = (input.source.clone(), input.target.clone());
+    let o2 = proxies.working_options(&src.mesh, &tgt.mesh, &opts);
+    let r = compute(state, move |c| {
+        let r = pipeline::match_bases(&ws.0, &wt.0, &bx, &by, &o2, Some(&|| c.is_set()))?;
+        Ok::<_, pipeline::MatchError>(proxies.lift(&src.mesh, &tgt.mesh, r))
+    })
+    .await??;
+    let mut stages = vec![
+        ("read", input.read_seconds),
+        ("eigenbases", t_bases),
+        ("total", t_start.elapsed().as_secs_f64()),
+    ];
+    if r.diagnostics.proxy.is_some() {
+        stages.push(("proxy", t_proxy));
+    }
+    let report = MatchReport::new(&input.labels.0, &input.labels.1, &opts, r, &stages);
+    Ok((report, (cx, cy)))
+}
+
 fn cache_tag(c: CacheStatus) -> &'static str {
     match c {
         CacheStatus::Hit => "hit",
@@ -312,8 +410,8 @@ pub(crate) async fn match_shapes(State(state): Shared, req: Request) -> Result<R
         match_input_multipart(&state, req).await?
     } else {
         let JsonRequest(_, r) = JsonRequest::<MatchJsonRequest>::from_request(req, &()).await?;
-        let s = stored(&state, "source", &r.source)?;
-        let t = stored(&state, "target", &r.target)?;
+        let s = stored(&state, "source", &r.source).await?;
+        let t = stored(&state, "target", &r.target).await?;
         MatchInput {
             labels: (s.info.id.clone(), t.info.id.clone()),
             source: s,
@@ -322,52 +420,7 @@ pub(crate) async fn match_shapes(State(state): Shared, req: Request) -> Result<R
             read_seconds: 0.0,
         }
     };
-    let mut opts = match_options(&input.options);
-    opts.proxy = state.config.proxy;
-    check_options(&state, &opts, &input.source, &input.target)?;
-    let t = Instant::now();
-    // Meshes above the proxy threshold: their proxies (compute), whose bases are cached under
-    // the proxies' own content hashes.
-    let (nx, ny) = (input.source.mesh.n_vertices(), input.target.mesh.n_vertices());
-    let proxies = if opts.proxy.applies(nx) || opts.proxy.applies(ny) {
-        let (ms, mt, plan) = (input.source.mesh.clone(), input.target.mesh.clone(), opts.proxy);
-        compute(&state, move |_| pipeline::Proxies::new(&ms, &mt, &plan)).await??
-    } else {
-        pipeline::Proxies::default()
-    };
-    let working = |p: &Option<crate::mesh::simplify::Proxy>, m: &StoredMesh| match p {
-        Some(p) => {
-            let mesh = Arc::new(p.mesh.clone());
-            let id = mesh.content_hash();
-            (mesh, id)
-        }
-        None => (m.mesh.clone(), m.id),
-    };
-    let (ws, wt) =
-        (working(&proxies.source, &input.source), working(&proxies.target, &input.target));
-    let t_proxy = t.elapsed().as_secs_f64();
-    let t = Instant::now();
-    let ((bx, cx), (by, cy)) = tokio::try_join!(
-        state.bases.get(&state.pool, ws.0.clone(), pipeline::basis_key(ws.1), opts.k, "source"),
-        state.bases.get(&state.pool, wt.0.clone(), pipeline::basis_key(wt.1), opts.k, "target"),
-    )?;
-    let t_bases = t.elapsed().as_secs_f64();
-    let (src, tgt) = (input.source.clone(), input.target.clone());
-    let o2 = proxies.working_options(&src.mesh, &tgt.mesh, &opts);
-    let r = compute(&state, move |c| {
-        let r = pipeline::match_bases(&ws.0, &wt.0, &bx, &by, &o2, Some(&|| c.is_set()))?;
-        Ok::<_, pipeline::MatchError>(proxies.lift(&src.mesh, &tgt.mesh, r))
-    })
-    .await??;
-    let mut stages = vec![
-        ("read", input.read_seconds),
-        ("eigenbases", t_bases),
-        ("total", t_start.elapsed().as_secs_f64()),
-    ];
-    if r.diagnostics.proxy.is_some() {
-        stages.push(("proxy", t_proxy));
-    }
-    let report = MatchReport::new(&input.labels.0, &input.labels.1, &opts, r, &stages);
+    let (report, (cx, cy)) = match_pair(&state, input, t_start).await?;
     let mut resp = Json(report).into_response();
     let tags = format!("source={}, target={}", cache_tag(cx), cache_tag(cy));
     if let Ok(v) = HeaderValue::from_str(&tags) {

@@ -8,7 +8,7 @@ use axum::http::{HeaderValue, StatusCode, header};
 use axum::response::{IntoResponse, Response};
 use axum::{Extension, Json};
 
-use super::{BusyProblems, Shared, bytes_rejection, compute, parse_id, stored};
+use super::{BusyProblems, Shared, bytes_rejection, compute, keep, parse_id, stored};
 use crate::mesh::{self, Format, MeshError, MeshOptions};
 use crate::service::AppState;
 use crate::service::auth::{Caller, Role};
@@ -159,13 +159,14 @@ pub(crate) async fn upload_mesh(
             ));
         }
     }
-    let m = if state.meshes.is_persistent() {
-        // Writes the mesh file: blocking I/O, on the pool.
-        let meshes = state.meshes.clone();
-        compute(&state, move |_| meshes.insert(m, owner.as_deref())).await??
-    } else {
-        state.meshes.insert(m, owner.as_deref())?
-    };
+    let m = keep(&state, m, owner).await?;
+    if let Some(backend) = &state.backend {
+        // Answered only once the shared store holds the mesh, so every replica serves it.
+        backend
+            .put_mesh(&m)
+            .await
+            .map_err(|e| Problem::backend_unavailable(e.0, Some(state.retry_after())))?;
+    }
     let info = MeshInfo { format, ..m.info.clone() };
     let loc = format!("/meshes/{}", info.id);
     let mut resp = (StatusCode::CREATED, Json(info)).into_response();
@@ -190,7 +191,7 @@ pub(crate) async fn get_mesh(
     State(state): Shared,
     Path(id): Path<String>,
 ) -> Result<Json<MeshInfo>, Problem> {
-    Ok(Json(stored(&state, "id", &id)?.info.clone()))
+    Ok(Json(stored(&state, "id", &id).await?.info.clone()))
 }
 
 /// Removes a stored mesh, from memory and from the cache directory (its cached bases stay until
@@ -216,7 +217,28 @@ pub(crate) async fn delete_mesh(
         (Some(o), _) => Remover::Owner(o),
         (None, _) => Remover::Anyone,
     };
-    match state.meshes.remove(&mid, by) {
+    let removal = state.meshes.remove(&mid, by);
+    if let Some(backend) = &state.backend {
+        // The shared copy goes when the mesh goes for everyone here; the other replicas drop
+        // theirs from memory when they hear of it.
+        let gone_here = matches!(removal, Removal::Removed) && !state.meshes.contains(&mid);
+        let shared = matches!(removal, Removal::NotFound)
+            && backend
+                .has_mesh(&mid)
+                .await
+                .map_err(|e| Problem::backend_unavailable(e.0, Some(state.retry_after())))?;
+        if gone_here || (shared && !matches!(by, Remover::Owner(_))) {
+            backend
+                .delete_mesh(&mid)
+                .await
+                .map_err(|e| Problem::backend_unavailable(e.0, Some(state.retry_after())))?;
+            backend
+                .announce(format!("{}.meshes.deleted", backend.config.prefix), mid.to_hex().into())
+                .await;
+            return Ok(StatusCode::NO_CONTENT);
+        }
+    }
+    match removal {
         Removal::Removed => Ok(StatusCode::NO_CONTENT),
         Removal::NotFound => {
             Err(Problem::not_found(format!("id: no mesh with id {mid}")).with_field("id"))

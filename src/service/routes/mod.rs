@@ -13,6 +13,7 @@
 
 pub(crate) mod fmap;
 pub(crate) mod health;
+pub(crate) mod jobs;
 pub(crate) mod matching;
 pub(crate) mod meshes;
 pub(crate) mod spectrum;
@@ -206,13 +207,43 @@ pub(crate) fn parse_id(field: &str, id: &str) -> Result<MeshId, Problem> {
     })
 }
 
-/// The stored mesh named by `field`: 404 when unknown or evicted.
-pub(crate) fn stored(state: &AppState, field: &str, id: &str) -> Result<Arc<StoredMesh>, Problem> {
+/// The stored mesh named by `field`: from memory, else (with the NATS backend) from the
+/// shared store, kept in memory again. 404 when unknown or evicted, 503 when the shared store
+/// is unreachable.
+pub(crate) async fn stored(
+    state: &AppState,
+    field: &str,
+    id: &str,
+) -> Result<Arc<StoredMesh>, Problem> {
     let mid = parse_id(field, id)?;
-    state.meshes.get(&mid).ok_or_else(|| {
+    if let Some(m) = state.meshes.get(&mid) {
+        return Ok(m);
+    }
+    let absent = || {
         Problem::not_found(format!("{field}: no mesh with id {mid} (unknown or evicted)"))
             .with_field(field)
-    })
+    };
+    let Some(backend) = &state.backend else { return Err(absent()) };
+    match backend.get_mesh(&mid).await {
+        Ok(Some(m)) => keep(state, Arc::new(m), None).await,
+        Ok(None) => Err(absent()),
+        Err(e) => Err(Problem::backend_unavailable(e.0, Some(state.retry_after()))),
+    }
+}
+
+/// Puts `m` in the mesh store with the claim of `owner` (on the pool when the store writes
+/// files).
+pub(crate) async fn keep(
+    state: &AppState,
+    m: Arc<StoredMesh>,
+    owner: Option<String>,
+) -> Result<Arc<StoredMesh>, Problem> {
+    if state.meshes.is_persistent() {
+        let meshes = state.meshes.clone();
+        compute(state, move |_| meshes.insert(m, owner.as_deref())).await?
+    } else {
+        state.meshes.insert(m, owner.as_deref())
+    }
 }
 
 /// 422 on `field` unless `1 ≤ k ≤` the configured and the mesh's largest basis size.

@@ -7,6 +7,7 @@ use utoipa::ToSchema;
 
 use super::{JsonRequest, ParamProblems, Shared, basis_of, check_k, stored};
 use crate::pipeline::report::Matrix;
+use crate::service::AppState;
 use crate::service::cache::CacheStatus;
 use crate::service::problem::Problem;
 
@@ -66,11 +67,21 @@ pub(crate) async fn spectrum(
     State(state): Shared,
     JsonRequest(t, r): JsonRequest<SpectrumRequest>,
 ) -> Result<Json<SpectrumResponse>, Problem> {
-    let m = stored(&state, "mesh", &r.mesh)?;
-    check_k(&state, "k", r.k, m.mesh.n_vertices())?;
-    let (b, cache) = basis_of(&state, &m, r.k, "mesh").await?;
+    Ok(Json(spectrum_of(&state, &r, t).await?))
+}
+
+/// The answer of `/spectrum` to `r` (also a `spectrum` job's result); `t` is when the request
+/// began.
+pub(crate) async fn spectrum_of(
+    state: &AppState,
+    r: &SpectrumRequest,
+    t: std::time::Instant,
+) -> Result<SpectrumResponse, Problem> {
+    let m = stored(state, "mesh", &r.mesh).await?;
+    check_k(state, "k", r.k, m.mesh.n_vertices())?;
+    let (b, cache) = basis_of(state, &m, r.k, "mesh").await?;
     let k = r.k;
-    Ok(Json(SpectrumResponse {
+    Ok(SpectrumResponse {
         mesh: m.info.id.clone(),
         k,
         eigenvalues: b.eigenvalues[..k].to_vec(),
@@ -80,5 +91,5 @@ pub(crate) async fn spectrum(
         n_components: b.n_components,
         cache,
         seconds: t.elapsed().as_secs_f64(),
-    }))
+    })
 }

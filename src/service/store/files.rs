@@ -238,7 +238,7 @@ fn format_of_code(c: u8) -> Option<Format> {
 }
 
 /// The mesh file of `m` (module docs).
-pub(super) fn encode_mesh(m: &StoredMesh) -> Vec<u8> {
+pub(crate) fn encode_mesh(m: &StoredMesh) -> Vec<u8> {
     let mesh = &m.mesh;
     let (nv, nf) = (mesh.n_vertices(), mesh.n_faces());
     let mut out = Vec::with_capacity(MESH_HEADER + 24 * nv + 12 * nf + CHECKSUM_LEN);
@@ -305,7 +305,7 @@ fn u32_of(b: &[u8]) -> u32 {
 }
 
 /// Parses and verifies a mesh file that must hold the mesh `id`.
-pub(super) fn decode_mesh(bytes: &[u8], id: &MeshId) -> Result<StoredMesh, String> {
+pub(crate) fn decode_mesh(bytes: &[u8], id: &MeshId) -> Result<StoredMesh, String> {
     let mut rest = checked_body(bytes, MESH_MAGIC)?;
     if take(&mut rest, 32, "mesh id")? != id.as_bytes() {
         return Err("file belongs to another mesh".into());
