@@ -177,9 +177,12 @@ pub struct JobStats {
     pub redelivered: AtomicU64,
     /// Jobs this replica handed back (stopping, overload).
     pub handed_back: AtomicU64,
-    /// Jobs waiting in the stream or unacknowledged (all replicas; polled every 2 s).
+    /// Jobs waiting in the stream for a worker (all replicas; polled every 2 s).
     pub queued: AtomicU64,
-    /// Age in milliseconds of the oldest job in the stream (polled every 2 s).
+    /// Jobs delivered and not yet acknowledged (all replicas; polled every 2 s).
+    pub unacked: AtomicU64,
+    /// Age in milliseconds of the oldest job in the stream, queued or running (polled every
+    /// 2 s).
     pub oldest_ms: AtomicU64,
 }
 
@@ -689,13 +692,16 @@ async fn run_pair(
     Ok(serde_json::to_vec(&report).unwrap_or_default())
 }
 
-/// Every 2 s: the jobs in the stream (queued or unacknowledged) and the age of the oldest.
+/// Every 2 s: the jobs waiting, those delivered and unacknowledged, and the age of the oldest.
 async fn poll_depth(state: Arc<AppState>, backend: Arc<Backend>) {
     loop {
         tokio::time::sleep(Duration::from_secs(2)).await;
         let Ok(h) = backend.handles() else { continue };
+        if let Ok(info) = h.consumer.get_info().await {
+            state.jobs.queued.store(info.num_pending, Ordering::Relaxed);
+            state.jobs.unacked.store(info.num_ack_pending as u64, Ordering::Relaxed);
+        }
         if let Ok(info) = h.work.get_info().await {
-            state.jobs.queued.store(info.state.messages, Ordering::Relaxed);
             let age = if info.state.messages == 0 {
                 0
             } else {

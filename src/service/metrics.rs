@@ -226,6 +226,9 @@ pub fn render(state: &AppState) -> String {
         "Jobs that panicked (caught).",
         ld(&p.panicked),
     );
+    if let Some(b) = &state.backend {
+        jobs(&mut out, state, b);
+    }
     let c = state.bases.stats();
     scalar(
         &mut out,
@@ -371,4 +374,70 @@ pub fn render(state: &AppState) -> String {
         state.body_budget_free() as f64,
     );
     out
+}
+
+/// The durable jobs and the NATS backend (`--nats`).
+fn jobs(out: &mut String, state: &AppState, b: &super::nats::Backend) {
+    let j = &state.jobs;
+    let ld = |a: &std::sync::atomic::AtomicU64| a.load(Ordering::Relaxed) as f64;
+    let rows = [
+        (
+            "cfm_jobs_queued",
+            "gauge",
+            "Durable jobs waiting for a worker, all replicas (polled every 2 s).",
+            ld(&j.queued),
+        ),
+        (
+            "cfm_jobs_unacked",
+            "gauge",
+            "Durable jobs delivered to a worker and not yet acknowledged, all replicas (polled every 2 s).",
+            ld(&j.unacked),
+        ),
+        (
+            "cfm_jobs_oldest_queued_seconds",
+            "gauge",
+            "Age of the oldest durable job not yet finished, all replicas (polled every 2 s).",
+            ld(&j.oldest_ms) / 1e3,
+        ),
+        ("cfm_jobs_held", "gauge", "Durable jobs this replica is running.", ld(&j.running)),
+        ("cfm_jobs_done_total", "counter", "Durable jobs this replica finished.", ld(&j.done)),
+        (
+            "cfm_jobs_failed_total",
+            "counter",
+            "Durable jobs this replica recorded as failed.",
+            ld(&j.failed),
+        ),
+        (
+            "cfm_jobs_redelivered_total",
+            "counter",
+            "Deliveries to this replica of durable jobs delivered before.",
+            ld(&j.redelivered),
+        ),
+        (
+            "cfm_jobs_handed_back_total",
+            "counter",
+            "Durable jobs this replica handed back to the stream (stopping, overload, the backend away).",
+            ld(&j.handed_back),
+        ),
+        (
+            "cfm_backend_up",
+            "gauge",
+            "1 while the NATS backend can serve, else 0.",
+            f64::from(u8::from(b.unavailable().is_none())),
+        ),
+        (
+            "cfm_backend_connects_total",
+            "counter",
+            "Connections to NATS made (the first and every reconnection).",
+            ld(&b.reconnects),
+        ),
+    ];
+    for (name, kind, help, v) in rows {
+        scalar(out, name, kind, help, v);
+    }
+    *out += "# HELP cfm_backend_errors_total Failed calls to the NATS backend, by operation.\n";
+    *out += "# TYPE cfm_backend_errors_total counter\n";
+    for (op, n) in b.error_counts() {
+        let _ = writeln!(out, "cfm_backend_errors_total{{op=\"{}\"}} {n}", esc(op));
+    }
 }

@@ -21,6 +21,7 @@ mod mesh_bad_input;
 mod mesh_fuzz;
 mod mesh_parse;
 mod mesh_real;
+mod nats;
 mod openapi;
 mod operators;
 mod orientation;

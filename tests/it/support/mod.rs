@@ -51,4 +51,5 @@ pub fn data_file_or_skip(test: &str, relative: &str) -> Option<PathBuf> {
     }
 }
 
+pub mod cluster;
 pub mod server;
