@@ -264,6 +264,13 @@ components:
     Health:
       description: Answer of the probes.
       properties:
+        backend:
+          description: |-
+            With the NATS backend (`--nats`): why it cannot serve now; absent when it can (or when
+            the server has none).
+          type:
+          - string
+          - 'null'
         body_budget_free_bytes:
           description: Bytes left in the budget of request bodies held at once.
           format: int64
@@ -293,7 +300,7 @@ components:
             type: string
           type: array
         status:
-          description: '`ok` (healthz); `ready`, `overloaded` or `stopping` (readyz).'
+          description: '`ok` (healthz); `ready`, `overloaded`, `backend-unavailable` or `stopping` (readyz).'
           type: string
       required:
       - status
@@ -303,6 +310,194 @@ components:
       - body_budget_free_bytes
       - connections
       - saturated
+      type: object
+    JobKind:
+      description: The kind of a job.
+      enum:
+      - match
+      - spectrum
+      type: string
+    JobPairs:
+      description: Progress of a batch.
+      properties:
+        done:
+          description: Pairs finished with a result.
+          minimum: 0
+          type: integer
+        failed:
+          description: Pairs finished with an error.
+          minimum: 0
+          type: integer
+        total:
+          description: Pairs in the job.
+          minimum: 0
+          type: integer
+      required:
+      - total
+      - done
+      - failed
+      type: object
+    JobRequest:
+      additionalProperties: false
+      description: |-
+        `POST /jobs`. A `match` job names `source` and `target` (one pair), `source` and `targets`
+        (one template against many meshes: a batch), or `meshes` (every pair `[meshes[i],
+        meshes[j]]`, i < j: a batch); `options` are those of `/match`. A `spectrum` job names
+        `mesh`, `k` and `eigenvectors` as `/spectrum` does.
+      properties:
+        eigenvectors:
+          description: 'spectrum: also return the eigenvectors (default false).'
+          type:
+          - boolean
+          - 'null'
+        k:
+          description: 'spectrum: number of eigenpairs (default 100).'
+          maximum: 1000
+          minimum: 1
+          type:
+          - integer
+          - 'null'
+        kind:
+          $ref: '#/components/schemas/JobKind'
+          description: What to compute.
+        mesh:
+          description: 'spectrum: id of the mesh.'
+          pattern: ^[0-9a-fA-F]{64}$
+          type:
+          - string
+          - 'null'
+        meshes:
+          items:
+            pattern: ^[0-9a-fA-F]{64}$
+            type: string
+          maxItems: 141
+          minItems: 2
+          type: array
+        options:
+          oneOf:
+          - type: 'null'
+          - $ref: '#/components/schemas/MatchOptionsSpec'
+            description: 'match: the options of `/match`.'
+        source:
+          description: 'match: id of the source mesh.'
+          pattern: ^[0-9a-fA-F]{64}$
+          type:
+          - string
+          - 'null'
+        target:
+          description: 'match: id of the target mesh (one pair).'
+          pattern: ^[0-9a-fA-F]{64}$
+          type:
+          - string
+          - 'null'
+        targets:
+          items:
+            pattern: ^[0-9a-fA-F]{64}$
+            type: string
+          maxItems: 10000
+          minItems: 1
+          type: array
+      required:
+      - kind
+      type: object
+    JobSeconds:
+      description: Seconds a job has spent so far.
+      properties:
+        queued:
+          description: From submission to the start of its latest attempt (or to now).
+          format: double
+          type: number
+        running:
+          description: Of its latest attempt, to its end (or to now).
+          format: double
+          type: number
+      required:
+      - queued
+      - running
+      type: object
+    JobState:
+      description: Where a job is in its life.
+      enum:
+      - queued
+      - running
+      - done
+      - failed
+      - cancelled
+      type: string
+    JobView:
+      description: A job, as `GET /jobs/{id}` and `POST /jobs` answer.
+      properties:
+        attempts:
+          description: 'Deliveries to a worker so far (above 1: it was taken over or handed back).'
+          format: int32
+          minimum: 0
+          type: integer
+        error:
+          oneOf:
+          - type: 'null'
+          - $ref: '#/components/schemas/Problem'
+            description: Why it failed.
+        finished_at:
+          description: End of the job.
+          format: double
+          type:
+          - number
+          - 'null'
+        id:
+          description: The job id (64 hex digits, derived from what it computes).
+          type: string
+        kind:
+          $ref: '#/components/schemas/JobKind'
+          description: What it computes.
+        pairs:
+          oneOf:
+          - type: 'null'
+          - $ref: '#/components/schemas/JobPairs'
+            description: Progress of a batch.
+        replica:
+          description: The replica that ran its latest attempt.
+          type:
+          - string
+          - 'null'
+        result:
+          description: |-
+            When done and small enough (the server's `--job-inline-bytes`): the result itself, the
+            object `/match` (or `/spectrum`) answers, or for a batch one entry per pair.
+          type:
+          - object
+          - 'null'
+        result_url:
+          description: 'When done: where the result is (`GET`).'
+          type:
+          - string
+          - 'null'
+        seconds:
+          $ref: '#/components/schemas/JobSeconds'
+          description: Timings.
+        stage:
+          description: What it is doing (`queued`, `matching`, `pair 3/10`, `done`, ...).
+          type: string
+        started_at:
+          description: Start of the latest attempt.
+          format: double
+          type:
+          - number
+          - 'null'
+        state:
+          $ref: '#/components/schemas/JobState'
+          description: Where it is.
+        submitted_at:
+          description: Submission time, seconds since the Unix epoch.
+          format: double
+          type: number
+      required:
+      - id
+      - kind
+      - state
+      - stage
+      - attempts
+      - submitted_at
+      - seconds
       type: object
     MapDirection:
       description: Which map a `POST /pointmap` matrix is.
@@ -1178,6 +1373,299 @@ paths:
       summary: 'Liveness: the process answers.'
       tags:
       - probes
+  /jobs:
+    post:
+      operationId: submit
+      requestBody:
+        content:
+          application/json:
+            schema:
+              $ref: '#/components/schemas/JobRequest'
+        required: true
+      responses:
+        '202':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/JobView'
+          description: Accepted (queued, or the same job already known); poll `Location`
+          headers:
+            location:
+              description: /jobs/{id}
+              schema:
+                type: string
+        '400':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: Malformed JSON
+        '401':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: 'No API key, or one the server does not know (only when the server has a key file); sent with `WWW-Authenticate: Bearer`'
+        '403':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: The key's role does not allow this request, the mesh belongs to another key, or the request comes from a foreign web origin
+        '404':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: A mesh id that is not stored (names the field)
+        '405':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: Method not allowed on this path (the `Allow` header lists the methods)
+        '408':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: The body did not arrive within the server's body timeout; the connection is closed
+        '413':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: Body larger than the limit
+        '414':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: The request target (path and query) is longer than 8 KiB
+        '415':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: Not JSON
+        '422':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: Invalid parameter (names it)
+        '429':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: This client is over one of its own limits (connections from its address, meshes stored under its key); retry after `Retry-After` seconds
+          headers:
+            retry-after:
+              description: Seconds to wait before retrying
+              schema:
+                minimum: 0
+                type: integer
+        '501':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: The server runs without the shared backend (`--nats`)
+        '503':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: Overloaded
+        '504':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: 'Deadline exceeded: the request was cancelled'
+      security:
+      - bearer: []
+      - {}
+      summary: |-
+        Submits a job. The id is derived from what the job computes: the same request again names
+        the same job (202 with its current state; a job that failed or was cancelled is queued
+        again, one that is done keeps its result).
+      tags:
+      - jobs
+  /jobs/{id}:
+    delete:
+      operationId: cancel
+      parameters:
+      - description: Job id (64 hex digits)
+        in: path
+        name: id
+        required: true
+        schema:
+          pattern: ^[0-9a-fA-F]{64}$
+          type: string
+      responses:
+        '200':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/JobView'
+          description: Cancelled (or cancelled before)
+        '401':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: 'No API key, or one the server does not know (only when the server has a key file); sent with `WWW-Authenticate: Bearer`'
+        '403':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: The key's role does not allow this request, the mesh belongs to another key, or the request comes from a foreign web origin
+        '404':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: Unknown job
+        '405':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: Method not allowed on this path (the `Allow` header lists the methods)
+        '409':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: The job has ended (done or failed)
+        '414':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: The request target (path and query) is longer than 8 KiB
+        '429':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: This client is over one of its own limits (connections from its address, meshes stored under its key); retry after `Retry-After` seconds
+          headers:
+            retry-after:
+              description: Seconds to wait before retrying
+              schema:
+                minimum: 0
+                type: integer
+        '501':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: The server runs without the shared backend (`--nats`)
+        '503':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: Overloaded (the compute queue, the request slots, the body budget or the connections are full), stopping, or the shared backend (NATS) unreachable (`backend-unavailable`); retry after `Retry-After` seconds
+          headers:
+            retry-after:
+              description: Seconds to wait before retrying
+              schema:
+                minimum: 0
+                type: integer
+      security:
+      - bearer: []
+      - {}
+      summary: Cancels a queued or running job (a running one stops at its next cancellation check).
+      tags:
+      - jobs
+    get:
+      operationId: status
+      parameters:
+      - description: Job id (64 hex digits)
+        in: path
+        name: id
+        required: true
+        schema:
+          pattern: ^[0-9a-fA-F]{64}$
+          type: string
+      responses:
+        '200':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/JobView'
+          description: The job
+        '401':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: 'No API key, or one the server does not know (only when the server has a key file); sent with `WWW-Authenticate: Bearer`'
+        '403':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: The key's role does not allow this request, the mesh belongs to another key, or the request comes from a foreign web origin
+        '404':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: Unknown job
+        '405':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: Method not allowed on this path (the `Allow` header lists the methods)
+        '414':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: The request target (path and query) is longer than 8 KiB
+        '429':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: This client is over one of its own limits (connections from its address, meshes stored under its key); retry after `Retry-After` seconds
+          headers:
+            retry-after:
+              description: Seconds to wait before retrying
+              schema:
+                minimum: 0
+                type: integer
+        '501':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: The server runs without the shared backend (`--nats`)
+        '503':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: Overloaded (the compute queue, the request slots, the body budget or the connections are full), stopping, or the shared backend (NATS) unreachable (`backend-unavailable`); retry after `Retry-After` seconds
+          headers:
+            retry-after:
+              description: Seconds to wait before retrying
+              schema:
+                minimum: 0
+                type: integer
+      security:
+      - bearer: []
+      - {}
+      summary: A job's state, timings and, when done, its result (inline when small, else `result_url`).
+      tags:
+      - jobs
   /match:
     post:
       operationId: match_shapes
@@ -1492,7 +1980,7 @@ paths:
             application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
-          description: Overloaded (the compute queue, the request slots, the body budget or the connections are full) or stopping; retry after `Retry-After` seconds
+          description: Overloaded (the compute queue, the request slots, the body budget or the connections are full), stopping, or the shared backend (NATS) unreachable (`backend-unavailable`); retry after `Retry-After` seconds
           headers:
             retry-after:
               description: Seconds to wait before retrying
@@ -1571,7 +2059,7 @@ paths:
             application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
-          description: Overloaded (the compute queue, the request slots, the body budget or the connections are full) or stopping; retry after `Retry-After` seconds
+          description: Overloaded (the compute queue, the request slots, the body budget or the connections are full), stopping, or the shared backend (NATS) unreachable (`backend-unavailable`); retry after `Retry-After` seconds
           headers:
             retry-after:
               description: Seconds to wait before retrying
@@ -1635,7 +2123,7 @@ paths:
             application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
-          description: Overloaded (the compute queue, the request slots, the body budget or the connections are full) or stopping; retry after `Retry-After` seconds
+          description: Overloaded (the compute queue, the request slots, the body budget or the connections are full), stopping, or the shared backend (NATS) unreachable (`backend-unavailable`); retry after `Retry-After` seconds
           headers:
             retry-after:
               description: Seconds to wait before retrying
@@ -1699,7 +2187,7 @@ paths:
             application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
-          description: Overloaded (the compute queue, the request slots, the body budget or the connections are full) or stopping; retry after `Retry-After` seconds
+          description: Overloaded (the compute queue, the request slots, the body budget or the connections are full), stopping, or the shared backend (NATS) unreachable (`backend-unavailable`); retry after `Retry-After` seconds
           headers:
             retry-after:
               description: Seconds to wait before retrying
@@ -1763,7 +2251,7 @@ paths:
             application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
-          description: Overloaded (the compute queue, the request slots, the body budget or the connections are full) or stopping; retry after `Retry-After` seconds
+          description: Overloaded (the compute queue, the request slots, the body budget or the connections are full), stopping, or the shared backend (NATS) unreachable (`backend-unavailable`); retry after `Retry-After` seconds
           headers:
             retry-after:
               description: Seconds to wait before retrying
@@ -1903,13 +2391,98 @@ paths:
             application/json:
               schema:
                 $ref: '#/components/schemas/Health'
-          description: Saturated or stopping
+          description: Saturated, the shared backend unreachable, or stopping
       summary: |-
         Readiness: 200 while a request would be taken; 503 while the compute queue, the requests
         in flight, the body budget or the connections are saturated (`overloaded`, naming them),
-        or the server is stopping (`stopping`).
+        the NATS backend cannot serve (`backend-unavailable`, with the reason in `backend`), or the
+        server is stopping (`stopping`).
       tags:
       - probes
+  /results/{id}:
+    get:
+      operationId: result
+      parameters:
+      - description: Job id (64 hex digits)
+        in: path
+        name: id
+        required: true
+        schema:
+          pattern: ^[0-9a-fA-F]{64}$
+          type: string
+      responses:
+        '200':
+          content:
+            application/json:
+              schema:
+                type: object
+          description: 'The result: the object `/match` or `/spectrum` answers, or for a batch one entry per pair'
+        '401':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: 'No API key, or one the server does not know (only when the server has a key file); sent with `WWW-Authenticate: Bearer`'
+        '403':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: The key's role does not allow this request, the mesh belongs to another key, or the request comes from a foreign web origin
+        '404':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: No result under this id (yet)
+        '405':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: Method not allowed on this path (the `Allow` header lists the methods)
+        '414':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: The request target (path and query) is longer than 8 KiB
+        '429':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: This client is over one of its own limits (connections from its address, meshes stored under its key); retry after `Retry-After` seconds
+          headers:
+            retry-after:
+              description: Seconds to wait before retrying
+              schema:
+                minimum: 0
+                type: integer
+        '501':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: The server runs without the shared backend (`--nats`)
+        '503':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: Overloaded (the compute queue, the request slots, the body budget or the connections are full), stopping, or the shared backend (NATS) unreachable (`backend-unavailable`); retry after `Retry-After` seconds
+          headers:
+            retry-after:
+              description: Seconds to wait before retrying
+              schema:
+                minimum: 0
+                type: integer
+      security:
+      - bearer: []
+      - {}
+      summary: 'A result by id: of a job, or of one pair of a batch (the pair''s own job id).'
+      tags:
+      - jobs
   /spectrum:
     post:
       operationId: spectrum

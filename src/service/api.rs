@@ -7,7 +7,7 @@ use utoipa::OpenApi;
 
 use super::cache::CacheStatus;
 use super::problem::Problem;
-use super::routes::{fmap, health, matching, meshes, spectrum};
+use super::routes::{fmap, health, jobs, matching, meshes, spectrum};
 use super::store::MeshInfo;
 use crate::pipeline::report::Matrix;
 
@@ -27,6 +27,10 @@ use crate::pipeline::report::Matrix;
         fmap::cfm,
         fmap::pointmap,
         matching::match_shapes,
+        jobs::submit,
+        jobs::status,
+        jobs::cancel,
+        jobs::result,
         health::healthz,
         health::readyz,
         health::metrics,
@@ -93,7 +97,7 @@ fn complete(doc: &mut Value) {
         ),
         (
             503,
-            "Overloaded (the compute queue, the request slots, the body budget or the connections are full) or stopping; retry after `Retry-After` seconds",
+            "Overloaded (the compute queue, the request slots, the body budget or the connections are full), stopping, or the shared backend (NATS) unreachable (`backend-unavailable`); retry after `Retry-After` seconds",
             true,
         ),
     ];
@@ -127,11 +131,16 @@ fn complete(doc: &mut Value) {
             }
         }
     }
-    let id = &mut doc["paths"]["/meshes/{id}"];
-    for method in ["get", "delete"] {
-        if let Some(params) = id[method]["parameters"].as_array_mut() {
-            for p in params {
-                p["schema"]["pattern"] = json!(MESH_ID_PATTERN);
+    for (path, methods) in [
+        ("/meshes/{id}", &["get", "delete"][..]),
+        ("/jobs/{id}", &["get", "delete"][..]),
+        ("/results/{id}", &["get"][..]),
+    ] {
+        for method in methods {
+            if let Some(params) = doc["paths"][path][method]["parameters"].as_array_mut() {
+                for p in params {
+                    p["schema"]["pattern"] = json!(MESH_ID_PATTERN);
+                }
             }
         }
     }

@@ -281,6 +281,14 @@ async fn server_and_spec_agree() {
         record(&mut seen, "/spectrum", "post", post("/spectrum", json!({"mesh": ida, "k": 12.0})))
             .await;
     assert_eq!(v["k"], 12, "{v}");
+    // Without --nats the job routes answer 501 (job_routes_agree_with_the_spec runs them on
+    // the NATS backend).
+    let job = json!({"kind": "spectrum", "mesh": ida, "k": 10});
+    record(&mut seen, "/jobs", "post", post("/jobs", job)).await;
+    let jid = "ab".repeat(32);
+    record(&mut seen, "/jobs/{id}", "get", c.get(u(&format!("/jobs/{jid}")))).await;
+    record(&mut seen, "/jobs/{id}", "delete", c.delete(u(&format!("/jobs/{jid}")))).await;
+    record(&mut seen, "/results/{id}", "get", c.get(u(&format!("/results/{jid}")))).await;
     // Methods a path does not have: 405, documented on the path's operations.
     record(&mut seen, "/spectrum", "post", c.put(u("/spectrum"))).await;
     for p in ["/healthz", "/readyz", "/metrics", "/openapi.json", "/openapi.yaml"] {
@@ -299,8 +307,20 @@ async fn server_and_spec_agree() {
     let exercised: BTreeSet<(String, String)> =
         seen.iter().map(|s| (s.path.to_owned(), s.method.to_owned())).collect();
     assert_eq!(documented, exercised);
+    let statuses = check_answers(&spec, &seen);
+    for code in [200, 201, 204, 400, 404, 413, 415, 422, 501] {
+        assert!(statuses.contains(&code), "status {code} not exercised: {statuses:?}");
+    }
+    // The YAML route serves the committed document, the JSON route the generated one.
+    let json_doc: Value = c.get(u("/openapi.json")).send().await.unwrap().json().await.unwrap();
+    assert_eq!(json_doc, spec);
+}
+
+/// Checks that every answer in `seen` has a documented status and validates against its
+/// documented schema; the statuses seen.
+fn check_answers(spec: &Value, seen: &[Seen]) -> BTreeSet<u16> {
     let mut statuses = BTreeSet::new();
-    for s in &seen {
+    for s in seen {
         statuses.insert(s.status);
         let Some(schema) = response_schema(&spec, s) else { continue };
         let instance: Value = if s.content_type.contains("json") {
@@ -321,10 +341,86 @@ async fn server_and_spec_agree() {
             s.body.chars().take(400).collect::<String>()
         );
     }
-    for code in [200, 201, 204, 400, 404, 413, 415, 422] {
+    statuses
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn job_routes_agree_with_the_spec() {
+    use crate::support::cluster::Nats;
+    let Some(nats) = Nats::start("job_routes_agree_with_the_spec") else { return };
+    let spec = generated();
+    let mut n = cfm::service::NatsConfig::new(nats.url());
+    (n.mesh_bytes, n.basis_bytes, n.result_bytes) = (64 << 20, 64 << 20, 64 << 20);
+    let backend = cfm::service::Backend::start(n).await.unwrap();
+    let state =
+        cfm::service::AppState::build(ServiceConfig::default(), None, Some(backend)).unwrap();
+    cfm::service::start_worker(&state);
+    let srv = Server::start_state(state).await;
+    let (c, u) = (&srv.client, |p: &str| srv.url(p));
+    let until = std::time::Instant::now() + std::time::Duration::from_secs(20);
+    while srv.get("/readyz").await.status() != 200 {
+        assert!(std::time::Instant::now() < until, "never ready");
+        tokio::time::sleep(std::time::Duration::from_millis(50)).await;
+    }
+    let src = bumpy_torus();
+    let (tgt, _) = synthetic::permute(&src, 3);
+    let (ida, idb) = (srv.upload_raw(&src).await, srv.upload_raw(&tgt).await);
+    let mut seen = Vec::new();
+    let post = |p: &str, v: Value| {
+        assert!(request_valid(&spec, p, "post", "application/json", &v), "{p}: {v} is not valid");
+        c.post(u(p)).json(&v)
+    };
+    let one =
+        json!({"kind": "match", "source": ida, "target": idb, "options": {"k": 20, "k_init": 8}});
+    let job = record(&mut seen, "/jobs", "post", post("/jobs", one)).await;
+    let id = job["id"].as_str().unwrap().to_owned();
+    let batch =
+        json!({"kind": "match", "source": ida, "targets": [idb, ida], "options": {"k": 16}});
+    let b = record(&mut seen, "/jobs", "post", post("/jobs", batch)).await;
+    let spectrum = json!({"kind": "spectrum", "mesh": ida, "k": 12, "eigenvectors": true});
+    let sj = record(&mut seen, "/jobs", "post", post("/jobs", spectrum)).await;
+    let unknown = "cd".repeat(32);
+    record(&mut seen, "/jobs", "post", post("/jobs", json!({"kind": "spectrum", "mesh": unknown})))
+        .await;
+    record(
+        &mut seen,
+        "/jobs",
+        "post",
+        post("/jobs", json!({"kind": "spectrum", "mesh": ida, "k": 900})),
+    )
+    .await;
+    record(
+        &mut seen,
+        "/jobs",
+        "post",
+        c.post(u("/jobs")).header("content-type", "application/json").body("{"),
+    )
+    .await;
+    record(
+        &mut seen,
+        "/jobs",
+        "post",
+        c.post(u("/jobs")).header("content-type", "text/csv").body("a"),
+    )
+    .await;
+    for j in [&id, b["id"].as_str().unwrap(), sj["id"].as_str().unwrap()] {
+        loop {
+            let v: Value = srv.get(&format!("/jobs/{j}")).await.json().await.unwrap();
+            if v["state"] == "done" {
+                break;
+            }
+            assert!(std::time::Instant::now() < until + std::time::Duration::from_secs(60), "{v}");
+            tokio::time::sleep(std::time::Duration::from_millis(100)).await;
+        }
+        record(&mut seen, "/jobs/{id}", "get", c.get(u(&format!("/jobs/{j}")))).await;
+        record(&mut seen, "/results/{id}", "get", c.get(u(&format!("/results/{j}")))).await;
+    }
+    record(&mut seen, "/jobs/{id}", "get", c.get(u(&format!("/jobs/{unknown}")))).await;
+    record(&mut seen, "/results/{id}", "get", c.get(u(&format!("/results/{unknown}")))).await;
+    record(&mut seen, "/jobs/{id}", "delete", c.delete(u(&format!("/jobs/{id}")))).await;
+    record(&mut seen, "/jobs/{id}", "delete", c.delete(u(&format!("/jobs/{unknown}")))).await;
+    let statuses = check_answers(&spec, &seen);
+    for code in [200, 202, 400, 404, 409, 415, 422] {
         assert!(statuses.contains(&code), "status {code} not exercised: {statuses:?}");
     }
-    // The YAML route serves the committed document, the JSON route the generated one.
-    let json_doc: Value = c.get(u("/openapi.json")).send().await.unwrap().json().await.unwrap();
-    assert_eq!(json_doc, spec);
 }
