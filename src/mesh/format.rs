@@ -82,10 +82,10 @@ impl Format {
     pub fn sniff(bytes: &[u8]) -> Option<Format> {
         let head = bytes.get(..bytes.len().min(4096)).unwrap_or(bytes);
         let head = head.strip_prefix(b"\xEF\xBB\xBF").unwrap_or(head);
-        if let Some(rest) = head.strip_prefix(b"ply") {
-            if matches!(rest.first(), Some(b'\n' | b'\r')) {
-                return Some(Format::Ply);
-            }
+        if let Some(rest) = head.strip_prefix(b"ply")
+            && matches!(rest.first(), Some(b'\n' | b'\r'))
+        {
+            return Some(Format::Ply);
         }
         for raw in head.split(|&b| b == b'\n') {
             let code = match raw.iter().position(|&b| b == b'#') {

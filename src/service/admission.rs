@@ -41,22 +41,21 @@ pub(crate) async fn screen(State(state): Shared, req: Request, next: Next) -> Re
         ))
         .into_response();
     }
-    if !is_probe(req.uri().path()) {
-        if let Some(origin) = req.headers().get(header::ORIGIN) {
-            let origin = origin.to_str().unwrap_or("");
-            let host = req.headers().get(header::HOST).and_then(|h| h.to_str().ok());
-            let own = host.is_some_and(|h| {
-                origin.strip_prefix("http://").or_else(|| origin.strip_prefix("https://"))
-                    == Some(h)
-            });
-            if !own && !state.config.allowed_origins.iter().any(|o| o == origin) {
-                state.metrics.refuse(Refusal::Forbidden);
-                return Problem::forbidden(format!(
+    if !is_probe(req.uri().path())
+        && let Some(origin) = req.headers().get(header::ORIGIN)
+    {
+        let origin = origin.to_str().unwrap_or("");
+        let host = req.headers().get(header::HOST).and_then(|h| h.to_str().ok());
+        let own = host.is_some_and(|h| {
+            origin.strip_prefix("http://").or_else(|| origin.strip_prefix("https://")) == Some(h)
+        });
+        if !own && !state.config.allowed_origins.iter().any(|o| o == origin) {
+            state.metrics.refuse(Refusal::Forbidden);
+            return Problem::forbidden(format!(
                     "requests from the web origin '{}' are not allowed (the server's --allow-origin lists the allowed ones)",
                     origin.chars().take(100).collect::<String>()
                 ))
                 .into_response();
-            }
         }
     }
     next.run(req).await

@@ -145,13 +145,13 @@ struct Waiter<'a> {
 impl Drop for Waiter<'_> {
     fn drop(&mut self) {
         let mut map = self.cache.lock();
-        if let Some(f) = map.get_mut(&self.key) {
-            if f.id == self.id {
-                f.waiters = f.waiters.saturating_sub(1);
-                if f.waiters == 0 {
-                    f.cancel.set();
-                    map.remove(&self.key);
-                }
+        if let Some(f) = map.get_mut(&self.key)
+            && f.id == self.id
+        {
+            f.waiters = f.waiters.saturating_sub(1);
+            if f.waiters == 0 {
+                f.cancel.set();
+                map.remove(&self.key);
             }
         }
         // Otherwise the flight already finished, or was replaced by a larger one and keeps
@@ -202,15 +202,15 @@ impl BasisCache {
             if self.store.contains_key(&key) {
                 continue;
             }
-            if let Some(b) = tier.load(&key, 0) {
-                if b.key == key {
-                    loaded += 1;
-                    self.stats.tier_loads.fetch_add(1, Ordering::Relaxed);
-                    let b = Arc::new(b);
-                    // A basis computed meanwhile with more pairs wins.
-                    if self.store.get(&key).is_none_or(|old| old.k() < b.k()) {
-                        self.store.insert(key, b);
-                    }
+            if let Some(b) = tier.load(&key, 0)
+                && b.key == key
+            {
+                loaded += 1;
+                self.stats.tier_loads.fetch_add(1, Ordering::Relaxed);
+                let b = Arc::new(b);
+                // A basis computed meanwhile with more pairs wins.
+                if self.store.get(&key).is_none_or(|old| old.k() < b.k()) {
+                    self.store.insert(key, b);
                 }
             }
         }
@@ -322,13 +322,12 @@ impl BasisCache {
                             seconds = t0.elapsed().as_secs_f64(),
                             "second-tier lookup"
                         );
-                        if let Some(b) = found {
-                            if b.key == key
-                                && b.k() >= k
-                                && b.eigenvectors.nrows() == mesh.n_vertices()
-                            {
-                                return Ok((b, true));
-                            }
+                        if let Some(b) = found
+                            && b.key == key
+                            && b.k() >= k
+                            && b.eigenvectors.nrows() == mesh.n_vertices()
+                        {
+                            return Ok((b, true));
                         }
                     }
                     // Neither in memory nor in the second tier: a computation starts.

@@ -115,11 +115,11 @@ impl Registry {
         } else {
             None
         };
-        if let Some(id) = victim {
-            if let Some(c) = open.remove(&id) {
-                c.close.notify_one();
-                self.evicted.fetch_add(1, Ordering::Relaxed);
-            }
+        if let Some(id) = victim
+            && let Some(c) = open.remove(&id)
+        {
+            c.close.notify_one();
+            self.evicted.fetch_add(1, Ordering::Relaxed);
         }
         let info = Arc::new(ConnInfo {
             id: self.next_id.fetch_add(1, Ordering::Relaxed),
@@ -322,11 +322,10 @@ pub(crate) async fn serve(
             loop {
                 tokio::select! {
                     r = conn.as_mut() => {
-                        if let Err(e) = r {
-                            if e.is_timeout() {
+                        if let Err(e) = r
+                            && e.is_timeout() {
                                 st.metrics.refuse(Refusal::HeaderTimeout);
                             }
-                        }
                         break;
                     }
                     _ = info.close.notified() => break,

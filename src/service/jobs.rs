@@ -428,10 +428,10 @@ async fn handle(
                     let _ = progress.ack_with(AckKind::Progress).await;
                     last = Instant::now();
                 }
-                if let Ok(Some((r, _))) = records.get(&id).await {
-                    if r.state == JobState::Cancelled {
-                        return;
-                    }
+                if let Ok(Some((r, _))) = records.get(&id).await
+                    && r.state == JobState::Cancelled
+                {
+                    return;
                 }
             }
         }

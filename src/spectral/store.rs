@@ -382,10 +382,10 @@ impl BasisStore {
     /// docs). Returns whether it wrote; [`StoreError::TooLarge`] for an entry larger than the
     /// cap and [`StoreError::Full`] when the cap is taken by files that cannot be evicted.
     pub fn put(&self, basis: &SpectralBasis) -> Result<bool, StoreError> {
-        if let Ok(Some(old)) = self.read(&basis.key) {
-            if old.k() >= basis.k() {
-                return Ok(false);
-            }
+        if let Ok(Some(old)) = self.read(&basis.key)
+            && old.k() >= basis.k()
+        {
+            return Ok(false);
         }
         let bytes = encode(basis);
         let size = bytes.len() as u64;

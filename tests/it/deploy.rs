@@ -38,11 +38,9 @@ fn start(extra: &[&str]) -> Proc {
     std::thread::spawn(move || {
         let mut sent = false;
         for line in BufReader::new(stderr).lines().map_while(Result::ok) {
-            if !sent {
-                if let Some(url) = line.strip_prefix("cfm serve: listening on ") {
-                    let _ = tx.send(url.to_string());
-                    sent = true;
-                }
+            if !sent && let Some(url) = line.strip_prefix("cfm serve: listening on ") {
+                let _ = tx.send(url.to_string());
+                sent = true;
             }
         }
     });

@@ -30,7 +30,7 @@ fn demo(levels: u32, tag: &str) -> (String, String, PathBuf, PathBuf) {
 }
 
 /// `cfm match` on the files with `--k K --k-init KI --threads 1` (the service's thread count).
-fn cli_match(src: &PathBuf, tgt: &PathBuf, k: usize, k_init: usize) -> Value {
+fn cli_match(src: &std::path::Path, tgt: &std::path::Path, k: usize, k_init: usize) -> Value {
     let out = std::process::Command::new(env!("CARGO_BIN_EXE_cfm"))
         .args(["match", src.to_str().unwrap(), tgt.to_str().unwrap()])
         .args(["--k", &k.to_string(), "--k-init", &k_init.to_string(), "--threads", "1"])

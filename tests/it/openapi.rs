@@ -322,7 +322,7 @@ fn check_answers(spec: &Value, seen: &[Seen]) -> BTreeSet<u16> {
     let mut statuses = BTreeSet::new();
     for s in seen {
         statuses.insert(s.status);
-        let Some(schema) = response_schema(&spec, s) else { continue };
+        let Some(schema) = response_schema(spec, s) else { continue };
         let instance: Value = if s.content_type.contains("json") {
             serde_json::from_str(&s.body).unwrap()
         } else if s.content_type.contains("yaml") {

@@ -171,7 +171,7 @@ fn view(r: &JobRecord) -> JobView {
         started_at: r.started_at,
         finished_at: r.finished_at,
         seconds: JobSeconds { queued: queued.max(0.0), running },
-        pairs: batch.then(|| JobPairs { total, done: r.pairs_done, failed: r.pairs_failed }),
+        pairs: batch.then_some(JobPairs { total, done: r.pairs_done, failed: r.pairs_failed }),
         error: r.error.clone(),
         result_url: (r.state == JobState::Done).then(|| format!("/results/{}", r.id)),
         result: None,

@@ -82,10 +82,10 @@ pub(crate) fn format_hint(
             .with_field(field));
         }
     }
-    if let Some(ext) = file_name.and_then(|n| n.rsplit_once('.')).map(|(_, e)| e) {
-        if let Some(f) = Format::from_extension(ext) {
-            return Ok(Some(f));
-        }
+    if let Some(ext) = file_name.and_then(|n| n.rsplit_once('.')).map(|(_, e)| e)
+        && let Some(f) = Format::from_extension(ext)
+    {
+        return Ok(Some(f));
     }
     Ok(None)
 }

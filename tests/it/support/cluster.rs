@@ -20,13 +20,12 @@ pub fn free_port() -> u16 {
 }
 
 fn nats_program() -> Option<PathBuf> {
-    let found = std::env::var_os("PATH")
+    std::env::var_os("PATH")
         .into_iter()
         .flat_map(|p| std::env::split_paths(&p).collect::<Vec<_>>())
         .chain([PathBuf::from("/usr/sbin"), PathBuf::from("/usr/local/bin")])
         .map(|d| d.join("nats-server"))
-        .find(|p| p.is_file());
-    found
+        .find(|p| p.is_file())
 }
 
 /// A private NATS server (killed when dropped).
@@ -168,10 +167,10 @@ impl Replica {
     pub async fn ready(&self) {
         let until = Instant::now() + Duration::from_secs(30);
         loop {
-            if let Ok(r) = self.client.get(self.url("/readyz")).send().await {
-                if r.status() == StatusCode::OK {
-                    return;
-                }
+            if let Ok(r) = self.client.get(self.url("/readyz")).send().await
+                && r.status() == StatusCode::OK
+            {
+                return;
             }
             assert!(Instant::now() < until, "{} never became ready", self.name);
             tokio::time::sleep(Duration::from_millis(50)).await;
@@ -225,12 +224,12 @@ impl Replica {
     pub async fn wait_job(&self, id: &str, secs: u64) -> Value {
         let until = Instant::now() + Duration::from_secs(secs);
         loop {
-            if let Ok(r) = self.client.get(self.url(&format!("/jobs/{id}"))).send().await {
-                if r.status() == StatusCode::OK {
-                    let v: Value = r.json().await.unwrap();
-                    if matches!(v["state"].as_str(), Some("done" | "failed" | "cancelled")) {
-                        return v;
-                    }
+            if let Ok(r) = self.client.get(self.url(&format!("/jobs/{id}"))).send().await
+                && r.status() == StatusCode::OK
+            {
+                let v: Value = r.json().await.unwrap();
+                if matches!(v["state"].as_str(), Some("done" | "failed" | "cancelled")) {
+                    return v;
                 }
             }
             assert!(Instant::now() < until, "job {id} did not end within {secs} s");
