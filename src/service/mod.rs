@@ -160,7 +160,7 @@ impl AppState {
     /// A fresh state with an optional cache directory (as [`AppState::with_cache_dir`]) and an
     /// optional NATS backend: with one, uploaded meshes are also kept in the shared store and
     /// looked up there when not in memory, the backend is the last tier of the basis cache
-    /// (behind the cache directory), and `/jobs` works ([`jobs`]).
+    /// (behind the cache directory), and `/jobs` works ([`start_worker`] takes the jobs).
     pub fn build(
         config: ServiceConfig,
         dir: Option<&std::path::Path>,
