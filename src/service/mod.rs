@@ -15,6 +15,9 @@
 //!   keyed by [`crate::pipeline::basis_key`]) with an optional second tier ([`BasisTier`],
 //!   e.g. `disk`); `store`: the bounded mesh store; `metrics`: Prometheus text;
 //!   [`ServiceConfig`]: limits and sizes.
+//! * [`nats`]: the shared backend of several replicas (`--nats`: meshes, bases, job records,
+//!   results and the work queue on JetStream); `jobs`: the durable jobs of `/jobs` and the
+//!   worker that takes them ([`start_worker`]).
 //!
 //! # Errors
 //!
@@ -30,8 +33,9 @@
 //! | the body did not arrive within the body timeout | 408 `request-timeout` |
 //! | a request target above the limit | 414 `uri-too-long` |
 //! | connections per address, meshes per key | 429 `too-many-requests` + `Retry-After` |
-//! | unknown or evicted mesh id, unknown route | 404 `not-found` |
+//! | unknown or evicted mesh id, unknown job or result, unknown route | 404 `not-found` |
 //! | method not allowed on a route | 405 |
+//! | `DELETE /jobs/{id}` of a job that has ended | 409 `conflict` |
 //! | body above the limit; `MeshError::TooManyBytes` | 413 `too-large` |
 //! | body not JSON; unknown mesh format (`MeshError::UnknownFormat…`) | 415 `unsupported-format` |
 //! | other `MeshError`; `MatchError::Operator` | 422 `invalid-mesh` |
@@ -39,7 +43,9 @@
 //! | invalid request parameter; `DescriptorError`, `ShotError`; `FmapError::InvalidParameter`; `MatchError::{InvalidK, LandmarkOutOfRange, NoLandmarks, UserDescriptors}` | 422 `invalid-parameter` |
 //! | other `FmapError`; `MatchError::{Spectral, Shot, Proxy, Refine}` | 422 `computation-failed` |
 //! | `JobError::Overloaded` (queue full), too many requests in flight, the body budget spent, all connections busy, stopping | 503 `overloaded` + `Retry-After` |
+//! | the NATS backend unreachable or failing (`--nats`) | 503 `backend-unavailable` + `Retry-After` |
 //! | the meshes fill the cache directory's cap, or its disk is full | 507 `insufficient-storage` |
+//! | `/jobs` on a server without `--nats` | 501 `not-configured` |
 //! | cancellation: the deadline passed (`JobError::Cancelled`, `MatchError::Cancelled`, a cancelled search) | 504 `deadline-exceeded` |
 //! | `JobError::Panicked`, a panic in a handler, `MatchError::{BasisMismatch, StartMap}` | 500 `internal` |
 //!
