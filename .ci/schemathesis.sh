@@ -71,6 +71,22 @@ port=$("$venv/bin/python" -c 'import socket; s = socket.socket(); s.bind(("127.0
 base=http://127.0.0.1:$port
 # shellcheck disable=SC2206
 extra=(${CFM_ST_SERVE_ARGS:-})
+# The job routes need the NATS backend: a private nats-server with JetStream when the program
+# is installed (.ci/run installs it), else those routes are left out of the run.
+nats_bin=$(command -v nats-server || echo /usr/sbin/nats-server)
+exclude=()
+nats_pid=
+if [ -x "$nats_bin" ]; then
+  nats_port=$("$venv/bin/python" -c 'import socket; s = socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])')
+  "$nats_bin" -a 127.0.0.1 -p "$nats_port" -js -sd "$report/nats" >"$report/nats.log" 2>&1 &
+  nats_pid=$!
+  extra+=(--nats "nats://127.0.0.1:$nats_port" --nats-mesh-bytes 67108864
+    --nats-basis-bytes 268435456 --nats-result-bytes 67108864)
+  echo "== nats-server on 127.0.0.1:$nats_port"
+else
+  echo "== no nats-server: /jobs and /results are left out"
+  exclude=(--exclude-path-regex '^/(jobs|results)')
+fi
 echo "== $bin serve on $base"
 "$bin" serve --addr "127.0.0.1:$port" --workers 2 --queue 8 --max-vertices 5000 \
   --max-k "$max_k" --deadline 20 --body-limit 8388608 "${extra[@]}" >"$report/server.log" 2>&1 &
@@ -82,6 +98,7 @@ stop_server() {
     kill -KILL "$server_pid" 2>/dev/null || true
   fi
   wait "$server_pid" 2>/dev/null || true
+  if [ -n "$nats_pid" ]; then kill "$nats_pid" 2>/dev/null || true; fi
 }
 trap stop_server EXIT
 
@@ -106,12 +123,12 @@ def call(method, path, data=None, ctype=None):
 
 for _ in range(150):
     try:
-        if call("GET", "/healthz")[0] == 200:
+        if call("GET", "/readyz")[0] == 200:
             break
     except OSError:
         time.sleep(0.2)
 else:
-    sys.exit("the server did not answer /healthz within 30 s")
+    sys.exit("the server was not ready within 30 s")
 
 v, f = sm.icosphere(3)
 tv, tf = sm.torus(32, 16)
@@ -156,7 +173,7 @@ set +e
     --checks all --max-examples "$max_examples" --seed "$seed" --workers 2 --continue-on-failure \
     --request-timeout 40 --generation-database none --no-color \
     --suppress-health-check too_slow,filter_too_much,data_too_large \
-    --report junit,ndjson,pytest --report-dir "$report" "${auth[@]}"
+    --report junit,ndjson,pytest --report-dir "$report" "${auth[@]}" "${exclude[@]}"
 ) 2>&1 | tee "$report/output.txt"
 code=${PIPESTATUS[0]}
 set -e

@@ -153,9 +153,9 @@ def run_jobs(procs, binary, tmp, nats, replicas, n_jobs, src, tgt, tag):
     }
 
 
-def overhead(procs, binary, tmp, nats, src, tgt):
+def overhead(procs, binary, tmp, nats, src, tgt, rnd):
     out = {}
-    (pn, nb), (pe, eb) = serve(procs, binary, tmp, nats, prefix="ovh"), serve(procs, binary, tmp)
+    (pn, nb), (pe, eb) = serve(procs, binary, tmp, nats, prefix=f"ovh{rnd}"), serve(procs, binary, tmp)
     ids = {}
     for b in (nb, eb):
         ids[b] = [call(b + "/meshes?format=off", raw=open(p, "rb").read())["id"] for p in (src, tgt)]
@@ -220,7 +220,7 @@ def main():
                 print(f"round {rnd} replicas {r}: {res['jobs_per_s']:.2f} jobs/s, "
                       f"p50 {res['p50']:.2f} s, p99 {res['p99']:.2f} s, jobs per replica "
                       f"{res['per_replica']}", flush=True)
-            o = overhead(procs, a.bin, tmp, nats, a.source, a.target)
+            o = overhead(procs, a.bin, tmp, nats, a.source, a.target, rnd)
             results["overhead"].append(o)
             print("overhead: " + ", ".join(f"{k} {v:.4g}" for k, v in o.items()), flush=True)
     finally:
