@@ -8,6 +8,7 @@
 //! | `cfm-bases` | object store | eigenbases, the second cache tier ([`BasisTier`]) | the basis file name of `spectral::store` |
 //! | `cfm-results` | object store | job results, written once | job id |
 //! | `cfm-jobs` | key-value | job records (`jobs`) | job id |
+//! | `cfm-owners` | key-value | the API-key owners of each mesh (a JSON list of labels) | mesh id |
 //! | `cfm-work` | work-queue stream, subject `cfm.jobs` | one message per queued job | durable pull consumer `workers` |
 //!
 //! Every bucket and the stream are created at start if missing (creating one that exists with
@@ -109,6 +110,7 @@ pub(crate) struct Handles {
     pub bases: object_store::ObjectStore,
     pub results: object_store::ObjectStore,
     pub jobs: kv::Store,
+    pub owners: kv::Store,
     pub work: stream::Stream,
     pub consumer: consumer::PullConsumer,
 }
@@ -224,7 +226,8 @@ impl Backend {
         let bases = self.object_store(objects(c.name("bases"), c.basis_bytes, c.max_age)).await?;
         let results =
             self.object_store(objects(c.name("results"), c.result_bytes, c.max_age)).await?;
-        let jobs = self.key_value(c.name("jobs"), c).await?;
+        let jobs = self.key_value(c.name("jobs"), c.max_age, c).await?;
+        let owners = self.key_value(c.name("owners"), Duration::ZERO, c).await?;
         let work = self
             .js
             .get_or_create_stream(stream::Config {
@@ -254,14 +257,19 @@ impl Backend {
             )
             .await
             .map_err(|e| format!("consumer workers of {}: {e}", c.name("work")))?;
-        Ok(Handles { meshes, bases, results, jobs, work, consumer })
+        Ok(Handles { meshes, bases, results, jobs, owners, work, consumer })
     }
 
     /// Opens the key-value bucket `name`, creating its stream when missing. The stream is made
     /// here with the settings the client library gives a key-value bucket (history 1): the
     /// library's own creation first asks for the account's details, whose answer from a NATS
     /// 2.9 server it cannot read.
-    async fn key_value(&self, name: String, c: &NatsConfig) -> Result<kv::Store, String> {
+    async fn key_value(
+        &self,
+        name: String,
+        max_age: Duration,
+        c: &NatsConfig,
+    ) -> Result<kv::Store, String> {
         if let Ok(s) = self.js.get_key_value(&name).await {
             return Ok(s);
         }
@@ -272,7 +280,7 @@ impl Backend {
                 subjects: vec![format!("$KV.{name}.>")],
                 max_messages_per_subject: 1,
                 max_bytes: 1 << 30,
-                max_age: c.max_age,
+                max_age,
                 storage: stream::StorageType::File,
                 allow_rollup: true,
                 deny_delete: true,
@@ -438,6 +446,74 @@ impl Backend {
             Err(e) if e.kind() == object_store::DeleteErrorKind::NotFound => Ok(()),
             Err(e) => Err(self.failed("delete a mesh", e)),
         }
+    }
+
+    /// Adds `owner` to the owners of the mesh `id` (compare-and-set, retried).
+    pub(crate) async fn claim(&self, id: &MeshId, owner: &str) -> Result<(), BackendError> {
+        self.change_owners(id, |o| o.insert(owner.to_owned())).await.map(|_| ())
+    }
+
+    /// Removes `owner` from the owners of the mesh `id`: whether it was one, and how many
+    /// owners are left.
+    pub(crate) async fn unclaim(
+        &self,
+        id: &MeshId,
+        owner: &str,
+    ) -> Result<(bool, usize), BackendError> {
+        let mut was = false;
+        let left = self
+            .change_owners(id, |o| {
+                was = o.remove(owner);
+                was
+            })
+            .await?;
+        Ok((was, left))
+    }
+
+    /// Forgets every owner of the mesh `id`.
+    pub(crate) async fn drop_owners(&self, id: &MeshId) -> Result<(), BackendError> {
+        let h = self.handles()?;
+        h.owners.purge(id.to_hex()).await.map_err(|e| self.failed("delete mesh owners", e))
+    }
+
+    /// Applies `f` to the owner set of `id` (written when `f` returns true); the set's size after.
+    async fn change_owners(
+        &self,
+        id: &MeshId,
+        mut f: impl FnMut(&mut std::collections::BTreeSet<String>) -> bool,
+    ) -> Result<usize, BackendError> {
+        let h = self.handles()?;
+        let key = id.to_hex();
+        for _ in 0..20 {
+            let entry =
+                h.owners.entry(&key).await.map_err(|e| self.failed("read mesh owners", e))?;
+            let (mut set, rev) = match &entry {
+                Some(e) if e.operation == kv::Operation::Put => {
+                    (serde_json::from_slice(&e.value).unwrap_or_default(), Some(e.revision))
+                }
+                Some(e) => (Default::default(), Some(e.revision)),
+                None => (Default::default(), None),
+            };
+            if !f(&mut set) {
+                return Ok(set.len());
+            }
+            let bytes: axum::body::Bytes = serde_json::to_vec(&set).unwrap_or_default().into();
+            let done =
+                match rev {
+                    Some(r) => h.owners.update(&key, bytes, r).await.map(|_| ()).map_err(|e| {
+                        (e.kind() == kv::UpdateErrorKind::WrongLastRevision, e.to_string())
+                    }),
+                    None => h.owners.create(&key, bytes).await.map(|_| ()).map_err(|e| {
+                        (e.kind() == kv::CreateErrorKind::AlreadyExists, e.to_string())
+                    }),
+                };
+            match done {
+                Ok(()) => return Ok(set.len()),
+                Err((true, _)) => continue,
+                Err((false, e)) => return Err(self.failed("write mesh owners", e)),
+            }
+        }
+        Err(BackendError("the owners of the mesh kept changing; try again".into()))
     }
 
     /// Publishes a subject on core NATS (no JetStream: best effort).

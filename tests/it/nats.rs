@@ -366,6 +366,60 @@ async fn nats_restarted_mid_run_every_job_still_ends() {
     }
 }
 
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_replica_started_before_nats_becomes_ready_when_it_comes() {
+    let Some(mut nats) = Nats::later("a_replica_started_before_nats") else { return };
+    let a = Replica::start(&nats, "a", &[]);
+    let r = a.get("/readyz").await;
+    assert_eq!(r.status(), StatusCode::SERVICE_UNAVAILABLE);
+    let h: Value = r.json().await.unwrap();
+    assert_eq!(h["status"], "backend-unavailable", "{h}");
+    assert_eq!(a.get("/healthz").await.status(), StatusCode::OK);
+    // Uploads need the shared store: refused with the reason, not lost.
+    let off = synthetic::off_text(&synthetic::icosphere(2));
+    let up = a.client.post(a.url("/meshes?format=off")).body(off.clone()).send().await.unwrap();
+    let p = expect_problem(up, 503, None).await;
+    assert_eq!(p["type"], "urn:cfm:problem:backend-unavailable");
+    nats.restart();
+    a.ready().await;
+    let id = a.upload(&off).await;
+    let b = Replica::start(&nats, "b", &[]);
+    b.ready().await;
+    assert_eq!(b.get(&format!("/meshes/{id}")).await.status(), StatusCode::OK);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn owners_delete_through_any_replica() {
+    use std::os::unix::fs::PermissionsExt;
+    let Some(nats) = Nats::start("owners_delete_through_any_replica") else { return };
+    let keys = tmp("keys");
+    let (k1, k2) = ("write-key-one-0123456789", "write-key-two-0123456789");
+    std::fs::write(&keys, format!("write {k1}\nwrite {k2}\n")).unwrap();
+    std::fs::set_permissions(&keys, std::fs::Permissions::from_mode(0o600)).unwrap();
+    let flags = ["--api-keys", keys.to_str().unwrap()];
+    let (a, b) = (Replica::start(&nats, "a", &flags), Replica::start(&nats, "b", &flags));
+    a.ready().await;
+    b.ready().await;
+    let off = synthetic::off_text(&synthetic::icosphere(2));
+    let up = a.client.post(a.url("/meshes?format=off")).bearer_auth(k1).body(off);
+    let id: Value = up.send().await.unwrap().json().await.unwrap();
+    let id = id["id"].as_str().unwrap().to_owned();
+    let path = format!("/meshes/{id}");
+    let get = |r: &Replica| r.client.get(r.url(&path)).bearer_auth(k2).send();
+    assert_eq!(get(&b).await.unwrap().status(), StatusCode::OK);
+    // Another key may not delete it, through any replica; its owner may, through any replica.
+    let del = |r: &Replica, k: &str| r.client.delete(r.url(&path)).bearer_auth(k.to_owned()).send();
+    expect_problem(del(&b, k2).await.unwrap(), 403, Some("id")).await;
+    assert_eq!(del(&b, k1).await.unwrap().status(), StatusCode::NO_CONTENT);
+    // Gone for every replica (a's copy in memory too, once it hears of the deletion).
+    let until = Instant::now() + Duration::from_secs(5);
+    while get(&a).await.unwrap().status() != StatusCode::NOT_FOUND {
+        assert!(Instant::now() < until, "replica a still serves the deleted mesh");
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    expect_problem(get(&b).await.unwrap(), 404, Some("id")).await;
+}
+
 #[tokio::test]
 async fn without_nats_the_job_routes_say_so() {
     let s = Server::start(cfm::service::ServiceConfig::default()).await;

@@ -13,6 +13,7 @@ use crate::mesh::{self, Format, MeshError, MeshOptions};
 use crate::service::AppState;
 use crate::service::auth::{Caller, Role};
 use crate::service::metrics::Refusal;
+use crate::service::nats::BackendError;
 use crate::service::problem::Problem;
 use crate::service::store::{MeshInfo, Removal, Remover, StoredMesh};
 
@@ -159,13 +160,15 @@ pub(crate) async fn upload_mesh(
             ));
         }
     }
-    let m = keep(&state, m, owner).await?;
+    let m = keep(&state, m, owner.clone()).await?;
     if let Some(backend) = &state.backend {
-        // Answered only once the shared store holds the mesh, so every replica serves it.
-        backend
-            .put_mesh(&m)
-            .await
-            .map_err(|e| Problem::backend_unavailable(e.0, Some(state.retry_after())))?;
+        // Answered only once the shared store holds the mesh (and the claim), so every replica
+        // serves it and the owner may delete it through any replica.
+        let e = |e: BackendError| Problem::backend_unavailable(e.0, Some(state.retry_after()));
+        backend.put_mesh(&m).await.map_err(e)?;
+        if let Some(o) = &owner {
+            backend.claim(&m.id, o).await.map_err(e)?;
+        }
     }
     let info = MeshInfo { format, ..m.info.clone() };
     let loc = format!("/meshes/{}", info.id);
@@ -194,6 +197,40 @@ pub(crate) async fn get_mesh(
     Ok(Json(stored(&state, "id", &id).await?.info.clone()))
 }
 
+/// `DELETE /meshes/{id}` with the NATS backend: the claims are the shared ones, and the mesh
+/// goes from the shared store (and, by an announcement, from every replica's memory) with its
+/// last claim, or at once for an administrator or on a server without keys.
+async fn delete_shared(
+    state: &AppState,
+    backend: &crate::service::nats::Backend,
+    mid: crate::mesh::MeshId,
+    by: Remover<'_>,
+) -> Result<StatusCode, Problem> {
+    let e = |e: BackendError| Problem::backend_unavailable(e.0, Some(state.retry_after()));
+    if !state.meshes.contains(&mid) && !backend.has_mesh(&mid).await.map_err(e)? {
+        return Err(Problem::not_found(format!("id: no mesh with id {mid}")).with_field("id"));
+    }
+    if let Remover::Owner(o) = by {
+        let (was, left) = backend.unclaim(&mid, o).await.map_err(e)?;
+        if !was {
+            return Err(Problem::forbidden(format!(
+                "id: the mesh {mid} was stored by other clients; only they can remove it"
+            ))
+            .with_field("id"));
+        }
+        state.meshes.remove(&mid, by);
+        if left > 0 {
+            return Ok(StatusCode::NO_CONTENT);
+        }
+    }
+    backend.delete_mesh(&mid).await.map_err(e)?;
+    backend.drop_owners(&mid).await.map_err(e)?;
+    state.meshes.remove(&mid, Remover::Admin);
+    let subject = format!("{}.meshes.deleted", backend.config.prefix);
+    backend.announce(subject, mid.to_hex().into()).await;
+    Ok(StatusCode::NO_CONTENT)
+}
+
 /// Removes a stored mesh, from memory and from the cache directory (its cached bases stay until
 /// evicted).
 #[utoipa::path(
@@ -217,27 +254,10 @@ pub(crate) async fn delete_mesh(
         (Some(o), _) => Remover::Owner(o),
         (None, _) => Remover::Anyone,
     };
-    let removal = state.meshes.remove(&mid, by);
     if let Some(backend) = &state.backend {
-        // The shared copy goes when the mesh goes for everyone here; the other replicas drop
-        // theirs from memory when they hear of it.
-        let gone_here = matches!(removal, Removal::Removed) && !state.meshes.contains(&mid);
-        let shared = matches!(removal, Removal::NotFound)
-            && backend
-                .has_mesh(&mid)
-                .await
-                .map_err(|e| Problem::backend_unavailable(e.0, Some(state.retry_after())))?;
-        if gone_here || (shared && !matches!(by, Remover::Owner(_))) {
-            backend
-                .delete_mesh(&mid)
-                .await
-                .map_err(|e| Problem::backend_unavailable(e.0, Some(state.retry_after())))?;
-            backend
-                .announce(format!("{}.meshes.deleted", backend.config.prefix), mid.to_hex().into())
-                .await;
-            return Ok(StatusCode::NO_CONTENT);
-        }
+        return delete_shared(&state, backend, mid, by).await;
     }
+    let removal = state.meshes.remove(&mid, by);
     match removal {
         Removal::Removed => Ok(StatusCode::NO_CONTENT),
         Removal::NotFound => {

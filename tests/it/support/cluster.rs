@@ -76,6 +76,14 @@ impl Nats {
         }
     }
 
+    /// A server that is not running yet: its port and directory are chosen, [`Nats::restart`]
+    /// starts it (for a replica started before its NATS server).
+    pub fn later(test: &str) -> Option<Nats> {
+        let mut n = Self::start(test)?;
+        n.kill();
+        Some(n)
+    }
+
     /// The URL to give `--nats`.
     pub fn url(&self) -> String {
         format!("nats://127.0.0.1:{}", self.port)
