@@ -29,21 +29,10 @@ else
 fi
 versions=${CFM_K8S_VERSIONS:-1.30 1.37}
 venv=${CFM_K8S_VENV:-target/k8s-venv}
-py=${PYTHON:-python3}
 
 # ---- venv
-req=.ci/k8s-requirements.txt
-stamp=$venv/.requirements.sha256
-want=$(sha256sum "$req" | cut -d' ' -f1)
-if [ ! -x "$venv/bin/python" ]; then
-  echo "== creating the venv $venv"
-  "$py" -m venv "$venv"
-fi
-if [ "$(cat "$stamp" 2>/dev/null || true)" != "$want" ]; then
-  echo "== pip install -r $req"
-  "$venv/bin/python" -m pip install --quiet --disable-pip-version-check --only-binary=:all: -r "$req"
-  echo "$want" >"$stamp"
-fi
+source .ci/venv.sh
+ensure_venv "$venv" .ci/k8s-requirements.txt --only-binary=:all:
 "$venv/bin/python" -c 'import importlib.metadata as m
 print("==", ", ".join(f"{p} {m.version(p)}" for p in ("kubernetes-validate", "check-jsonschema")))'
 

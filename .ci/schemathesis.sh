@@ -41,22 +41,11 @@ max_time=${CFM_ST_MAX_TIME:-360}
 max_examples=${CFM_ST_MAX_EXAMPLES:-40}
 seed=${CFM_ST_SEED:-1}
 max_k=120  # at least every default basis size of the contract (100)
-py=${PYTHON:-python3}
 t_start=$(date +%s)
 
 # ---- venv
-req=.ci/schemathesis-requirements.txt
-stamp=$venv/.requirements.sha256
-want=$(sha256sum "$req" | cut -d' ' -f1)
-if [ ! -x "$venv/bin/python" ]; then
-  echo "== creating the venv $venv"
-  "$py" -m venv "$venv"
-fi
-if [ "$(cat "$stamp" 2>/dev/null || true)" != "$want" ]; then
-  echo "== pip install -r $req"
-  "$venv/bin/python" -m pip install --quiet --disable-pip-version-check -r "$req"
-  echo "$want" >"$stamp"
-fi
+source .ci/venv.sh
+ensure_venv "$venv" .ci/schemathesis-requirements.txt
 venv=$(cd "$venv" && pwd)
 root=$(pwd)
 "$venv/bin/schemathesis" --version
