@@ -136,12 +136,12 @@ fn run_fig3(a: Fig3Args) -> Result<(), String> {
     };
     let mut reports = Vec::new();
     for spec in &specs {
-        eprintln!("{}: preparing", spec.id);
+        super::progress::line(&format!("{}: preparing", spec.id));
         let pair = fig3::load_pair(spec, a.seed, &popts).map_err(|e| e.to_string())?;
-        eprintln!("{}: prepared in {:.1} s", spec.id, pair.seconds);
-        let rep = fig3::run_fig3(&pair, &opts, &mut |line| eprintln!("{line}"))
+        super::progress::line(&format!("{}: prepared in {:.1} s", spec.id, pair.seconds));
+        let rep = fig3::run_fig3(&pair, &opts, &mut |line| super::progress::line(line))
             .map_err(|e| e.to_string())?;
-        eprintln!("{}: evaluated in {:.1} s", spec.id, rep.seconds_eval);
+        super::progress::line(&format!("{}: evaluated in {:.1} s", spec.id, rep.seconds_eval));
         reports.push(rep);
     }
     let command: Vec<String> = std::env::args().collect();

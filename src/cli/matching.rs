@@ -177,10 +177,11 @@ fn parse_bijective(s: &str) -> Result<Option<cfm::pipeline::BijectivePlan>, Stri
     }
 }
 
-pub fn run_match(a: MatchArgs) -> Result<(), String> {
+pub fn run_match(a: MatchArgs, progress: &super::progress::Spinner) -> Result<(), String> {
     let t_start = Instant::now();
     super::parallelism(a.threads);
     let t = Instant::now();
+    progress.stage("reading the meshes");
     let mopts = MeshOptions::default();
     let src =
         mesh::read(&a.source, None, &mopts).map_err(|e| format!("{}: {e}", a.source.display()))?;

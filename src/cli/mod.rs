@@ -5,6 +5,7 @@ mod demo;
 mod experiment;
 mod healthcheck;
 mod matching;
+mod progress;
 mod report;
 mod serve;
 mod spectrum;
@@ -15,6 +16,10 @@ use clap::{Parser, Subcommand};
 #[derive(Debug, Parser)]
 #[command(name = "cfm", version, about)]
 pub struct Cli {
+    /// No progress on stderr (`match`, `spectrum`, `experiment`; a spinner is shown only when
+    /// stderr is a terminal).
+    #[arg(long, global = true)]
+    quiet: bool,
     #[command(subcommand)]
     command: Command,
 }
@@ -42,12 +47,16 @@ enum Command {
 
 /// Runs the parsed command.
 pub fn run(cli: Cli) -> Result<(), String> {
+    let q = cli.quiet;
     match cli.command {
         Command::Demo(a) => demo::run(a),
-        Command::Spectrum(a) => spectrum::run(a),
-        Command::Match(a) => matching::run_match(a),
+        Command::Spectrum(a) => spectrum::run(a, &progress::start("cfm spectrum", q)),
+        Command::Match(a) => matching::run_match(a, &progress::start("cfm match", q)),
         Command::Eval(a) => matching::run_eval(a),
-        Command::Experiment(a) => experiment::run(a),
+        Command::Experiment(a) => {
+            let _spinner = progress::start("cfm experiment", q);
+            experiment::run(a)
+        }
         Command::Bench(a) => bench::run(a),
         Command::Healthcheck(a) => healthcheck::run(a),
         Command::Serve(a) => serve::run(a),

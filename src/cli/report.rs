@@ -156,9 +156,9 @@ pub fn run(a: ReportArgs) -> Result<(), String> {
             sampling: LandmarkSampling::Euclidean,
         };
         for spec in &specs {
-            eprintln!("fig3 {}: preparing", spec.id);
+            super::progress::line(&format!("fig3 {}: preparing", spec.id));
             let pair = fig3::load_pair(spec, a.seed, &popts).map_err(|e| e.to_string())?;
-            let rep = fig3::run_fig3(&pair, &solvers, &mut |l| eprintln!("{l}"))
+            let rep = fig3::run_fig3(&pair, &solvers, &mut |l| super::progress::line(l))
                 .map_err(|e| e.to_string())?;
             fig3.push(rep);
         }
@@ -188,9 +188,12 @@ pub fn run(a: ReportArgs) -> Result<(), String> {
             (setting.k, setting.bins) = (a.animal_k, a.animal_bins);
         }
         let k_max = if sopts.references { setting.k.max(a.pipeline_k) } else { setting.k };
-        eprintln!("shot {}: preparing ({} setting, k = {})", spec.id, setting.name, setting.k);
+        super::progress::line(&format!(
+            "shot {}: preparing ({} setting, k = {})",
+            spec.id, setting.name, setting.k
+        ));
         let pair = shot_figs::load(spec, a.seed, k_max).map_err(|e| e.to_string())?;
-        let rep = shot_figs::run_shot(&pair, &setting, &sopts, &mut |l| eprintln!("{l}"))
+        let rep = shot_figs::run_shot(&pair, &setting, &sopts, &mut |l| super::progress::line(l))
             .map_err(|e| e.to_string())?;
         shot.push(rep);
     }
@@ -321,7 +324,11 @@ pub fn run(a: ReportArgs) -> Result<(), String> {
         (&load_start, &load_end),
     );
     write(&a.out.join("index.md"), &md)?;
-    eprintln!("report written to {} in {:.1} s", a.out.display(), seconds_total);
+    super::progress::line(&format!(
+        "report written to {} in {:.1} s",
+        a.out.display(),
+        seconds_total
+    ));
     Ok(())
 }
 

@@ -67,7 +67,7 @@ fn parse_format(s: &str) -> Result<Format, String> {
     s.parse::<Format>().map_err(|e| e.to_string())
 }
 
-pub fn run(a: Args) -> Result<(), String> {
+pub fn run(a: Args, progress: &super::progress::Spinner) -> Result<(), String> {
     let t_start = Instant::now();
     let par = super::parallelism(a.threads);
     let mopts = MeshOptions {
@@ -78,6 +78,7 @@ pub fn run(a: Args) -> Result<(), String> {
         ..Default::default()
     };
     let t = Instant::now();
+    progress.stage("reading the mesh");
     let mesh =
         mesh::read(&a.mesh, a.format, &mopts).map_err(|e| format!("{}: {e}", a.mesh.display()))?;
     let t_read = t.elapsed().as_secs_f64();
@@ -91,6 +92,7 @@ pub fn run(a: Args) -> Result<(), String> {
         mollify: a.mollify,
         ..Default::default()
     };
+    progress.stage("Laplacian");
     let lap = Laplacian::new(&mesh, &lopts).map_err(|e| e.to_string())?;
     let t_lap = t.elapsed().as_secs_f64();
 
@@ -106,6 +108,7 @@ pub fn run(a: Args) -> Result<(), String> {
         ..Default::default()
     };
     let t = Instant::now();
+    progress.stage(&format!("{} eigenpairs of {} vertices", a.k, mesh.n_vertices()));
     let basis = spectral::eigenbasis(&lap, &eopts, None).map_err(|e| e.to_string())?;
     let t_eig = t.elapsed().as_secs_f64();
 

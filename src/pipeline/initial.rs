@@ -60,11 +60,13 @@ pub(crate) fn initial_maps(
     cancel: &dyn Fn() -> bool,
 ) -> Result<InitialMaps, MatchError> {
     let t = Instant::now();
+    crate::util::progress::stage("descriptors");
     let (f, g) = descriptor_fields(source, target, bx, by, opts)?;
     let coef = descriptors::coefficients(ux, uy, f, g, opts.k_init)?;
     seconds.push(("descriptors", t.elapsed().as_secs_f64()));
 
     let t = Instant::now();
+    crate::util::progress::stage("initial functional maps");
     let p = Problem { source, target, ux, uy, coef: &coef, k: opts.k_init };
     let (c1, c2, iterations, objective) = match opts.method {
         Method::Fm => {

@@ -65,6 +65,7 @@ use crate::fmap;
 use crate::mesh::{MeshId, TriMesh};
 use crate::spectral::laplacian::{BasisKey, Laplacian, LaplacianOptions};
 use crate::spectral::{self, EigenOptions, SpectralBasis, SpectralError, UnitAreaBasis};
+use crate::util::progress;
 
 /// The cache key of the basis [`basis`] computes for the mesh of content hash `mesh`
 /// ([`TriMesh::content_hash`]): the default Laplacian options (lumped mass, no mollification).
@@ -108,11 +109,15 @@ pub fn match_shapes(
     let cancel = crate::util::cancel_or_never(cancel);
     options::check_options(source, target, opts)?;
     let t = Instant::now();
+    if opts.proxy.applies(source.n_vertices()) || opts.proxy.applies(target.n_vertices()) {
+        progress::stage("proxies of the large meshes");
+    }
     let proxies = Proxies::new(source, target, &opts.proxy)?;
     let proxy_secs = t.elapsed().as_secs_f64();
     let (ws, wt) = proxies.working(source, target);
     let wopts = proxies.working_options(source, target, opts);
     let t = Instant::now();
+    progress::stage("eigenbases");
     // The two eigenbases on two threads, stopped together.
     let (bx, by) = crate::util::join::join_cancellable(
         cancel,

@@ -131,6 +131,7 @@ impl Proxies {
             return r;
         }
         let t = Instant::now();
+        crate::util::progress::stage("lifting the maps to every vertex");
         let (ws, wt) = self.working(source, target);
         let (ps, pt) = (identity_or(&self.source, ws), identity_or(&self.target, wt));
         let (t2s, s2t) = crate::util::join::join(

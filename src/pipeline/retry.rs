@@ -57,6 +57,7 @@ pub(crate) fn run_with_retry(
         _ => return super::run_once(source, target, bx, by, opts, None, cancel),
     };
     let probe = |run: &Started| {
+        crate::util::progress::stage("ZoomOut on the samples");
         probe_sampled(meshes, (&run.ux, &run.uy), run.init.c1.as_ref(), &plan, opts.k, cancel)
     };
     let mut first = Started::new(meshes, (bx, by), opts, None, cancel)?;
@@ -77,6 +78,7 @@ pub(crate) fn run_with_retry(
     let fired = score < below;
     let t_retry = Instant::now();
     if fired {
+        crate::util::progress::stage("orientation retry");
         // SHOT alone does not depend on the eigenpairs: a half-band run would repeat the first.
         let spectral = opts.descriptors.family != Descriptors::Shot || !opts.landmarks.is_empty();
         if spectral && band / 2 >= 2 {
@@ -113,6 +115,7 @@ pub(crate) fn run_with_retry(
     let mut seconds = candidates[0].run.seconds.clone();
     let chosen = candidates.swap_remove(best);
     let t = Instant::now();
+    crate::util::progress::stage("full-resolution maps");
     let units = (&chosen.run.ux, &chosen.run.uy);
     let r = finish_sampled(source.vertices(), units, chosen.probe, &plan, cancel)?;
     let t_finish = t.elapsed().as_secs_f64();

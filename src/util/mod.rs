@@ -1,7 +1,8 @@
-//! Foundations shared by every layer: a seeded random generator, two-thread joins and the
-//! default of an optional cancel poll.
+//! Foundations shared by every layer: a seeded random generator, two-thread joins, the
+//! default of an optional cancel poll and the progress facade.
 
 pub(crate) mod join;
+pub mod progress;
 pub mod rng;
 
 /// The poll that never cancels: the default of an optional `cancel: Option<&dyn Fn() -> bool>`.

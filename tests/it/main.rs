@@ -27,6 +27,7 @@ mod operators;
 mod orientation;
 mod persistence;
 mod pointmap;
+mod progress;
 mod proxy;
 mod retry;
 mod service;
