@@ -22,9 +22,13 @@ one):
   real mesh files, and `POST /meshes` gets a small valid mesh in the format the request
   names (its `format` query, else a model/* Content-Type, else OFF): the contract cannot say
   what a valid mesh file is, and random bytes would only ever be answered 422;
-* an `after_call` hook appends one JSON line per request (operation, generation mode,
-  status) to $CFM_ST_CALLS, which .ci/schemathesis.sh summarises (are the compute paths
-  reached?).
+* a positive `POST /jobs` body is made consistent with its kind (the fields of one form:
+  a spectrum, one pair, a source against targets, every pair of a list; real mesh ids; sizes
+  folded as above), which the flat schema of the route cannot say; the `id` of
+  `/jobs/{id}` and `/results/{id}` is the id of a job accepted earlier 7 times out of 10;
+* an `after_call` hook records the ids of accepted jobs and appends one JSON line per request
+  (operation, generation mode, status) to $CFM_ST_CALLS, which .ci/schemathesis.sh
+  summarises (are the compute paths reached?).
 
 The mesh media types (model/off, model/obj, model/ply) are sent as the text or bytes of the
 body. Substituted files are given as text (str), not bytes: schemathesis counts a bytes body
@@ -186,6 +190,38 @@ def _upload_format(case):
     return "off"
 
 
+def _job_body(rng, body):
+    """A positive `POST /jobs` body made consistent with its kind: the fields of one form
+    (a spectrum; one pair; a source against targets; every pair of a list), real mesh ids,
+    basis sizes within --max-k, landmarks only for one pair."""
+    if body.get("kind") == "spectrum":
+        for key in ("source", "target", "targets", "meshes", "options"):
+            body.pop(key, None)
+        body["mesh"] = rng.choice(IDS)
+        _sizes(rng, body, ("k",))
+        return
+    for key in ("mesh", "k", "eigenvectors", "source", "target", "targets", "meshes"):
+        body.pop(key, None)
+    form = rng.choice(("pair", "targets", "meshes"))
+    if form == "pair":
+        body["source"], body["target"] = rng.choice(IDS), rng.choice(IDS)
+    elif form == "targets":
+        body["source"] = rng.choice(IDS)
+        body["targets"] = [rng.choice(IDS) for _ in range(rng.randint(1, 3))]
+    else:
+        body["meshes"] = rng.sample(IDS, min(len(IDS), rng.randint(2, 3)))
+    opts = body.get("options")
+    if isinstance(opts, dict):
+        _sizes(rng, opts, ("k", "k_init"))
+        if form == "pair":
+            _landmarks(opts)
+        else:
+            opts.pop("landmarks", None)
+
+
+_job_ids = []
+
+
 @schemathesis.hook
 def before_call(ctx, case, kwargs):
     global _spare_id
@@ -193,6 +229,11 @@ def before_call(ctx, case, kwargs):
     method, path = op.method.upper(), op.path
     rng = _rng(case)
     positive = _positive(case)
+    if path in ("/jobs/{id}", "/results/{id}") and isinstance(case.path_parameters, dict):
+        # the id of a job submitted earlier in the run, most of the time
+        if _job_ids and rng.random() < 0.7:
+            case.path_parameters["id"] = rng.choice(_job_ids)
+        return
     if path == "/meshes/{id}" and isinstance(case.path_parameters, dict):
         pid = case.path_parameters.get("id")
         if method == "DELETE" and SPARE and isinstance(pid, str):
@@ -235,6 +276,8 @@ def before_call(ctx, case, kwargs):
         _sizes(rng, body, ("k",))
         _fold(body, "iterations", 300, 1)
         _descriptors(body)
+    elif path == "/jobs" and IDS:
+        _job_body(rng, body)
     elif path == "/pointmap" and isinstance(body.get("map"), dict):
         k = rng.randint(2, 16)
         body["map"].update(rows=k, cols=k, data=[rng.uniform(-1, 1) for _ in range(k * k)])
@@ -242,6 +285,11 @@ def before_call(ctx, case, kwargs):
 
 @schemathesis.hook
 def after_call(ctx, case, response):
+    if case.operation.path == "/jobs" and response.status_code == 202:
+        try:
+            _job_ids.append(response.json()["id"])
+        except (ValueError, KeyError, TypeError):
+            pass
     if not CALLS:
         return
     meta = case.meta
