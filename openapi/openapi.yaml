@@ -370,7 +370,7 @@ components:
           items:
             pattern: ^[0-9a-fA-F]{64}$
             type: string
-          maxItems: 141
+          maxItems: 89
           minItems: 2
           type: array
         options:
@@ -394,7 +394,7 @@ components:
           items:
             pattern: ^[0-9a-fA-F]{64}$
             type: string
-          maxItems: 10000
+          maxItems: 4000
           minItems: 1
           type: array
       required:

@@ -191,6 +191,9 @@ async fn batches_cancellation_and_bad_jobs() {
     let unknown = "ab".repeat(32);
     let p = a.post("/jobs", &json!({"kind": "match", "source": s, "targets": [t, unknown]})).await;
     expect_problem(p, 404, Some("targets[1]")).await;
+    let many = vec![t.clone(); 4001];
+    let p = a.post("/jobs", &json!({"kind": "match", "source": s, "targets": many})).await;
+    expect_problem(p, 422, Some("targets")).await;
     let p = a.post("/jobs", &match_job(&s, &t, 5000, 8)).await;
     expect_problem(p, 422, Some("options.k")).await;
     let p = a.post("/jobs", &json!({"kind": "spectrum", "mesh": s, "k": 30, "target": t})).await;

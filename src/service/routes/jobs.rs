@@ -18,8 +18,9 @@ use crate::service::jobs::{JobRecord, JobSpec, JobState, Records, now, publish};
 use crate::service::nats::{Backend, BackendError};
 use crate::service::problem::Problem;
 
-/// Pairs of one batch at most.
-pub(crate) const MAX_PAIRS: usize = 10_000;
+/// Pairs of one batch at most: the job's message and its record each hold the list of pairs
+/// (about 140 bytes a pair), within NATS's default payload limit of 1 MiB.
+pub(crate) const MAX_PAIRS: usize = 4000;
 
 /// The kind of a job.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
@@ -46,10 +47,11 @@ pub(crate) struct JobRequest {
     /// match: id of the target mesh (one pair).
     #[schema(pattern = "^[0-9a-fA-F]{64}$")]
     pub target: Option<String>,
-    /// match: ids of the target meshes of a batch against `source`.
+    /// match: ids of the target meshes of a batch against `source` (at most 4000).
     #[schema(schema_with = target_ids)]
     pub targets: Option<Vec<String>>,
-    /// match: ids of meshes whose every pair is matched (a batch).
+    /// match: ids of meshes whose every pair is matched (a batch; at most 89 meshes, 3916
+    /// pairs).
     #[schema(schema_with = mesh_ids)]
     pub meshes: Option<Vec<String>>,
     /// match: the options of `/match`.
@@ -75,9 +77,9 @@ fn target_ids() -> utoipa::openapi::schema::Array {
     ids(1, MAX_PAIRS)
 }
 
-/// At most 141 meshes (9870 pairs, below [`MAX_PAIRS`]).
+/// At most 89 meshes (3916 pairs, below [`MAX_PAIRS`]).
 fn mesh_ids() -> utoipa::openapi::schema::Array {
-    ids(2, 141)
+    ids(2, 89)
 }
 
 /// Progress of a batch.
