@@ -1,8 +1,6 @@
 //! `POST /jobs`, `GET`/`DELETE /jobs/{id}`, `GET /results/{id}`: asynchronous jobs on the NATS
 //! backend ([`crate::service::jobs`]). Without `--nats` these routes answer 501.
 
-use std::time::Instant;
-
 use axum::Json;
 use axum::body::Body;
 use axum::extract::{Path, State};
@@ -271,13 +269,17 @@ async fn spec_of(state: &AppState, req: JobRequest) -> Result<JobSpec, Problem> 
                     format!("{} pairs; a batch has at most {MAX_PAIRS}", pairs.len()),
                 ));
             }
-            let pairs = lowercase_and_check(state, pairs, &req).await?;
-            if !batch {
-                // One pair: every option is checked now, as `/match` would.
+            let pairs = if !batch {
+                // One pair: both meshes are loaded and every option is checked now, as
+                // `/match` would.
                 let s = stored(state, "source", &pairs[0][0]).await?;
                 let t = stored(state, "target", &pairs[0][1]).await?;
                 super::matching::check_spec(state, &options, &s, &t)?;
-            } else if !options.landmarks.is_empty() {
+                vec![[s.info.id.clone(), t.info.id.clone()]]
+            } else {
+                lowercase_and_check(state, pairs, &req).await?
+            };
+            if batch && !options.landmarks.is_empty() {
                 return Err(Problem::invalid(
                     "options.landmarks",
                     "options.landmarks: landmarks name vertices of one pair; a batch cannot have them",
@@ -288,7 +290,8 @@ async fn spec_of(state: &AppState, req: JobRequest) -> Result<JobSpec, Problem> 
     }
 }
 
-/// The pairs with lowercase ids, each mesh known to the store (404 naming the first unknown).
+/// The pairs of a batch with lowercase ids, each mesh known to the store (404 naming the first
+/// unknown); the meshes are not loaded.
 async fn lowercase_and_check(
     state: &AppState,
     pairs: Vec<[String; 2]>,
@@ -510,12 +513,10 @@ pub(crate) async fn result(
     let id = job_id(&id)?;
     let e = unavailable(&state);
     let h = b.handles().map_err(&e)?;
-    let t = Instant::now();
     let bytes = b
         .read_object(&h.results, &id, "read a result")
         .await
         .map_err(&e)?
         .ok_or_else(|| Problem::not_found(format!("id: no result {id}")).with_field("id"))?;
-    tracing::debug!(target: "cfm::jobs", job = %id, bytes = bytes.len(), ms = t.elapsed().as_secs_f64() * 1e3, "result read");
     Ok(([(header::CONTENT_TYPE, "application/json")], Body::from(bytes)).into_response())
 }
