@@ -7,7 +7,6 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use cfm::eval::{self, CurveOptions};
-use cfm::geodesic::{HeatGeodesics, HeatOptions};
 use cfm::mesh::{self, MeshOptions, synthetic};
 use cfm::pipeline::{self, MatchOptions};
 
@@ -59,16 +58,14 @@ pub fn run(a: Args) -> Result<(), String> {
 
     // The error as `cfm eval` computes it: heat-method geodesics on the source / √area.
     let t = Instant::now();
-    let geo = HeatGeodesics::from_mesh(&src, &HeatOptions::default()).map_err(|e| e.to_string())?;
-    let dist =
-        |s: usize| geo.distances_from(&[s]).unwrap_or_else(|_| vec![f64::NAN; src.n_vertices()]);
     let truth: Vec<(usize, usize)> =
         pair.truth.iter().enumerate().map(|(y, &x)| (y, x as usize)).collect();
-    let scale = src.total_area().sqrt();
-    let errors = eval::geodesic_errors(&r.target_to_source, &truth, &dist, scale)
+    let curve = CurveOptions { t_max: 0.25, steps: 101 };
+    let ev = eval::evaluate_map(&src, &r.target_to_source, &truth, &curve, &|| false)
         .map_err(|e| e.to_string())?;
-    let summary = eval::summarize(&errors, &CurveOptions { t_max: 0.25, steps: 101 });
-    let within = errors.iter().filter(|&&e| e <= 0.05).count() as f64 / errors.len() as f64;
+    let mean = ev.mean.unwrap_or(f64::NAN);
+    let within = ev.errors.iter().filter(|e| e.is_some_and(|e| e <= 0.05)).count() as f64
+        / truth.len() as f64;
     let t_eval = t.elapsed().as_secs_f64();
 
     let dir = a.out.display();
@@ -85,9 +82,9 @@ pub fn run(a: Args) -> Result<(), String> {
     );
     println!("  truth.txt   one line 'target_vertex source_vertex' per target vertex");
     println!("matched with the default pipeline (as `cfm match`):");
-    println!("  mean geodesic error / sqrt(area): {:.4}", summary.mean);
+    println!("  mean geodesic error / sqrt(area): {mean:.4}");
     println!("  target vertices within 0.05:      {:.1} %", 100.0 * within);
-    println!("  AUC of the error curve on [0, 0.25]: {:.3}", summary.auc);
+    println!("  AUC of the error curve on [0, 0.25]: {:.3}", ev.auc);
     println!("  orientation score:                {:.3}", r.diagnostics.orientation);
     let stages: Vec<String> = r.seconds.iter().map(|(s, t)| format!("{s} {t:.2}")).collect();
     println!(

@@ -6,7 +6,7 @@ use std::time::Instant;
 
 use cfm::eval::{self, CurveOptions};
 use cfm::fmap;
-use cfm::geodesic::{GeodesicError, HeatGeodesics, HeatOptions};
+use cfm::geodesic::GeodesicError;
 use cfm::mesh::{self, MeshOptions};
 use cfm::pipeline::report::Matrix;
 use cfm::pipeline::{
@@ -302,7 +302,11 @@ pub struct EvalArgs {
 
 /// The vertex-index array `map[key]`: `None` when the key is absent or null, an error when it
 /// is something else or an entry is not a `u32`.
-fn index_array(map: &Value, key: &str, path: &std::path::Path) -> Result<Option<Vec<u32>>, String> {
+pub(super) fn index_array(
+    map: &Value,
+    key: &str,
+    path: &std::path::Path,
+) -> Result<Option<Vec<u32>>, String> {
     let v = &map[key];
     if v.is_null() {
         return Ok(None);
@@ -367,27 +371,24 @@ pub fn run_eval(a: EvalArgs) -> Result<(), String> {
         let every = truth.len().div_ceil(a.rows);
         truth = truth.into_iter().step_by(every).collect();
     }
-    let lap = Laplacian::new(&src, &LaplacianOptions::default())
-        .map_err(|e| GeodesicError::from(e).to_string())?;
-    let geo = HeatGeodesics::new(&src, &lap, &HeatOptions::default()).map_err(|e| e.to_string())?;
-    let dist =
-        |s: usize| geo.distances_from(&[s]).unwrap_or_else(|_| vec![f64::NAN; src.n_vertices()]);
-    let scale = src.total_area().sqrt();
-    let errors = eval::geodesic_errors(&t2s, &truth, &dist, scale).map_err(|e| e.to_string())?;
-    let s = eval::summarize(&errors, &CurveOptions { t_max: a.t_max, steps: 101 });
+    let curve = CurveOptions { t_max: a.t_max, steps: 101 };
+    let ev =
+        eval::evaluate_map(&src, &t2s, &truth, &curve, &|| false).map_err(|e| e.to_string())?;
     let mut out = json!({
         "n_truth_rows": truth.len(),
-        "mean_error": s.mean,
-        "auc": s.auc,
+        "mean_error": ev.mean,
+        "auc": ev.auc,
         "t_max": a.t_max,
-        "thresholds": s.thresholds,
-        "curve": s.curve,
+        "thresholds": ev.thresholds,
+        "curve": ev.curve,
         "coverage": eval::coverage_vertices(&t2s, src.n_vertices()),
         "distance": "heat-method geodesic on the source / sqrt(source area)",
     });
     if let Some(target) = &a.target {
         let tgt =
             mesh::read(target, None, &mopts).map_err(|e| format!("{}: {e}", target.display()))?;
+        let lap = Laplacian::new(&src, &LaplacianOptions::default())
+            .map_err(|e| GeodesicError::from(e).to_string())?;
         let extra = target_fields(&a.map, &map, &src, &tgt, &t2s, &lap.mass)?;
         if let (Some(o), Value::Object(extra)) = (out.as_object_mut(), extra) {
             o.extend(extra);

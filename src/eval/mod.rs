@@ -15,6 +15,9 @@
 
 pub mod orientation;
 
+use serde::Serialize;
+
+use crate::geodesic::{GeodesicError, HeatGeodesics, HeatOptions};
 use crate::mesh::TriMesh;
 
 /// Errors of ground-truth parsing and evaluation. Line numbers are 1-based.
@@ -87,6 +90,12 @@ pub enum EvalError {
         /// Which index failed.
         detail: String,
     },
+    /// The geodesic distances could not be computed.
+    #[error("geodesic distances: {0}")]
+    Geodesic(#[from] GeodesicError),
+    /// The caller's cancel flag was set.
+    #[error("cancelled")]
+    Cancelled,
 }
 
 /// Parses a ground-truth file of the development data (the `gt_format` of its `pairs.tsv`).
@@ -260,6 +269,102 @@ pub fn summarize(errors: &[f64], opts: &CurveOptions) -> ErrorSummary {
         .collect();
     let auc = curve.iter().sum::<f64>() / steps as f64;
     ErrorSummary { n, mean: mean(errors), thresholds, curve, auc }
+}
+
+/// Geodesic errors of several point maps at once (docs/MATH.md §8.1): for every map and every
+/// ground-truth row `(y, x)`, `d_X(map[y], x) / √area_X`, with heat-method distances from the
+/// ground-truth vertices, computed `chunk` sources at a time (memory `n_X × chunk`); `cancel`
+/// is polled between chunks. Returns one error vector per map, in truth order.
+pub fn heat_geodesic_errors(
+    geo_x: &HeatGeodesics,
+    maps: &[&[u32]],
+    truth: &[(usize, usize)],
+    chunk: usize,
+    cancel: &dyn Fn() -> bool,
+) -> Result<Vec<Vec<f64>>, EvalError> {
+    let n_x = geo_x.n_vertices();
+    for m in maps {
+        for (row, &(y, _)) in truth.iter().enumerate() {
+            if y >= m.len() {
+                return Err(EvalError::QueryOutOfRange { row, vertex: y, len: m.len() });
+            }
+            if m[y] as usize >= n_x {
+                return Err(EvalError::Compose {
+                    detail: format!("map entry {} for query {y} is not a vertex of X", m[y]),
+                });
+            }
+        }
+    }
+    let scale = 1.0 / geo_x.total_area().sqrt();
+    let mut sources: Vec<usize> = truth.iter().map(|r| r.1).collect();
+    sources.sort_unstable();
+    sources.dedup();
+    let mut by_source: Vec<Vec<usize>> = vec![Vec::new(); n_x];
+    for (r, &(_, x)) in truth.iter().enumerate() {
+        by_source[x].push(r);
+    }
+    let mut out = vec![vec![f64::NAN; truth.len()]; maps.len()];
+    for block in sources.chunks(chunk.max(1)) {
+        if cancel() {
+            return Err(EvalError::Cancelled);
+        }
+        let d = geo_x.distances_from_each(block)?;
+        for (c, &x) in block.iter().enumerate() {
+            for &r in &by_source[x] {
+                let y = truth[r].0;
+                for (mi, m) in maps.iter().enumerate() {
+                    out[mi][r] = d[(m[y] as usize, c)] * scale;
+                }
+            }
+        }
+    }
+    Ok(out)
+}
+
+/// A point map scored against a ground truth: what `POST /evaluate` answers and the viewer
+/// draws. Non-finite values (a vertex in a component the true vertex is not in) are `null`.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[cfg_attr(feature = "service", derive(utoipa::ToSchema))]
+pub struct Evaluation {
+    /// The target vertex of each ground-truth row, in the truth's order.
+    pub rows: Vec<usize>,
+    /// Geodesic error of each row, `d_X(π_YX(y), x*) / √area_X`.
+    pub errors: Vec<Option<f64>>,
+    /// Mean of `errors`.
+    pub mean: Option<f64>,
+    /// Area under the curve, normalised to [0, 1] (1 for a perfect map).
+    pub auc: f64,
+    /// Largest threshold of the curve, in units of √area_X.
+    pub t_max: f64,
+    /// Thresholds of the curve, `t_max · i / (steps − 1)`.
+    pub thresholds: Vec<f64>,
+    /// The Princeton curve: the share of rows with error at most each threshold.
+    pub curve: Vec<f64>,
+}
+
+/// Scores the target→source point map `pi_yx` (n_Y indices into X) against `truth` (rows
+/// `(y, x*)`, e.g. from [`parse_truth`]) with heat-method geodesics on `source` (default
+/// [`HeatOptions`]), normalised by √area of the source; `cancel` is polled between solves.
+pub fn evaluate_map(
+    source: &TriMesh,
+    pi_yx: &[u32],
+    truth: &[(usize, usize)],
+    curve: &CurveOptions,
+    cancel: &dyn Fn() -> bool,
+) -> Result<Evaluation, EvalError> {
+    let geo = HeatGeodesics::from_mesh(source, &HeatOptions::default())?;
+    let errors = heat_geodesic_errors(&geo, &[pi_yx], truth, 64, cancel)?.remove(0);
+    let s = summarize(&errors, curve);
+    let finite = |x: f64| x.is_finite().then_some(x);
+    Ok(Evaluation {
+        rows: truth.iter().map(|r| r.0).collect(),
+        errors: errors.iter().map(|&e| finite(e)).collect(),
+        mean: finite(s.mean),
+        auc: s.auc,
+        t_max: curve.t_max,
+        thresholds: s.thresholds,
+        curve: s.curve,
+    })
 }
 
 /// Fraction of X vertices hit by `pi_yx` (entries ≥ n_x are ignored).

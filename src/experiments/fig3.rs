@@ -860,7 +860,7 @@ fn coupled_icp(
 }
 
 /// Scores the point maps of `cells` (each a record and its target→source map, n_Y indices
-/// into X) against `truth`: geodesic errors on X by [`batched_geodesic_errors`] (`chunk` maps
+/// into X) against `truth`: geodesic errors on X by [`eval::heat_geodesic_errors`] (`chunk` maps
 /// at a time), summarised by [`eval::summarize`] with the default [`CurveOptions`] and stored
 /// into each record by `set`. Returns the records in order and the seconds the scoring took.
 pub(crate) fn score_cells<R>(
@@ -872,7 +872,7 @@ pub(crate) fn score_cells<R>(
 ) -> Result<(Vec<R>, f64), ExperimentError> {
     let t = Instant::now();
     let maps: Vec<&[u32]> = cells.iter().map(|c| c.1.as_slice()).collect();
-    let errors = batched_geodesic_errors(geo_x, &maps, truth, chunk)?;
+    let errors = eval::heat_geodesic_errors(geo_x, &maps, truth, chunk, &|| false)?;
     let seconds = t.elapsed().as_secs_f64();
     let curve_opts = CurveOptions::default();
     let records = cells
@@ -898,54 +898,6 @@ pub(crate) fn laplacian_basis(
     let basis = spectral::eigenbasis(&lap, &EigenOptions { k, ..Default::default() }, None)
         .map_err(|source| MatchError::Spectral { which, source })?;
     Ok((lap, basis))
-}
-
-/// Geodesic errors of several point maps at once (docs/MATH.md §8.1): for every map and every
-/// ground-truth row `(y, x)`, `d_X(map[y], x) / √area_X`, with heat-method distances from the
-/// ground-truth vertices, computed `chunk` sources at a time (memory `n_X × chunk`).
-/// Returns one error vector per map, in truth order.
-pub fn batched_geodesic_errors(
-    geo_x: &HeatGeodesics,
-    maps: &[&[u32]],
-    truth: &[(usize, usize)],
-    chunk: usize,
-) -> Result<Vec<Vec<f64>>, ExperimentError> {
-    let n_x = geo_x.n_vertices();
-    for m in maps {
-        for (row, &(y, _)) in truth.iter().enumerate() {
-            if y >= m.len() {
-                return Err(EvalError::QueryOutOfRange { row, vertex: y, len: m.len() }.into());
-            }
-            if m[y] as usize >= n_x {
-                return Err(EvalError::Compose {
-                    detail: format!("map entry {} for query {y} is not a vertex of X", m[y]),
-                }
-                .into());
-            }
-        }
-    }
-    let scale = 1.0 / geo_x.total_area().sqrt();
-    let mut sources: Vec<usize> = truth.iter().map(|r| r.1).collect();
-    sources.sort_unstable();
-    sources.dedup();
-    // rows grouped by source
-    let mut by_source: Vec<Vec<usize>> = vec![Vec::new(); n_x];
-    for (r, &(_, x)) in truth.iter().enumerate() {
-        by_source[x].push(r);
-    }
-    let mut out = vec![vec![f64::NAN; truth.len()]; maps.len()];
-    for block in sources.chunks(chunk.max(1)) {
-        let d = geo_x.distances_from_each(block)?;
-        for (c, &x) in block.iter().enumerate() {
-            for &r in &by_source[x] {
-                let y = truth[r].0;
-                for (mi, m) in maps.iter().enumerate() {
-                    out[mi][r] = d[(m[y] as usize, c)] * scale;
-                }
-            }
-        }
-    }
-    Ok(out)
 }
 
 fn fmt3(x: f64) -> String {

@@ -18,7 +18,7 @@
 //!    WKS and once with `Descriptors::Shot` (the setting's nb).
 //! 6. **Evaluation.** Princeton errors on X over every ground-truth row, AUC on [0, 0.25]
 //!    (Fig. 5–6), and coverage, the area fraction of X hit by π_YX (Fig. 7), all maps of a pair
-//!    scored in one batched geodesic pass ([`crate::experiments::fig3::batched_geodesic_errors`]).
+//!    scored in one batched geodesic pass ([`crate::eval::heat_geodesic_errors`]).
 
 use std::path::Path;
 use std::time::Instant;

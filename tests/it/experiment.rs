@@ -3,9 +3,7 @@
 //! development data is present, agreement with the docs/MATH.md §5.5 prototype on the wolf pair.
 
 use cfm::eval;
-use cfm::experiments::fig3::{
-    self, Fig3Options, LandmarkSampling, Method, PrepareOptions, batched_geodesic_errors,
-};
+use cfm::experiments::fig3::{self, Fig3Options, LandmarkSampling, Method, PrepareOptions};
 use cfm::fmap::coupled::{self, CfmOptions};
 use cfm::mesh::synthetic;
 use cfm::mesh::{MeshOptions, TriMesh};
@@ -85,13 +83,13 @@ fn every_method_runs_end_to_end() {
 }
 
 #[test]
-fn batched_errors_match_the_one_source_evaluator() {
+fn batched_errors_and_the_evaluation_match_the_one_source_evaluator() {
     let x = blob_mesh();
     let geo = cfm::geodesic::HeatGeodesics::from_mesh(&x, &Default::default()).unwrap();
     let n = x.n_vertices();
     let map: Vec<u32> = (0..n as u32).map(|v| (v * 7 + 3) % n as u32).collect();
     let truth: Vec<(usize, usize)> = (0..n).step_by(5).map(|y| (y, (y * 3) % n)).collect();
-    let got = batched_geodesic_errors(&geo, &[&map, &map[..]], &truth, 7).unwrap();
+    let got = eval::heat_geodesic_errors(&geo, &[&map, &map[..]], &truth, 7, &|| false).unwrap();
     let dist = |s: usize| geo.distances_from(&[s]).unwrap();
     let want = eval::geodesic_errors(&map, &truth, &dist, x.total_area().sqrt()).unwrap();
     for (g, w) in got[1].iter().zip(&want) {
@@ -100,7 +98,21 @@ fn batched_errors_match_the_one_source_evaluator() {
     assert_eq!(got[0], got[1]);
     // A map entry out of range is an error, not a panic.
     let bad = vec![n as u32; n];
-    assert!(batched_geodesic_errors(&geo, &[&bad], &truth, 7).is_err());
+    assert!(eval::heat_geodesic_errors(&geo, &[&bad], &truth, 7, &|| false).is_err());
+    // A set cancel flag stops before the first solve.
+    let cancelled = eval::heat_geodesic_errors(&geo, &[&map], &truth, 7, &|| true);
+    assert_eq!(cancelled, Err(eval::EvalError::Cancelled));
+    // The whole evaluation: its errors are the batched ones, its curve their summary.
+    let ev =
+        eval::evaluate_map(&x, &map, &truth, &eval::CurveOptions::default(), &|| false).unwrap();
+    let rows: Vec<usize> = truth.iter().map(|r| r.0).collect();
+    assert_eq!(ev.rows, rows);
+    for (g, w) in ev.errors.iter().zip(&got[0]) {
+        assert!((g.unwrap() - w).abs() <= 1e-12 * (1.0 + w.abs()), "{g:?} vs {w}");
+    }
+    let s = eval::summarize(&got[0], &eval::CurveOptions::default());
+    assert_eq!((ev.curve, ev.thresholds, ev.auc), (s.curve, s.thresholds, s.auc));
+    assert!((ev.mean.unwrap() - s.mean).abs() <= 1e-12);
 }
 
 fn pseudo(r: usize, c: usize, seed: u64) -> Mat<f64> {
