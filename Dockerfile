@@ -20,6 +20,9 @@ RUN mkdir -p src \
     && rm -rf src
 COPY src ./src
 COPY openapi ./openapi
+# The viewer's page, script and three.js bundle, embedded in the binary.
+COPY viewer/src ./viewer/src
+COPY viewer/assets ./viewer/assets
 RUN touch src/main.rs src/lib.rs && cargo build --release --locked
 
 FROM debian:bookworm-slim

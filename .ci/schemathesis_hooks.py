@@ -8,7 +8,7 @@ case stays negative unless its only fault was edited away (then it is checked as
 one):
 
 * in every case, a mesh-id field (`mesh`, `source`, `target` of JSON bodies; the `id` path
-  parameter) that is a string but not already a 64-hex id gets a real id 4 times out of 5
+  parameters of `/meshes/{id}` and `/meshes/{id}/geometry`) that is a string but not already a 64-hex id gets a real id 4 times out of 5
   (the stateful phase's ids taken from earlier answers are kept, so `use_after_free` stays
   meaningful); `DELETE /meshes/{id}` gets a dedicated expendable mesh, re-uploaded before
   such a call, instead of a generated id or of one of the stored meshes (which a stateful
@@ -22,6 +22,8 @@ one):
   real mesh files, and `POST /meshes` gets a small valid mesh in the format the request
   names (its `format` query, else a model/* Content-Type, else OFF): the contract cannot say
   what a valid mesh file is, and random bytes would only ever be answered 422;
+* a positive `POST /evaluate` gets a map into the first 500 source vertices and a truth
+  file of up to 20 rows that fits it;
 * a positive `POST /jobs` body is made consistent with its kind (the fields of one form:
   a spectrum, one pair, a source against targets, every pair of a list; real mesh ids; sizes
   folded as above), which the flat schema of the route cannot say; the `id` of
@@ -223,6 +225,14 @@ _job_ids = []
 
 
 @schemathesis.hook
+def _evaluation(rng, body):
+    """A map into the first 500 source vertices (every stored mesh has at least 512) and a
+    truth file of up to 20 rows that fits it."""
+    t2s = body["target_to_source"] = [int(x) % 500 for x in body["target_to_source"]] or [0]
+    rows = [f"{rng.randrange(len(t2s))} {rng.randrange(500)}" for _ in range(rng.randint(1, 20))]
+    body["truth"] = "\n".join(rows) + "\n"
+
+
 def before_call(ctx, case, kwargs):
     global _spare_id
     op = case.operation
@@ -233,6 +243,9 @@ def before_call(ctx, case, kwargs):
         # the id of a job submitted earlier in the run, most of the time
         if _job_ids and rng.random() < 0.7:
             case.path_parameters["id"] = rng.choice(_job_ids)
+        return
+    if path == "/meshes/{id}/geometry" and isinstance(case.path_parameters, dict):
+        case.path_parameters["id"] = _id_field(rng, case.path_parameters.get("id"))
         return
     if path == "/meshes/{id}" and isinstance(case.path_parameters, dict):
         pid = case.path_parameters.get("id")
@@ -278,6 +291,8 @@ def before_call(ctx, case, kwargs):
         _descriptors(body)
     elif path == "/jobs" and IDS:
         _job_body(rng, body)
+    elif path == "/evaluate" and isinstance(body.get("target_to_source"), list):
+        _evaluation(rng, body)
     elif path == "/pointmap" and isinstance(body.get("map"), dict):
         k = rng.randint(2, 16)
         body["map"].update(rows=k, cols=k, data=[rng.uniform(-1, 1) for _ in range(k * k)])

@@ -13,6 +13,12 @@ cd "$(dirname "$0")/.."
 dockerfile=Dockerfile
 
 grep -q 'cargo build --release --locked' "$dockerfile"
+# Every folder the crate embeds at compile time (include_str!) is copied into the build stage.
+for d in $(grep -rhoE 'include_(str|bytes)!\("[^"]+"\)' src | sed -E 's/.*\("([^"]+)"\)/\1/' |
+  sed -E 's#^(\.\./)+##' | cut -d/ -f1 | sort -u); do
+  grep -E '^COPY ' "$dockerfile" | grep -qE " $d[ /]" ||
+    { echo "smoke: the Dockerfile does not copy $d/, which src/ embeds"; exit 1; }
+done
 cargo build --release --locked
 
 # ENV lines (with continuations) → shell assignments.
@@ -53,6 +59,7 @@ id=$(printf '%s' "$up" | sed -n 's/.*"id"[[:space:]]*:[[:space:]]*"\([0-9a-f]*\)
 [ -n "$id" ] || { echo "smoke: upload answered $up"; exit 1; }
 curl -sS --fail-with-body -X POST -H 'Content-Type: application/json' \
   -d "{\"mesh\":\"$id\",\"k\":3}" "http://127.0.0.1:$port/spectrum" | grep -q '"eigenvalues"'
+curl -sS --fail-with-body "http://127.0.0.1:$port/" | grep -q '<title>cfm viewer</title>'
 ls "$work/cache" | grep -q '\.basis$' || { echo "smoke: no basis written to CFM_CACHE_DIR"; cat "$work/log"; exit 1; }
 
 kill -TERM "$pid"

@@ -164,6 +164,102 @@ components:
             type: array
           type: array
       type: object
+    EvaluateRequest:
+      additionalProperties: false
+      description: '`POST /evaluate`.'
+      properties:
+        rows:
+          description: |-
+            Score about this many truth rows, evenly spaced (every ⌈rows/N⌉-th); 0, the default,
+            scores all. Each distinct true source vertex costs one heat solve.
+          minimum: 0
+          type: integer
+        source:
+          description: |-
+            Id of the stored source mesh X: the errors are heat-method geodesic distances on it,
+            divided by the square root of its area.
+          pattern: ^[0-9a-fA-F]{64}$
+          type: string
+        t_max:
+          description: Largest threshold of the curve, in units of √area of the source (default 0.25).
+          exclusiveMinimum: 0
+          format: double
+          maximum: 10
+          type: number
+        target_to_source:
+          description: |-
+            The map to score: for each target vertex, a source vertex (the `target_to_source` of a
+            `/match` answer).
+          items:
+            format: int32
+            minimum: 0
+            type: integer
+          minItems: 1
+          type: array
+        truth:
+          description: |-
+            The ground truth as the text of a truth file (0-based): lines
+            `target_vertex source_vertex`, or exactly one source vertex per target vertex.
+          minLength: 1
+          type: string
+      required:
+      - source
+      - target_to_source
+      - truth
+      type: object
+    Evaluation:
+      description: |-
+        A point map scored against a ground truth: what `POST /evaluate` answers and the viewer
+        draws. Non-finite values (a vertex in a component the true vertex is not in) are `null`.
+      properties:
+        auc:
+          description: Area under the curve, normalised to [0, 1] (1 for a perfect map).
+          format: double
+          type: number
+        curve:
+          description: 'The Princeton curve: the share of rows with error at most each threshold.'
+          items:
+            format: double
+            type: number
+          type: array
+        errors:
+          description: Geodesic error of each row, `d_X(π_YX(y), x*) / √area_X`.
+          items:
+            format: double
+            type:
+            - number
+            - 'null'
+          type: array
+        mean:
+          description: Mean of `errors`.
+          format: double
+          type:
+          - number
+          - 'null'
+        rows:
+          description: The target vertex of each ground-truth row, in the truth's order.
+          items:
+            minimum: 0
+            type: integer
+          type: array
+        t_max:
+          description: Largest threshold of the curve, in units of √area_X.
+          format: double
+          type: number
+        thresholds:
+          description: Thresholds of the curve, `t_max · i / (steps − 1)`.
+          items:
+            format: double
+            type: number
+          type: array
+      required:
+      - rows
+      - errors
+      - auc
+      - t_max
+      - thresholds
+      - curve
+      type: object
     FmapMethod:
       description: Closed-form functional-map method of `POST /fmap`.
       enum:
@@ -906,6 +1002,32 @@ components:
       - cols
       - data
       type: object
+    MeshGeometry:
+      description: A stored mesh's geometry, as the viewer draws it.
+      properties:
+        faces:
+          description: |-
+            `3·m` vertex indices (0-based), triangle after triangle; polygons were fan-triangulated
+            on import.
+          items:
+            format: int32
+            minimum: 0
+            type: integer
+          type: array
+        id:
+          description: The mesh id.
+          type: string
+        vertices:
+          description: '`3·n` coordinates, vertex after vertex, as stored (in the upload''s units).'
+          items:
+            format: double
+            type: number
+          type: array
+      required:
+      - id
+      - vertices
+      - faces
+      type: object
     MeshInfo:
       description: What `POST /meshes` and `GET /meshes/{id}` report about a stored mesh.
       properties:
@@ -1246,6 +1368,114 @@ paths:
       - bearer: []
       - {}
       summary: Coupled functional maps `C1`, `C2` (paper eq. 10).
+      tags:
+      - compute
+  /evaluate:
+    post:
+      operationId: evaluate
+      requestBody:
+        content:
+          application/json:
+            schema:
+              $ref: '#/components/schemas/EvaluateRequest'
+        required: true
+      responses:
+        '200':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Evaluation'
+          description: One error per scored truth row (`rows` names their target vertices), the mean, the curve and its area
+        '400':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: Malformed JSON
+        '401':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: 'No API key, or one the server does not know (only when the server has a key file); sent with `WWW-Authenticate: Bearer`'
+        '403':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: The key's role does not allow this request, the mesh belongs to another key, or the request comes from a foreign web origin
+        '404':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: Unknown mesh id
+        '405':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: Method not allowed on this path (the `Allow` header lists the methods)
+        '408':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: The body did not arrive within the server's body timeout; the connection is closed
+        '413':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: Body larger than the limit
+        '414':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: The request target (path and query) is longer than 8 KiB
+        '415':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: Not JSON
+        '422':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: 'Invalid parameter (names it): a value the schema does not allow, a key given twice, or one that does not fit the meshes or the configuration (k at most the server''s max_k and the vertex count − 1, landmark vertices that exist)'
+        '429':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: This client is over one of its own limits (connections from its address, meshes stored under its key); retry after `Retry-After` seconds
+          headers:
+            retry-after:
+              description: Seconds to wait before retrying
+              schema:
+                minimum: 0
+                type: integer
+        '503':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: Overloaded
+        '504':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: 'Deadline exceeded: the request was cancelled'
+      security:
+      - bearer: []
+      - {}
+      summary: |-
+        Geodesic errors of a target→source point map against a ground truth, with the Princeton
+        curve and its area.
       tags:
       - compute
   /fmap:
@@ -2070,6 +2300,89 @@ paths:
       - bearer: []
       - {}
       summary: A stored mesh's summary.
+      tags:
+      - meshes
+  /meshes/{id}/geometry:
+    get:
+      operationId: get_geometry
+      parameters:
+      - description: Mesh id (64 hex digits)
+        in: path
+        name: id
+        required: true
+        schema:
+          type: string
+      responses:
+        '200':
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/MeshGeometry'
+          description: The vertices and triangles, flattened
+        '401':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: 'No API key, or one the server does not know (only when the server has a key file); sent with `WWW-Authenticate: Bearer`'
+        '403':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: The key's role does not allow this request, the mesh belongs to another key, or the request comes from a foreign web origin
+        '404':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: Unknown or evicted id
+        '405':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: Method not allowed on this path (the `Allow` header lists the methods)
+        '413':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: Body larger than the limit
+        '414':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: The request target (path and query) is longer than 8 KiB
+        '429':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: This client is over one of its own limits (connections from its address, meshes stored under its key); retry after `Retry-After` seconds
+          headers:
+            retry-after:
+              description: Seconds to wait before retrying
+              schema:
+                minimum: 0
+                type: integer
+        '503':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: Overloaded
+        '504':
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+          description: 'Deadline exceeded: the request was cancelled'
+      security:
+      - bearer: []
+      - {}
+      summary: A stored mesh's vertices and triangles, in the order every map's indices refer to.
       tags:
       - meshes
   /metrics:

@@ -24,7 +24,8 @@
 //! * [`eval`]: geodesic error curves, coverage, orientation of a point map.
 //! * [`pipeline`]: the default matching path behind `cfm match` and `POST /match`.
 //! * [`experiments`]: the paper's Figs. 3 and 5–7.
-//! * `service` (feature `service`): the REST shell over all of it.
+//! * `service` (feature `service`): the REST shell over all of it, and `viewer` (the same
+//!   feature): the browser page that shows a match.
 //!
 //! `§x.y` in these docs refers to the sections of `docs/MATH.md` in the repository, the
 //! statement of the mathematics and conventions; `docs/ARCHITECTURE.md` maps the layers to
@@ -94,3 +95,5 @@ pub mod refine;
 pub mod service;
 pub mod spectral;
 pub mod util;
+#[cfg(feature = "service")]
+pub mod viewer;

@@ -9,6 +9,7 @@ mod progress;
 mod report;
 mod serve;
 mod spectrum;
+mod view;
 
 use clap::{Parser, Subcommand};
 
@@ -39,6 +40,9 @@ enum Command {
     Experiment(experiment::ExperimentArgs),
     /// Benchmarks (`shot`: SHOT descriptor timing on a mesh).
     Bench(bench::BenchArgs),
+    /// The correspondence viewer as one HTML file: both meshes, the map's colour transfer and,
+    /// with `--truth`, its error heat map and Princeton curve (no server needed).
+    View(view::Args),
     /// Probes a running service: exit 0 when `GET URL` answers 200 (the container HEALTHCHECK).
     Healthcheck(healthcheck::Args),
     /// The REST service (see the README's "Service" section).
@@ -58,6 +62,7 @@ pub fn run(cli: Cli) -> Result<(), String> {
             experiment::run(a)
         }
         Command::Bench(a) => bench::run(a),
+        Command::View(a) => view::run(a),
         Command::Healthcheck(a) => healthcheck::run(a),
         Command::Serve(a) => serve::run(a),
     }

@@ -7,7 +7,7 @@ use utoipa::OpenApi;
 
 use super::cache::CacheStatus;
 use super::problem::Problem;
-use super::routes::{fmap, health, jobs, matching, meshes, spectrum};
+use super::routes::{evaluate, fmap, health, jobs, matching, meshes, spectrum};
 use super::store::MeshInfo;
 use crate::pipeline::report::Matrix;
 
@@ -22,11 +22,13 @@ use crate::pipeline::report::Matrix;
         meshes::upload_mesh,
         meshes::get_mesh,
         meshes::delete_mesh,
+        meshes::get_geometry,
         spectrum::spectrum,
         fmap::fmap,
         fmap::cfm,
         fmap::pointmap,
         matching::match_shapes,
+        evaluate::evaluate,
         jobs::submit,
         jobs::status,
         jobs::cancel,

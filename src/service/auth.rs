@@ -195,7 +195,7 @@ pub(crate) async fn authorize(
     next: Next,
 ) -> Response {
     let path = req.uri().path();
-    if path == "/healthz" || path == "/readyz" {
+    if path == "/healthz" || path == "/readyz" || super::routes::viewer::is_viewer_path(path) {
         return next.run(req).await;
     }
     let Some(keys) = &state.config.keys else {

@@ -329,10 +329,12 @@ fn panic_response(_: Box<dyn std::any::Any + Send + 'static>) -> Response {
 
 /// The service's router over `state`.
 pub fn router(state: Arc<AppState>) -> Router {
-    use routes::{fmap, health, jobs, matching, meshes, spectrum};
+    use routes::{evaluate, fmap, health, jobs, matching, meshes, spectrum, viewer};
     let compute = Router::new()
         .route("/meshes", post(meshes::upload_mesh))
         .route("/meshes/{id}", get(meshes::get_mesh).delete(meshes::delete_mesh))
+        .route("/meshes/{id}/geometry", get(meshes::get_geometry))
+        .route("/evaluate", post(evaluate::evaluate))
         .route("/spectrum", post(spectrum::spectrum))
         .route("/fmap", post(fmap::fmap))
         .route("/cfm", post(fmap::cfm))
@@ -348,7 +350,10 @@ pub fn router(state: Arc<AppState>) -> Router {
         .route("/readyz", get(health::readyz))
         .route("/metrics", get(health::metrics))
         .route("/openapi.json", get(health::openapi_json))
-        .route("/openapi.yaml", get(health::openapi_yaml));
+        .route("/openapi.yaml", get(health::openapi_yaml))
+        .route("/", get(viewer::page))
+        .route(crate::viewer::THREE_PATH, get(viewer::three_js))
+        .route(crate::viewer::VIEWER_PATH, get(viewer::viewer_js));
     compute
         .merge(probes)
         .fallback(not_found)

@@ -35,4 +35,5 @@ mod shot;
 mod spectral;
 mod spectral_reference;
 mod spectral_store;
+mod viewer;
 mod windings;

@@ -267,6 +267,16 @@ async fn server_and_spec_agree() {
             "options.k_init",
         ),
         ("/match", json!({"source": ida, "target": idb, "options": null}), "options"),
+        (
+            "/evaluate",
+            json!({"source": ida, "target_to_source": [], "truth": "0 0"}),
+            "target_to_source",
+        ),
+        (
+            "/evaluate",
+            json!({"source": ida, "target_to_source": [0], "truth": "0 0", "t_max": 0}),
+            "t_max",
+        ),
     ];
     for (path, body, field) in refused {
         let p: &'static str = Box::leak(path.to_owned().into_boxed_str());
@@ -281,6 +291,11 @@ async fn server_and_spec_agree() {
         record(&mut seen, "/spectrum", "post", post("/spectrum", json!({"mesh": ida, "k": 12.0})))
             .await;
     assert_eq!(v["k"], 12, "{v}");
+    let g = c.get(u(&format!("/meshes/{ida}/geometry")));
+    record(&mut seen, "/meshes/{id}/geometry", "get", g).await;
+    let ev = json!({"source": ida, "target_to_source": [0, 1, 2], "truth": "0 0\n1 1\n2 5\n"});
+    let v = record(&mut seen, "/evaluate", "post", post("/evaluate", ev)).await;
+    assert_eq!((v["rows"].clone(), v["errors"][0].clone()), (json!([0, 1, 2]), json!(0.0)), "{v}");
     // Without --nats the job routes answer 501 (job_routes_agree_with_the_spec runs them on
     // the NATS backend).
     let job = json!({"kind": "spectrum", "mesh": ida, "k": 10});

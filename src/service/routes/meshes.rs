@@ -197,6 +197,49 @@ pub(crate) async fn get_mesh(
     Ok(Json(stored(&state, "id", &id).await?.info.clone()))
 }
 
+/// A stored mesh's geometry, as the viewer draws it.
+#[derive(Debug, serde::Serialize, utoipa::ToSchema)]
+pub(crate) struct MeshGeometry {
+    /// The mesh id.
+    pub id: String,
+    /// `3·n` coordinates, vertex after vertex, as stored (in the upload's units).
+    pub vertices: Vec<f64>,
+    /// `3·m` vertex indices (0-based), triangle after triangle; polygons were fan-triangulated
+    /// on import.
+    pub faces: Vec<u32>,
+}
+
+/// A stored mesh's vertices and triangles, in the order every map's indices refer to.
+#[utoipa::path(
+    get,
+    path = "/meshes/{id}/geometry",
+    tag = "meshes",
+    params(("id" = String, Path, description = "Mesh id (64 hex digits)")),
+    responses(
+        (status = 200, description = "The vertices and triangles, flattened", body = MeshGeometry),
+        (status = 404, description = "Unknown or evicted id", body = Problem, content_type = "application/problem+json"),
+        BusyProblems,
+    )
+)]
+pub(crate) async fn get_geometry(
+    State(state): Shared,
+    Path(id): Path<String>,
+) -> Result<Response, Problem> {
+    let m = stored(&state, "id", &id).await?;
+    // A large mesh's text is tens of megabytes: written on the pool, not on the event loop.
+    let body = compute(&state, move |_| {
+        let g = MeshGeometry {
+            id: m.info.id.clone(),
+            vertices: m.mesh.vertices().iter().flatten().copied().collect(),
+            faces: m.mesh.faces().iter().flatten().copied().collect(),
+        };
+        serde_json::to_vec(&g)
+    })
+    .await?
+    .map_err(|_| Problem::internal())?;
+    Ok(([(header::CONTENT_TYPE, "application/json")], body).into_response())
+}
+
 /// `DELETE /meshes/{id}` with the NATS backend: the claims are the shared ones, and the mesh
 /// goes from the shared store (and, by an announcement, from every replica's memory) with its
 /// last claim, or at once for an administrator or on a server without keys.

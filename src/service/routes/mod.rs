@@ -1,9 +1,11 @@
 //! The endpoints, grouped by resource; each module owns its request and response bodies.
 //!
-//! * [`meshes`]: `POST /meshes`, `GET`/`DELETE /meshes/{id}`.
+//! * [`meshes`]: `POST /meshes`, `GET`/`DELETE /meshes/{id}`, `GET /meshes/{id}/geometry`.
 //! * [`spectrum`]: `POST /spectrum`.
 //! * [`fmap`]: `POST /fmap`, `POST /cfm`, `POST /pointmap`.
 //! * [`matching`]: `POST /match`.
+//! * [`evaluate`]: `POST /evaluate`.
+//! * [`viewer`]: `GET /` and the viewer's scripts.
 //! * [`health`]: `/healthz`, `/readyz`, `/metrics`, `/openapi.json`, `/openapi.yaml`.
 //!
 //! A handler parses and validates its request, calls the library on the compute pool and
@@ -11,6 +13,7 @@
 //! the steps they share, and the problem answers they document alike ([`BusyProblems`],
 //! [`JsonProblems`], [`ParamProblems`]).
 
+pub(crate) mod evaluate;
 pub(crate) mod fmap;
 pub(crate) mod health;
 pub(crate) mod jobs;
@@ -18,6 +21,7 @@ pub(crate) mod matching;
 pub(crate) mod meshes;
 pub(crate) mod spectrum;
 pub(crate) mod strict;
+pub(crate) mod viewer;
 
 use std::collections::BTreeMap;
 use std::sync::Arc;
