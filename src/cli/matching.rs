@@ -323,6 +323,33 @@ pub(super) fn index_array(
         .map(Some)
 }
 
+/// Checks the point map `key` of the map file `path`, from the shape `from` to the shape `to`
+/// (`"source"`, `"target"`): one entry per `from` vertex when `n_from` is known, each a
+/// vertex of `to` (`n_to` vertices).
+pub(super) fn check_point_map(
+    path: &std::path::Path,
+    key: &str,
+    map: &[u32],
+    (from, n_from): (&str, Option<usize>),
+    (to, n_to): (&str, usize),
+) -> Result<(), String> {
+    let p = path.display();
+    if let Some(n) = n_from
+        && map.len() != n
+    {
+        return Err(format!(
+            "{p}: {key} has {} entries, but the {from} has {n} vertices",
+            map.len()
+        ));
+    }
+    if let Some(&bad) = map.iter().find(|&&v| v as usize >= n_to) {
+        return Err(format!(
+            "{p}: {key} refers to {to} vertex {bad}, but the {to} has {n_to} vertices"
+        ));
+    }
+    Ok(())
+}
+
 /// The matrix `map[key]` in the layout of `cfm match` (`{rows, cols, order, data}`, see
 /// `pipeline::report::Matrix`): `None` when the key is absent or null.
 fn matrix(map: &Value, key: &str, path: &std::path::Path) -> Result<Option<Mat<f64>>, String> {
@@ -356,21 +383,18 @@ pub fn run_eval(a: EvalArgs) -> Result<(), String> {
         serde_json::from_str(&map_text).map_err(|e| format!("{}: {e}", a.map.display()))?;
     let t2s = index_array(&map, "target_to_source", &a.map)?
         .ok_or_else(|| format!("{}: no 'target_to_source' array", a.map.display()))?;
-    if let Some(&bad) = t2s.iter().find(|&&x| x as usize >= src.n_vertices()) {
-        return Err(format!(
-            "{}: target_to_source refers to source vertex {bad}, but the source has {} vertices",
-            a.map.display(),
-            src.n_vertices()
-        ));
-    }
+    check_point_map(
+        &a.map,
+        "target_to_source",
+        &t2s,
+        ("target", None),
+        ("source", src.n_vertices()),
+    )?;
     let truth_text =
         std::fs::read_to_string(&a.truth).map_err(|e| format!("{}: {e}", a.truth.display()))?;
-    let mut truth = eval::parse_truth(&truth_text, t2s.len(), src.n_vertices())
+    let truth = eval::parse_truth(&truth_text, t2s.len(), src.n_vertices())
         .map_err(|e| format!("{}: {e}", a.truth.display()))?;
-    if a.rows > 0 && truth.len() > a.rows {
-        let every = truth.len().div_ceil(a.rows);
-        truth = truth.into_iter().step_by(every).collect();
-    }
+    let truth = eval::thin_rows(truth, a.rows);
     let curve = CurveOptions { t_max: a.t_max, steps: 101 };
     let ev =
         eval::evaluate_map(&src, &t2s, &truth, &curve, &|| false).map_err(|e| e.to_string())?;
@@ -409,29 +433,10 @@ fn target_fields(
     mass_x: &[f64],
 ) -> Result<Value, String> {
     let (nx, ny) = (src.n_vertices(), tgt.n_vertices());
-    if t2s.len() != ny {
-        return Err(format!(
-            "{}: target_to_source has {} entries, but the target has {ny} vertices",
-            path.display(),
-            t2s.len()
-        ));
-    }
+    check_point_map(path, "target_to_source", t2s, ("target", Some(ny)), ("source", nx))?;
     let s2t = index_array(map, "source_to_target", path)?;
     if let Some(s2t) = &s2t {
-        if s2t.len() != nx {
-            return Err(format!(
-                "{}: source_to_target has {} entries, but the source has {nx} vertices",
-                path.display(),
-                s2t.len()
-            ));
-        }
-        if let Some(&bad) = s2t.iter().find(|&&y| y as usize >= ny) {
-            return Err(format!(
-                "{}: source_to_target refers to target vertex {bad}, but the target has {ny} \
-                 vertices",
-                path.display()
-            ));
-        }
+        check_point_map(path, "source_to_target", s2t, ("source", Some(nx)), ("target", ny))?;
     }
     let round_trip = match &s2t {
         Some(s2t) => Some(

@@ -9,7 +9,7 @@ use cfm::mesh::{self, MeshOptions};
 use cfm::viewer::{self, ViewData, ViewShape};
 use serde_json::{Value, json};
 
-use super::matching::index_array;
+use super::matching::{check_point_map, index_array};
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -49,34 +49,11 @@ pub fn run(a: Args) -> Result<(), String> {
     let text = std::fs::read_to_string(&a.map).map_err(|e| format!("{}: {e}", a.map.display()))?;
     let mut report: Value =
         serde_json::from_str(&text).map_err(|e| format!("{}: {e}", a.map.display()))?;
-    let where_ = a.map.display();
     let t2s = index_array(&report, "target_to_source", &a.map)?
-        .ok_or_else(|| format!("{where_}: no 'target_to_source' array"))?;
-    if t2s.len() != ny {
-        return Err(format!(
-            "{where_}: target_to_source has {} entries, but the target has {ny} vertices",
-            t2s.len()
-        ));
-    }
-    if let Some(&bad) = t2s.iter().find(|&&x| x as usize >= nx) {
-        return Err(format!(
-            "{where_}: target_to_source refers to source vertex {bad}, but the source has {nx} \
-             vertices"
-        ));
-    }
+        .ok_or_else(|| format!("{}: no 'target_to_source' array", a.map.display()))?;
+    check_point_map(&a.map, "target_to_source", &t2s, ("target", Some(ny)), ("source", nx))?;
     if let Some(s2t) = index_array(&report, "source_to_target", &a.map)? {
-        if s2t.len() != nx {
-            return Err(format!(
-                "{where_}: source_to_target has {} entries, but the source has {nx} vertices",
-                s2t.len()
-            ));
-        }
-        if let Some(&bad) = s2t.iter().find(|&&y| y as usize >= ny) {
-            return Err(format!(
-                "{where_}: source_to_target refers to target vertex {bad}, but the target has \
-                 {ny} vertices"
-            ));
-        }
+        check_point_map(&a.map, "source_to_target", &s2t, ("source", Some(nx)), ("target", ny))?;
     }
     report["n_source"] = json!(nx);
     report["n_target"] = json!(ny);

@@ -164,6 +164,17 @@ pub fn parse_truth(text: &str, n_b: usize, n_a: usize) -> Result<Vec<(usize, usi
     Ok(out)
 }
 
+/// About `rows` of the ground-truth rows `truth`, evenly spaced (every ⌈len/rows⌉-th, the
+/// first kept); all of them when `rows` is 0 or at least their number. Each distinct true
+/// vertex costs one heat solve, which is what a large mesh pays for.
+pub fn thin_rows(truth: Vec<(usize, usize)>, rows: usize) -> Vec<(usize, usize)> {
+    if rows == 0 || truth.len() <= rows {
+        return truth;
+    }
+    let every = truth.len().div_ceil(rows);
+    truth.into_iter().step_by(every).collect()
+}
+
 /// The dense ground truth of a full point map: rows `(y, π(y))` for every y.
 pub fn truth_from_map(pi_yx: &[u32]) -> Vec<(usize, usize)> {
     pi_yx.iter().enumerate().map(|(y, &x)| (y, x as usize)).collect()

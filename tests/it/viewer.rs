@@ -342,6 +342,8 @@ async fn the_viewer_in_chromium_draws_corresponding_colours_and_shows_problems()
         .await
         .unwrap();
     let said = expect_problem(r, 422, None).await;
+    // The target is stored beforehand: the page names it by its id.
+    let target_id = s.upload_raw(&pair.target).await;
 
     // The self-contained file of the same pair, from `cfm match` and `cfm view`.
     let m = cfm(&["match", sp.to_str().unwrap(), tp.to_str().unwrap(), "--quiet"]);
@@ -388,7 +390,7 @@ async fn the_viewer_in_chromium_draws_corresponding_colours_and_shows_problems()
         (0..pair.truth.len()).step_by(8).map(|y| [pair.truth[y], y as u32]).collect();
     let config = json!({
         "url": s.url("/"),
-        "source": sp, "target": tp, "truth": gp, "broken": broken,
+        "source": sp, "target": tp, "target_id": target_id, "truth": gp, "broken": broken,
         "standalone": format!("file://{}", html.display()),
         "mirrored": format!("file://{}", mirrored.display()),
         "out": dir,

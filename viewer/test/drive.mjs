@@ -1,7 +1,8 @@
 // Drives the viewer in Debian's Chromium for tests/it/viewer.rs, which starts the server,
 // writes the inputs and judges the screenshots: `node test/drive.mjs CONFIG.json`.
 //
-// CONFIG: {url, source, target, truth, broken, standalone, mirrored, out, pairs: [[x, y], ...]}.
+// CONFIG: {url, source, target, target_id, truth, broken, standalone, mirrored, out,
+// pairs: [[x, y], ...]}.
 // Writes OUT/result.json with, for each run, the screenshot's path, the canvas's box and
 // where the pairs' source and target vertices are drawn; and the problem the page showed
 // for the broken upload. Exits non-zero only when the page cannot be driven at all.
@@ -62,12 +63,18 @@ async function capture(page, name) {
 }
 
 try {
-  // The served page: upload the pair and the truth, match, wait for the drawing.
+  // The served page: the source dropped on its slot, the target named by its stored id, the
+  // truth chosen in its file input; match, wait for the drawing.
   let page = await newPage();
   await page.goto(config.url);
   await settled(page, ['idle']);
-  await page.setInputFiles('#source-file', config.source);
-  await page.setInputFiles('#target-file', config.target);
+  const dropped = await page.evaluateHandle(([text, name]) => {
+    const dt = new DataTransfer();
+    dt.items.add(new File([text], name));
+    return dt;
+  }, [readFileSync(config.source, 'utf8'), 'source.off']);
+  await page.dispatchEvent('#slot-source', 'drop', { dataTransfer: dropped });
+  await page.fill('#target-id', config.target_id);
   await page.setInputFiles('#truth-file', config.truth);
   await page.click('#run');
   await settled(page, ['ready', 'error']);

@@ -69,12 +69,9 @@ pub(crate) async fn evaluate(
             ),
         ));
     }
-    let mut truth = eval::parse_truth(&r.truth, r.target_to_source.len(), n_x)
+    let truth = eval::parse_truth(&r.truth, r.target_to_source.len(), n_x)
         .map_err(|e| Problem::invalid("truth", format!("truth: {e}")))?;
-    if r.rows > 0 && truth.len() > r.rows {
-        let every = truth.len().div_ceil(r.rows);
-        truth = truth.into_iter().step_by(every).collect();
-    }
+    let truth = eval::thin_rows(truth, r.rows);
     let curve = CurveOptions { t_max: r.t_max, steps: 101 };
     let result = compute(&state, move |cancel| {
         eval::evaluate_map(&m.mesh, &r.target_to_source, &truth, &curve, &|| cancel.is_set())
