@@ -224,7 +224,6 @@ def _job_body(rng, body):
 _job_ids = []
 
 
-@schemathesis.hook
 def _evaluation(rng, body):
     """A map into the first 500 source vertices (every stored mesh has at least 512) and a
     truth file of up to 20 rows that fits it."""
@@ -233,6 +232,7 @@ def _evaluation(rng, body):
     body["truth"] = "\n".join(rows) + "\n"
 
 
+@schemathesis.hook
 def before_call(ctx, case, kwargs):
     global _spare_id
     op = case.operation
