@@ -14,7 +14,8 @@
 #   torus as OBJ and a moved, permuted copy as OFF; bench/synthmesh.py) plus an expendable
 #   one for DELETE; .ci/schemathesis_hooks.py makes generated requests use their ids and
 #   small basis sizes (see that file).
-# * `schemathesis run --checks all` with every phase (examples, coverage, fuzzing, stateful),
+# * `schemathesis run` with every check (the default; .ci/schemathesis.toml turns one off for
+#   one operation, which `--checks all` would override) and every phase (examples, coverage, fuzzing, stateful),
 #   at most $CFM_ST_MAX_EXAMPLES (40) examples per operation, seed $CFM_ST_SEED (1), and the
 #   whole run cut by `timeout` after $CFM_ST_MAX_TIME seconds (360; the run is then a failure).
 #   $CFM_API_KEY, when set, is sent as `Authorization: Bearer KEY` on every request.
@@ -159,7 +160,7 @@ set +e
   PYTHONPATH=$root/.ci${PYTHONPATH:+:$PYTHONPATH} SCHEMATHESIS_HOOKS=schemathesis_hooks \
     timeout --signal=INT --kill-after=20 "$max_time" \
     "$venv/bin/schemathesis" --config-file "$root/.ci/schemathesis.toml" run "${schema[@]}" \
-    --checks all --max-examples "$max_examples" --seed "$seed" --workers 2 --continue-on-failure \
+    --max-examples "$max_examples" --seed "$seed" --workers 2 --continue-on-failure \
     --request-timeout 40 --generation-database none --no-color \
     --suppress-health-check too_slow,filter_too_much,data_too_large \
     --report junit,ndjson,pytest --report-dir "$report" "${auth[@]}" "${exclude[@]}"

@@ -66,6 +66,7 @@ MAX_K = int(os.environ.get("CFM_ST_MAX_K", "60"))
 API_KEY = os.environ.get("CFM_API_KEY")
 CALLS = os.environ.get("CFM_ST_CALLS")
 HEX64 = re.compile(r"^[0-9a-f]{64}$")
+ID_FORM = re.compile(r"^[0-9a-fA-F]{64}$")  # the contract's pattern of a mesh id
 _file_cache = {}
 
 
@@ -130,10 +131,16 @@ def _small_mesh(rng, fmt):
     return "\n".join(lines) + "\n"
 
 
-def _id_field(rng, value):
-    if isinstance(value, str) and not HEX64.match(value) and IDS and rng.random() < 0.8:
-        return rng.choice(IDS)
-    return value
+def _id_field(rng, value, positive):
+    """A stored mesh's id instead of a generated one, 8 times out of 10. In a negative case only
+    an id of the contract's form is replaced: an id that breaks the form may be the case's one
+    violation, and repairing it would turn the case into a schema-valid one that the other
+    repairs (sizes, landmarks) have not made acceptable."""
+    if not isinstance(value, str) or HEX64.match(value) or not IDS:
+        return value
+    if not positive and not ID_FORM.match(value):
+        return value
+    return rng.choice(IDS) if rng.random() < 0.8 else value
 
 
 def _int(v):
@@ -245,7 +252,7 @@ def before_call(ctx, case, kwargs):
             case.path_parameters["id"] = rng.choice(_job_ids)
         return
     if path == "/meshes/{id}/geometry" and isinstance(case.path_parameters, dict):
-        case.path_parameters["id"] = _id_field(rng, case.path_parameters.get("id"))
+        case.path_parameters["id"] = _id_field(rng, case.path_parameters.get("id"), positive)
         return
     if path == "/meshes/{id}" and isinstance(case.path_parameters, dict):
         pid = case.path_parameters.get("id")
@@ -256,7 +263,7 @@ def before_call(ctx, case, kwargs):
                 if _spare_id:
                     case.path_parameters["id"] = _spare_id
         else:
-            case.path_parameters["id"] = _id_field(rng, pid)
+            case.path_parameters["id"] = _id_field(rng, pid, positive)
         return
     if path == "/meshes" and method == "POST":
         if positive:
@@ -275,7 +282,7 @@ def before_call(ctx, case, kwargs):
         return
     for key in ("mesh", "source", "target"):
         if key in body:
-            body[key] = _id_field(rng, body[key])
+            body[key] = _id_field(rng, body[key], positive)
     if not positive:
         return
     if path == "/match":
