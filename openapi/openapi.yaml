@@ -945,6 +945,9 @@ components:
           type:
           - number
           - 'null'
+        schedule:
+          $ref: '#/components/schemas/MatchSampleSchedule'
+          description: The samples its ZoomOut used.
         selected:
           description: Whether it is the returned map.
           type: boolean
@@ -960,6 +963,7 @@ components:
       required:
       - start
       - descr_k
+      - schedule
       - selected
       type: object
     MatchRetryStart:
@@ -968,6 +972,12 @@ components:
       - descriptors
       - half-band
       - mirrored
+      type: string
+    MatchSampleSchedule:
+      description: The samples a retry candidate's ZoomOut used.
+      enum:
+      - all
+      - growing
       type: string
     Matrix:
       additionalProperties: false

@@ -10,7 +10,8 @@ use cfm::geodesic::GeodesicError;
 use cfm::mesh::{self, MeshOptions};
 use cfm::pipeline::report::Matrix;
 use cfm::pipeline::{
-    self, DescriptorOptions, Descriptors, MatchOptions, Method, ProxyPlan, Refinement, ZoomOutPlan,
+    self, DescriptorOptions, Descriptors, MatchOptions, Method, ProxyPlan, Refinement,
+    SampleSchedule, ZoomOutPlan,
 };
 use cfm::spectral::laplacian::{Laplacian, LaplacianOptions};
 use faer::Mat;
@@ -68,6 +69,12 @@ pub struct MatchArgs {
     /// after the ZoomOut.
     #[arg(long, default_value_t = 1)]
     zoomout_full_iters: usize,
+    /// `--refine zoomout` with samples: which samples the iterations use. `all` at every
+    /// size; `growing`, a leading part that grows with the size (all of them in the last
+    /// eighth); `both`, the two from the same initial map, the better-oriented first
+    /// full-resolution map going on (with `--method fm` and the retry on).
+    #[arg(long, value_enum, default_value_t = ScheduleArg::All)]
+    zoomout_schedule: ScheduleArg,
     /// `--refine zoomout` with samples: bijective ZoomOut of both directions from size
     /// K_START on (with `--method fm` from C1 and its converse, otherwise from C1 and C2), as `K_START,STEP,FINAL_ITERS,FULL_ITERS` (see
     /// `BijectivePlan`); `off` for none.
@@ -118,6 +125,13 @@ enum DescriptorArg {
     Landmarks,
     /// SHOT (extrinsic, 352 columns with the default 10 cosine bins; radius 0.05·√area).
     Shot,
+}
+
+#[derive(Debug, Clone, Copy, clap::ValueEnum)]
+enum ScheduleArg {
+    All,
+    Growing,
+    Both,
 }
 
 #[derive(Debug, Clone, Copy, clap::ValueEnum)]
@@ -202,6 +216,11 @@ pub fn run_match(a: MatchArgs, progress: &super::progress::Spinner) -> Result<()
             step: a.zoomout_step,
             full_iters: a.zoomout_full_iters,
             bijective: parse_bijective(&a.bijective)?,
+            schedule: match a.zoomout_schedule {
+                ScheduleArg::All => SampleSchedule::All,
+                ScheduleArg::Growing => SampleSchedule::Growing,
+                ScheduleArg::Both => SampleSchedule::Both,
+            },
         }),
         RefineArg::Icp => Refinement::Icp(Default::default()),
     };

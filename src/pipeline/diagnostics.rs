@@ -29,8 +29,9 @@ pub struct Diagnostics {
     /// map. Needs no ground truth. NaN when every image triangle is degenerate.
     pub orientation: f64,
     /// The candidates of the orientation retry ([`super::MatchOptions::retry_below`]), the
-    /// first run first; empty when the orientation score of the first run's probe was not
-    /// below the threshold.
+    /// first run first (with [`super::SampleSchedule::Both`] its two schedules, then the
+    /// retry's); empty when there was one schedule and the orientation score of the first
+    /// run's probe was not below the threshold.
     pub orientation_retry: Vec<RetryCandidate>,
     /// The vertex counts (source, target) of the meshes the pipeline ran on when the pair was
     /// matched through proxies ([`super::ProxyPlan`]; a mesh below the threshold counts its
@@ -58,6 +59,9 @@ pub struct RetryCandidate {
     pub start: RetryStart,
     /// Eigenpairs its descriptors were computed from.
     pub descr_k: usize,
+    /// The samples its ZoomOut used ([`super::SampleSchedule::All`] or
+    /// [`super::SampleSchedule::Growing`]).
+    pub schedule: super::SampleSchedule,
     /// The orientation score of its first full-resolution map, the probe (the selection
     /// criterion: highest wins; the returned map's own score is in
     /// [`Diagnostics::orientation`]).

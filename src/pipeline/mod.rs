@@ -56,7 +56,7 @@ use std::time::Instant;
 pub use diagnostics::{Diagnostics, MatchResult, RetryCandidate, RetryStart, spectral_energy_of};
 pub use options::{
     BijectivePlan, DescriptorOptions, Descriptors, MatchError, MatchOptions, Method, Refinement,
-    ZoomOutPlan,
+    SampleSchedule, ZoomOutPlan,
 };
 pub use proxy::{Proxies, ProxyPlan};
 pub use retry::reflective_self_map;

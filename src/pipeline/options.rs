@@ -61,6 +61,24 @@ pub struct ZoomOutPlan {
     /// only; `full_iters` is then not used): with [`Method::Fm`] from C1's sample map and its
     /// converse, with the other methods from the sample maps of C1 and C2. `None`: none.
     pub bijective: Option<BijectivePlan>,
+    /// With samples: which of them the iterations use ([`SampleSchedule`]).
+    pub schedule: SampleSchedule,
+}
+
+/// Which samples the iterations of the sampled ZoomOut use.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum SampleSchedule {
+    /// Every sample at every size (the default).
+    #[default]
+    All,
+    /// A leading part that grows with the size ([`crate::refine::active_samples`]: about
+    /// `samples · k / k_final`, in eighths), all of them in the last eighth of the sizes.
+    Growing,
+    /// Both schedules from the same initial map, with [`Method::Fm`] and the orientation retry
+    /// on: the one whose first full-resolution map is better oriented goes on (as a retry
+    /// candidate is chosen; [`MatchOptions::retry_below`]). Otherwise as [`Self::All`].
+    Both,
 }
 
 /// The bijective ZoomOut ([`crate::refine::bijective_zoomout_subsampled`]) that takes over
@@ -83,14 +101,24 @@ pub struct BijectivePlan {
 impl Default for ZoomOutPlan {
     /// 2000 samples, step 1, one full-resolution iteration (bench/MATCH.md).
     fn default() -> Self {
-        Self { samples: Some(2000), step: 1, full_iters: 1, bijective: None }
+        Self {
+            samples: Some(2000),
+            step: 1,
+            full_iters: 1,
+            bijective: None,
+            schedule: SampleSchedule::All,
+        }
     }
 }
 
 impl ZoomOutPlan {
     /// The ZoomOut options to the final size `k`.
     pub(crate) fn options(&self, k: usize) -> ZoomOutOptions {
-        ZoomOutOptions { k_final: k, step: self.step.max(1) }
+        ZoomOutOptions {
+            k_final: k,
+            step: self.step.max(1),
+            grow: self.schedule == SampleSchedule::Growing,
+        }
     }
 
     /// The number of samples per shape for final size `k`, `None` at full resolution.

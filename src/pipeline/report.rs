@@ -10,7 +10,9 @@ use std::collections::BTreeMap;
 use faer::MatRef;
 use serde::{Deserialize, Serialize};
 
-use crate::pipeline::{Diagnostics, MatchOptions, MatchResult, RetryCandidate, RetryStart};
+use crate::pipeline::{
+    Diagnostics, MatchOptions, MatchResult, RetryCandidate, RetryStart, SampleSchedule,
+};
 
 /// Direction text of `C1` in reports.
 pub const C1_DIRECTION: &str =
@@ -85,6 +87,26 @@ impl From<RetryStart> for ReportRetryStart {
     }
 }
 
+/// The samples a retry candidate's ZoomOut used.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[cfg_attr(feature = "service", derive(utoipa::ToSchema), schema(as = MatchSampleSchedule))]
+#[serde(rename_all = "lowercase")]
+pub enum ReportSchedule {
+    /// Every sample at every size.
+    All,
+    /// A leading part of the samples growing with the size.
+    Growing,
+}
+
+impl From<SampleSchedule> for ReportSchedule {
+    fn from(s: SampleSchedule) -> Self {
+        match s {
+            SampleSchedule::Growing => ReportSchedule::Growing,
+            SampleSchedule::All | SampleSchedule::Both => ReportSchedule::All,
+        }
+    }
+}
+
 /// One candidate of the orientation retry.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 #[cfg_attr(feature = "service", derive(utoipa::ToSchema), schema(as = MatchRetryCandidate))]
@@ -93,6 +115,8 @@ pub struct RetryReport {
     pub start: ReportRetryStart,
     /// Eigenpairs its descriptors were computed from.
     pub descr_k: usize,
+    /// The samples its ZoomOut used.
+    pub schedule: ReportSchedule,
     /// Orientation score of its first full-resolution map (highest is kept; null when
     /// degenerate).
     pub orientation: Option<f64>,
@@ -107,6 +131,7 @@ impl From<&RetryCandidate> for RetryReport {
         RetryReport {
             start: c.start.into(),
             descr_k: c.descr_k,
+            schedule: c.schedule.into(),
             orientation: finite(c.orientation),
             spectral_energy: finite(c.spectral_energy),
             selected: c.selected,

@@ -9,7 +9,7 @@ use super::Started;
 use super::diagnostics::{MatchResult, RetryCandidate, RetryStart};
 use super::initial::{fm_operators, spectral_signature};
 use super::options::{
-    DescriptorOptions, Descriptors, MatchError, MatchOptions, Method, ZoomOutPlan,
+    DescriptorOptions, Descriptors, MatchError, MatchOptions, Method, SampleSchedule, ZoomOutPlan,
 };
 use super::refinement::{
     SampledProbe, finish_sampled, pointmap_maybe_hinted, probe_sampled, refine, samples,
@@ -23,12 +23,14 @@ use crate::refine;
 use crate::spectral::{self, SpectralBasis, UnitAreaBasis};
 
 /// A candidate of the retry, probed: where it started, its descriptor band, its initial maps
-/// and its sampled ZoomOut up to the first full-resolution map, with that map's orientation
-/// score.
+/// (`run`, an index into the list of runs: the two sample schedules share one), its sample
+/// schedule and its sampled ZoomOut up to the first full-resolution map, with that map's
+/// orientation score.
 struct Candidate {
     start: RetryStart,
     band: usize,
-    run: Started,
+    run: usize,
+    schedule: SampleSchedule,
     probe: SampledProbe,
     score: f64,
 }
@@ -56,14 +58,21 @@ pub(crate) fn run_with_retry(
         (Some(plan), Some(below)) if opts.method == Method::Fm => (*plan, below),
         _ => return super::run_once(source, target, bx, by, opts, None, cancel),
     };
-    let probe = |run: &Started| {
+    // With both schedules the first run is probed with every sample first, then growing.
+    let schedules: &[SampleSchedule] = match plan.schedule {
+        SampleSchedule::Both => &[SampleSchedule::All, SampleSchedule::Growing],
+        _ => std::slice::from_ref(&plan.schedule),
+    };
+    let probe = |run: &Started, schedule: SampleSchedule| {
         crate::util::progress::stage("ZoomOut on the samples");
+        let plan = ZoomOutPlan { schedule, ..plan };
         probe_sampled(meshes, (&run.ux, &run.uy), run.init.c1.as_ref(), &plan, opts.k, cancel)
     };
-    let mut first = Started::new(meshes, (bx, by), opts, None, cancel)?;
+    let first = Started::new(meshes, (bx, by), opts, None, cancel)?;
     let t = Instant::now();
-    let Some(p) = probe(&first)? else {
+    let Some(p) = probe(&first, schedules[0])? else {
         // Not on samples: no probe, no retry.
+        let mut first = first;
         let maps = (first.init.c1.clone(), first.init.c2.clone());
         let r = refine((source, target), (&first.ux, &first.uy), maps, opts, cancel)?;
         first.seconds.push(("refine_and_pointmaps", t.elapsed().as_secs_f64()));
@@ -73,8 +82,19 @@ pub(crate) fn run_with_retry(
     let first_probe = t.elapsed().as_secs_f64();
     let first_probe_seconds = p.seconds;
     let band = opts.descriptors.band(opts.k);
+    let start = RetryStart::Descriptors;
     let mut candidates =
-        vec![Candidate { start: RetryStart::Descriptors, band, run: first, probe: p, score }];
+        vec![Candidate { start, band, run: 0, schedule: schedules[0], probe: p, score }];
+    let mut runs = vec![first];
+    let t_schedules = Instant::now();
+    for &schedule in &schedules[1..] {
+        let c = probed(meshes, (start, band, schedule), (&runs, 0), &probe)?;
+        candidates.extend(c);
+    }
+    let schedule_seconds = t_schedules.elapsed().as_secs_f64();
+    // The retry fires on the first probe's score (the first schedule's), as with one schedule,
+    // and its candidates run with that schedule; the selection is over all candidates.
+    let (score, schedule) = (candidates[0].score, schedules[0]);
     let fired = score < below;
     let t_retry = Instant::now();
     if fired {
@@ -84,66 +104,83 @@ pub(crate) fn run_with_retry(
         if spectral && band / 2 >= 2 {
             let d = DescriptorOptions { band: Some(band / 2), ..opts.descriptors.clone() };
             let alt = MatchOptions { descriptors: d, ..opts.clone() };
-            let run = Started::new(meshes, (bx, by), &alt, None, cancel)?;
-            candidates.extend(probed(meshes, RetryStart::HalfBand, band / 2, run, &probe)?);
+            runs.push(Started::new(meshes, (bx, by), &alt, None, cancel)?);
+            let kind = (RetryStart::HalfBand, band / 2, schedule);
+            candidates.extend(probed(meshes, kind, (&runs, runs.len() - 1), &probe)?);
         }
         if score < 0.0 && mirror_repair_applies(opts) {
             let s = reflective_self_map(source, bx, opts, Some(cancel))?;
             let t2s0: Vec<u32> = candidates[0].probe.t2s.iter().map(|&x| s[x as usize]).collect();
-            let run = Started::new(meshes, (bx, by), opts, Some(&t2s0), cancel)?;
-            candidates.extend(probed(meshes, RetryStart::Mirrored, band, run, &probe)?);
+            runs.push(Started::new(meshes, (bx, by), opts, Some(&t2s0), cancel)?);
+            let kind = (RetryStart::Mirrored, band, schedule);
+            candidates.extend(probed(meshes, kind, (&runs, runs.len() - 1), &probe)?);
         }
     }
     let retry_seconds = t_retry.elapsed().as_secs_f64();
-    let mut best = 0;
-    for (i, c) in candidates.iter().enumerate() {
-        if c.score > candidates[best].score {
-            best = i;
-        }
-    }
+    let best = best_of(&candidates);
     let report: Vec<RetryCandidate> = candidates
         .iter()
         .enumerate()
         .map(|(i, c)| RetryCandidate {
             start: c.start,
             descr_k: c.band,
+            schedule: c.schedule,
             orientation: c.score,
-            spectral_energy: spectral_energy_of_probe(&c.run, &c.probe),
+            spectral_energy: spectral_energy_of_probe(&runs[c.run], &c.probe),
             selected: i == best,
         })
         .collect();
-    let mut seconds = candidates[0].run.seconds.clone();
+    let mut seconds = runs[0].seconds.clone();
     let chosen = candidates.swap_remove(best);
+    let run = runs.swap_remove(chosen.run);
     let t = Instant::now();
     crate::util::progress::stage("full-resolution maps");
-    let units = (&chosen.run.ux, &chosen.run.uy);
-    let r = finish_sampled(source.vertices(), units, chosen.probe, &plan, cancel)?;
+    let r = finish_sampled(source.vertices(), (&run.ux, &run.uy), chosen.probe, &plan, cancel)?;
     let t_finish = t.elapsed().as_secs_f64();
-    seconds.push(("refine_and_pointmaps", first_probe + t_finish));
+    seconds.push(("refine_and_pointmaps", first_probe + schedule_seconds + t_finish));
     // Where the first run's refinement went (a retry's candidates are in orientation_retry).
     seconds.extend(first_probe_seconds);
+    if schedules.len() > 1 {
+        seconds.push(("second_schedule", schedule_seconds));
+    }
     seconds.push(("full_resolution", t_finish));
-    let mut result = chosen.run.finish(meshes, r);
+    let mut result = run.finish(meshes, r);
     if fired {
         seconds.push(("orientation_retry", retry_seconds));
+    }
+    if fired || schedules.len() > 1 {
         result.diagnostics.orientation_retry = report;
     }
     result.seconds = seconds;
     Ok(result)
 }
 
-/// The candidate of `run` probed by `probe`, with its score (`None` if the plan does not
-/// probe, which the first run has already ruled out).
+/// The candidate of the highest probe score, the first one on ties (NaN never wins).
+fn best_of(candidates: &[Candidate]) -> usize {
+    let mut best = 0;
+    for (i, c) in candidates.iter().enumerate() {
+        if c.score > candidates[best].score {
+            best = i;
+        }
+    }
+    best
+}
+
+/// A run's sampled ZoomOut up to its probe, with the given schedule ([`probe_sampled`]).
+type Probe<'a> = dyn Fn(&Started, SampleSchedule) -> Result<Option<SampledProbe>, MatchError> + 'a;
+
+/// The candidate `(start, band, schedule)` of `runs[run]` probed by `probe` with that schedule,
+/// with its score (`None` if the plan does not probe, which the first run has already ruled
+/// out).
 fn probed(
     (source, target): (&TriMesh, &TriMesh),
-    start: RetryStart,
-    band: usize,
-    run: Started,
-    probe: &dyn Fn(&Started) -> Result<Option<SampledProbe>, MatchError>,
+    (start, band, schedule): (RetryStart, usize, SampleSchedule),
+    (runs, run): (&[Started], usize),
+    probe: &Probe<'_>,
 ) -> Result<Option<Candidate>, MatchError> {
-    Ok(probe(&run)?.map(|p| {
+    Ok(probe(&runs[run], schedule)?.map(|p| {
         let score = map_orientation(source, target, &p.t2s);
-        Candidate { start, band, run, probe: p, score }
+        Candidate { start, band, run, schedule, probe: p, score }
     }))
 }
 

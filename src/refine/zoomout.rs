@@ -15,12 +15,30 @@ pub struct ZoomOutOptions {
     pub k_final: usize,
     /// Size increase per iteration (≥ 1).
     pub step: usize,
+    /// [`zoomout_subsampled`] only: the iterations use a leading part of the samples that grows
+    /// with the size ([`active_samples`]), all of them from the last iteration on; `false`:
+    /// every iteration uses every sample. Ignored by [`zoomout`].
+    pub grow: bool,
 }
 
 impl Default for ZoomOutOptions {
     fn default() -> Self {
-        Self { k_final: 120, step: 1 }
+        Self { k_final: 120, step: 1, grow: false }
     }
+}
+
+/// Parts of the samples (eighths) between which [`active_samples`] steps.
+const GROWTH_PARTS: usize = 8;
+
+/// How many of `total` samples an iteration of [`zoomout_subsampled`] with
+/// [`ZoomOutOptions::grow`] uses when it fits a map of size `k_next` out of `k_final`: the
+/// samples' share of the final size, `total · k_next / k_final`, rounded up to whole eighths
+/// of `total`, so every sample from the last eighth of the sizes on. Farthest-point samples
+/// are taken in order, so a leading part is itself an evenly spread sample. At least
+/// `k_next` (the fit needs as many rows as columns).
+pub fn active_samples(total: usize, k_next: usize, k_final: usize) -> usize {
+    let eighths = (GROWTH_PARTS * k_next).div_ceil(k_final.max(1)).clamp(1, GROWTH_PARTS);
+    (total * eighths).div_ceil(GROWTH_PARTS).max(k_next).min(total)
 }
 
 /// Sizes visited by ZoomOut after the initial one: (k_Y, k_X) grows by `step` up to k_final.
@@ -141,12 +159,12 @@ pub fn zoomout_subsampled(
     check_sample("y", sample_y, psi.nrows(), kf)?;
     let phi_s = gather_rows(phi, sample_x, kf); // |S_X|×kf
     let psi_s = gather_rows(psi, sample_y, kf); // |S_Y|×kf
-    // One thin QR of all kf columns serves every iteration: Householder QR works column by
-    // column, so Ψ_S[:, :ky] = Q[:, :ky] R[:ky, :ky] for every ky, and the least-squares fit is
-    // R[:ky, :ky]⁻¹ Q[:, :ky]ᵀ rhs.
-    let qr = psi_s.as_ref().qr();
-    let q_thin = qr.compute_thin_Q(); // |S_Y|×kf
-    let r_thin = qr.thin_R(); // kf×kf, upper triangular
+    // One thin QR of all kf columns of the active Y samples serves every iteration with those
+    // samples: Householder QR works column by column, so Ψ_S[:, :ky] = Q[:, :ky] R[:ky, :ky]
+    // for every ky, and the least-squares fit is R[:ky, :ky]⁻¹ Q[:, :ky]ᵀ rhs. With growing
+    // samples it is recomputed when their number changes (at most eight times).
+    let mut qr_rows = 0;
+    let (mut q_thin, mut r_thin) = (Mat::<f64>::zeros(0, 0), Mat::<f64>::zeros(0, 0));
     let mut c1 = c1_init.to_owned();
     let mut iterations = 0;
     let mut prev: Option<Vec<u32>> = None;
@@ -155,25 +173,37 @@ pub fn zoomout_subsampled(
             return Err(RefineError::Cancelled);
         }
         let (ky, kx) = (c1.nrows(), c1.ncols());
-        let mut emb_x = Mat::<f64>::zeros(sample_x.len(), ky);
+        let (ky_next, kx_next) = (next_size(ky, opts.step, kf), next_size(kx, opts.step, kf));
+        let (ax, ay) = if opts.grow {
+            let k_next = ky_next.max(kx_next);
+            (active_samples(sample_x.len(), k_next, kf), active_samples(sample_y.len(), k_next, kf))
+        } else {
+            (sample_x.len(), sample_y.len())
+        };
+        let mut emb_x = Mat::<f64>::zeros(ax, ky);
         matmul(
             emb_x.as_mut(),
             Accum::Replace,
-            phi_s.as_ref().subcols(0, kx),
+            phi_s.as_ref().subrows(0, ax).subcols(0, kx),
             c1.transpose(),
             1.0,
             Par::Seq,
         );
         // The previous iteration's sample map is the hint of this one's exact search, which
-        // runs on two threads (two halves of the queries).
-        let queries = psi_s.as_ref().subcols(0, ky);
-        let found = nearest_rows_two_threads(queries, emb_x.as_ref(), prev.as_deref(), cancel);
+        // runs on two threads (two halves of the queries); an iteration with more samples than
+        // the previous one searches without hints.
+        let hint = prev.filter(|h| h.len() == ay);
+        let queries = psi_s.as_ref().subrows(0, ay).subcols(0, ky);
+        let found = nearest_rows_two_threads(queries, emb_x.as_ref(), hint.as_deref(), cancel);
         let local = found.ok_or(RefineError::Cancelled)?;
-        let ky = next_size(ky, opts.step, kf);
-        let kx = next_size(kx, opts.step, kf);
+        if qr_rows != ay {
+            let qr = psi_s.as_ref().subrows(0, ay).qr();
+            (q_thin, r_thin) = (qr.compute_thin_Q(), qr.thin_R().to_owned());
+            qr_rows = ay;
+        }
         // Φ[π, :kx] on the Y samples, in sample order.
-        let rhs = Mat::<f64>::from_fn(sample_y.len(), kx, |i, j| phi_s[(local[i] as usize, j)]);
-        c1 = qr_solve(q_thin.as_ref(), r_thin.as_ref(), rhs.as_ref(), ky);
+        let rhs = Mat::<f64>::from_fn(ay, kx_next, |i, j| phi_s[(local[i] as usize, j)]);
+        c1 = qr_solve(q_thin.as_ref(), r_thin.as_ref(), rhs.as_ref(), ky_next);
         prev = Some(local);
         iterations += 1;
     }

@@ -248,11 +248,15 @@ fn wolf_pair_zoomout_end_to_end() {
         }
     }
     let pi0 = pointmap_from_c1(phi, psi, c0.as_ref(), None).unwrap();
-    let z =
-        zoomout(phi, psi, &by.mass, c0.as_ref(), &ZoomOutOptions { k_final: k, step: 1 }, &|| {
-            false
-        })
-        .unwrap();
+    let z = zoomout(
+        phi,
+        psi,
+        &by.mass,
+        c0.as_ref(),
+        &ZoomOutOptions { k_final: k, step: 1, grow: false },
+        &|| false,
+    )
+    .unwrap();
     // Evaluate on 300 FPS queries of Y (state it), Dijkstra distances on X, scale sqrt(area_X).
     let queries = euclidean_farthest_points(my.vertices(), 300, 0);
     let sub: Vec<(usize, usize)> =
@@ -291,7 +295,7 @@ fn wolf_pair_zoomout_end_to_end() {
         c0.as_ref(),
         &sx,
         &sy,
-        &ZoomOutOptions { k_final: k, step: 1 },
+        &ZoomOutOptions { k_final: k, step: 1, grow: false },
         &|| false,
     )
     .unwrap();

@@ -251,7 +251,9 @@ fn nearest_3d_matches_brute_force() {
 // Refinement (docs/MATH.md §7.2, §7.3)
 
 use cfm::geometry::sampling::{euclidean_farthest_points, random_sample};
-use cfm::refine::{IcpOptions, RefineError, ZoomOutOptions, icp, zoomout, zoomout_subsampled};
+use cfm::refine::{
+    IcpOptions, RefineError, ZoomOutOptions, active_samples, icp, zoomout, zoomout_subsampled,
+};
 
 /// Fraction of exactly recovered vertices and mean Euclidean error (positions of X).
 fn accuracy(pi: &[u32], truth: &[u32], pos_x: &[[f64; 3]]) -> (f64, f64) {
@@ -300,9 +302,15 @@ fn zoomout_improves_and_icp_does_not_hurt() {
     let pi0 = pointmap_from_c1(phi, psi, c0.as_ref(), None).unwrap();
     let acc0 = accuracy(&pi0, &pi_yx, &pos_x);
 
-    let z =
-        zoomout(phi, psi, &by.mass, c0.as_ref(), &ZoomOutOptions { k_final: kf, step: 1 }, &never)
-            .unwrap();
+    let z = zoomout(
+        phi,
+        psi,
+        &by.mass,
+        c0.as_ref(),
+        &ZoomOutOptions { k_final: kf, step: 1, grow: false },
+        &never,
+    )
+    .unwrap();
     assert_eq!((z.c1.nrows(), z.c1.ncols()), (kf, kf));
     assert_eq!(z.iterations, kf - k0);
     let accz = accuracy(&z.pi_yx, &pi_yx, &pos_x);
@@ -349,7 +357,7 @@ fn zoomout_subsampled_accuracy() {
     }
     let (phi, psi) = (bx.eigenvectors.as_ref(), by.eigenvectors.as_ref());
     let c0 = perturbed_c1(&bx, &by, &pi_yx, k0, 0.1);
-    let opts = ZoomOutOptions { k_final: kf, step: 1 };
+    let opts = ZoomOutOptions { k_final: kf, step: 1, grow: false };
     let never = || false;
 
     let full = zoomout(phi, psi, &by.mass, c0.as_ref(), &opts, &never).unwrap();
@@ -384,6 +392,66 @@ fn zoomout_subsampled_accuracy() {
 }
 
 #[test]
+fn growing_samples_follow_their_schedule() {
+    // The schedule: eighths of the samples in proportion to the size, at least k_next rows,
+    // never more than there are, every sample in the last eighth of the sizes.
+    assert_eq!(active_samples(2000, 21, 100), 500);
+    assert_eq!(active_samples(2000, 50, 100), 1000);
+    assert_eq!(active_samples(2000, 88, 100), 2000);
+    assert_eq!(active_samples(2000, 100, 100), 2000);
+    assert_eq!(active_samples(90, 30, 40), 68);
+    assert_eq!(active_samples(90, 36, 40), 90);
+    assert_eq!(active_samples(100, 5, 40), 13);
+    let mut last = 0;
+    for k in 1..=120 {
+        let a = active_samples(1000, k, 120);
+        assert!(a >= last && a >= k && a <= 1000, "k {k}: {a} after {last}");
+        last = a;
+    }
+    // A growing run is the chain of one-step runs on the leading samples that the schedule
+    // names (each from the previous C1): the same exact searches, the same fits up to the
+    // rounding of QRs of different widths.
+    let (k0, kf) = (8, 40);
+    let (bx, by, pi_yx, perm) = permuted_pair(4, kf);
+    let pos_x = asymmetric_blob(4).0;
+    let mut pos_y = vec![[0.0; 3]; pos_x.len()];
+    for (x, &y) in perm.iter().enumerate() {
+        pos_y[y as usize] = pos_x[x];
+    }
+    let (phi, psi) = (bx.eigenvectors.as_ref(), by.eigenvectors.as_ref());
+    let c0 = perturbed_c1(&bx, &by, &pi_yx, k0, 0.1);
+    let (sx, sy) =
+        (euclidean_farthest_points(&pos_x, 600, 0), euclidean_farthest_points(&pos_y, 600, 0));
+    let never = || false;
+    let grow = ZoomOutOptions { k_final: kf, step: 1, grow: true };
+    let g = zoomout_subsampled(phi, psi, c0.as_ref(), &sx, &sy, &grow, &never).unwrap();
+    assert_eq!((g.c1.nrows(), g.c1.ncols(), g.iterations), (kf, kf, kf - k0));
+    assert_eq!(g.sample_map.len(), sy.len());
+    let mut c = c0.clone();
+    let mut map = Vec::new();
+    for k in k0..kf {
+        let a = active_samples(600, k + 1, kf);
+        let one = ZoomOutOptions { k_final: k + 1, step: 1, grow: false };
+        let r = zoomout_subsampled(phi, psi, c.as_ref(), &sx[..a], &sy[..a], &one, &never).unwrap();
+        (c, map) = (r.c1, r.sample_map);
+    }
+    assert_eq!(map, g.sample_map);
+    let diff = (0..kf)
+        .flat_map(|i| (0..kf).map(move |j| (i, j)))
+        .map(|(i, j)| (c[(i, j)] - g.c1[(i, j)]).abs())
+        .fold(0.0f64, f64::max);
+    assert!(diff < 1e-9, "max |ΔC1| = {diff:e}");
+    // And it refines: the mean error of its C1's full-resolution map is under half the start's.
+    let acc = accuracy(&pointmap_from_c1(phi, psi, g.c1.as_ref(), None).unwrap(), &pi_yx, &pos_x);
+    let acc0 = accuracy(&pointmap_from_c1(phi, psi, c0.as_ref(), None).unwrap(), &pi_yx, &pos_x);
+    println!(
+        "growing samples: exact {:.3} mean {:.4} (start {:.3} / {:.4})",
+        acc.0, acc.1, acc0.0, acc0.1
+    );
+    assert!(acc.1 < 0.5 * acc0.1, "{acc0:?} → {acc:?}");
+}
+
+#[test]
 fn refinements_honour_cancel_and_check_sizes() {
     let mut rng = SplitMix64::new(2);
     let phi = random_mat(&mut rng, 300, 20);
@@ -391,7 +459,7 @@ fn refinements_honour_cancel_and_check_sizes() {
     let mass = vec![1.0 / 280.0; 280];
     let c0 = Mat::<f64>::identity(5, 5);
     let yes = || true;
-    let opts = ZoomOutOptions { k_final: 10, step: 2 };
+    let opts = ZoomOutOptions { k_final: 10, step: 2, grow: false };
     assert_eq!(
         zoomout(phi.as_ref(), psi.as_ref(), &mass, c0.as_ref(), &opts, &yes).unwrap_err(),
         RefineError::Cancelled
@@ -401,7 +469,7 @@ fn refinements_honour_cancel_and_check_sizes() {
             .unwrap_err(),
         RefineError::Cancelled
     );
-    let big = ZoomOutOptions { k_final: 30, step: 1 };
+    let big = ZoomOutOptions { k_final: 30, step: 1, grow: false };
     assert!(matches!(
         zoomout(phi.as_ref(), psi.as_ref(), &mass, c0.as_ref(), &big, &|| false),
         Err(RefineError::BasisTooSmall { have: 20, need: 30, .. })

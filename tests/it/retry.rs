@@ -8,7 +8,7 @@ use cfm::mesh::TriMesh;
 use cfm::mesh::synthetic::{self, RawMesh};
 use cfm::pipeline::{
     self, BijectivePlan, DescriptorOptions, MatchError, MatchOptions, Method, Refinement,
-    RetryStart, ZoomOutPlan,
+    RetryStart, SampleSchedule, ZoomOutPlan,
 };
 use cfm::spectral::SpectralBasis;
 
@@ -244,6 +244,53 @@ fn retry_keeps_the_best_oriented_candidate() {
     let c = &r.diagnostics.orientation_retry;
     assert_eq!(c.len(), 1, "{c:?}");
     assert!(c[0].selected && c[0].start == RetryStart::Descriptors);
+}
+
+#[test]
+fn both_schedules_keep_the_better_oriented_one() {
+    let Pair { x, y, bx, by, .. } = pair();
+    let with = |schedule, retry_below| {
+        let plan = ZoomOutPlan { samples: Some(400), schedule, ..Default::default() };
+        let o = MatchOptions { refine: Refinement::ZoomOut(plan), retry_below, ..small_opts() };
+        pipeline::match_bases(&x, &y, &bx, &by, &o, None).unwrap()
+    };
+    let below = small_opts().retry_below;
+    let both = with(SampleSchedule::Both, below);
+    let c = &both.diagnostics.orientation_retry;
+    println!("{c:?}");
+    // Both schedules of the first run are reported (the retry does not fire on this pair), in
+    // order, each with its probe's score: the score of the same schedule's map without
+    // full-resolution iterations.
+    assert_eq!(c.len(), 2, "{c:?}");
+    assert_eq!((c[0].start, c[0].schedule), (RetryStart::Descriptors, SampleSchedule::All));
+    assert_eq!((c[1].start, c[1].schedule), (RetryStart::Descriptors, SampleSchedule::Growing));
+    for cand in c {
+        let plan = ZoomOutPlan {
+            samples: Some(400),
+            schedule: cand.schedule,
+            full_iters: 0,
+            ..Default::default()
+        };
+        let o =
+            MatchOptions { refine: Refinement::ZoomOut(plan), retry_below: None, ..small_opts() };
+        let probe = pipeline::match_bases(&x, &y, &bx, &by, &o, None).unwrap();
+        assert_eq!(cand.orientation, probe.diagnostics.orientation);
+    }
+    // The better-oriented one (the first on a tie) is returned: the map of that schedule alone.
+    let sel = if c[1].orientation > c[0].orientation { 1 } else { 0 };
+    assert!(c[sel].selected && !c[1 - sel].selected);
+    let alone = with(c[sel].schedule, below);
+    assert_eq!(both.target_to_source, alone.target_to_source);
+    assert_eq!(both.source_to_target, alone.source_to_target);
+    assert!(both.seconds.iter().any(|(s, _)| *s == "second_schedule"));
+    // One schedule and no retry: nothing reported.
+    assert!(alone.diagnostics.orientation_retry.is_empty());
+    // A forced retry runs its half-band candidate with the first schedule, after both.
+    let forced = with(SampleSchedule::Both, Some(2.0));
+    let c = &forced.diagnostics.orientation_retry;
+    assert_eq!(c.len(), 3, "{c:?}");
+    assert_eq!((c[2].start, c[2].schedule), (RetryStart::HalfBand, SampleSchedule::All));
+    assert_eq!(c.iter().filter(|c| c.selected).count(), 1);
 }
 
 #[test]
