@@ -16,8 +16,8 @@ pub struct ZoomOutOptions {
     /// Size increase per iteration (≥ 1).
     pub step: usize,
     /// [`zoomout_subsampled`] only: the iterations use a leading part of the samples that grows
-    /// with the size ([`active_samples`]), all of them from the last iteration on; `false`:
-    /// every iteration uses every sample. Ignored by [`zoomout`].
+    /// with the size ([`active_samples`]), all of them in the last eighth of the sizes;
+    /// `false`: every iteration uses every sample. Ignored by [`zoomout`].
     pub grow: bool,
 }
 
