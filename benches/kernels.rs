@@ -115,7 +115,7 @@ fn bench_zoomout() {
         pi.iter().zip(&pair.truth).map(|(&a, &b)| d(v[a as usize], v[b as usize])).sum::<f64>()
             / pi.len() as f64
     };
-    let zo = ZoomOutOptions { k_final: kf, step: 1, grow: false };
+    let zo = ZoomOutOptions { k_final: kf, ..Default::default() };
     let never = || false;
     let n = mx.n_vertices();
     println!("  demo pair, n = {n}, ZoomOut {k0} → {kf}; mean Euclidean error of the map:");

@@ -6,6 +6,7 @@
 //! on two threads: the two samplings, the two halves of every ZoomOut search
 //! ([`pointmap::nearest_rows_two_threads`]) and the two final searches.
 
+use std::cell::OnceCell;
 use std::time::Instant;
 
 use faer::{Mat, MatRef};
@@ -68,7 +69,9 @@ fn zoomout_one(
     k: usize,
     cancel: &dyn Fn() -> bool,
 ) -> Result<Refined, MatchError> {
-    if let Some(p) = probe_sampled((source, target), (ux, uy), c1_init, plan, k, cancel)? {
+    let fresh = SharedSamples::new();
+    if let Some(p) = probe_sampled((source, target), (ux, uy), c1_init, (plan, &fresh), k, cancel)?
+    {
         return finish_sampled(source.vertices(), (ux, uy), p, plan, cancel);
     }
     let (phi, psi) = (ux.eigenvectors.as_ref(), uy.eigenvectors.as_ref());
@@ -120,14 +123,20 @@ pub(crate) struct SampledProbe {
     pub seconds: [(&'static str, f64); 3],
 }
 
+/// The farthest-point samples of both shapes (source, target), drawn by the first probe that
+/// needs them ([`probe_sampled`]).
+pub(crate) type SharedSamples = OnceCell<(Vec<u32>, Vec<u32>)>;
+
 /// The ZoomOut of C1 from k_init to `k` on the plan's samples, then π_YX = R1(C1) at full
 /// resolution (hinted by the samples' map); `None` (nothing computed) when the plan does not
 /// run on samples or hands over to the bijective stage. [`finish_sampled`] continues from it.
+/// `samples` holds the farthest-point samples of both shapes once the first probe of the pair
+/// has drawn them; later probes of the same pair and plan (the retry's candidates) reuse them.
 pub(crate) fn probe_sampled(
     (source, target): (&TriMesh, &TriMesh),
     (ux, uy): (&UnitAreaBasis, &UnitAreaBasis),
     c1_init: MatRef<'_, f64>,
-    plan: &ZoomOutPlan,
+    (plan, samples): (&ZoomOutPlan, &SharedSamples),
     k: usize,
     cancel: &dyn Fn() -> bool,
 ) -> Result<Option<SampledProbe>, MatchError> {
@@ -136,15 +145,15 @@ pub(crate) fn probe_sampled(
     };
     let (phi, psi) = (ux.eigenvectors.as_ref(), uy.eigenvectors.as_ref());
     let t = Instant::now();
-    let (sx, sy) = samples_of_both(source, target, ns);
+    let (sx, sy) = samples.get_or_init(|| samples_of_both(source, target, ns));
     let t_sampling = t.elapsed().as_secs_f64();
     let t = Instant::now();
-    let r = refine::zoomout_subsampled(phi, psi, c1_init, &sx, &sy, &plan.options(k), cancel)?;
+    let r = refine::zoomout_subsampled(phi, psi, c1_init, sx, sy, &plan.options(k), cancel)?;
     let t_zoomout = t.elapsed().as_secs_f64();
     let t = Instant::now();
     // For each Y vertex a guess of its X match (the match of its nearest Y sample), the hint
     // of the first full-resolution search.
-    let seed = seed_from_samples(target.vertices(), &sx, &sy, &r.sample_map);
+    let seed = seed_from_samples(target.vertices(), sx, sy, &r.sample_map);
     let t2s = pointmap_maybe_hinted(phi, psi, r.c1.as_ref(), Some(&seed), cancel)?;
     let seconds = [
         ("sampling", t_sampling),

@@ -12,7 +12,8 @@ use super::options::{
     DescriptorOptions, Descriptors, MatchError, MatchOptions, Method, SampleSchedule, ZoomOutPlan,
 };
 use super::refinement::{
-    SampledProbe, finish_sampled, pointmap_maybe_hinted, probe_sampled, refine, samples,
+    SampledProbe, SharedSamples, finish_sampled, pointmap_maybe_hinted, probe_sampled, refine,
+    samples,
 };
 use crate::descriptors;
 use crate::eval::orientation::map_orientation;
@@ -63,10 +64,13 @@ pub(crate) fn run_with_retry(
         SampleSchedule::Both => &[SampleSchedule::All, SampleSchedule::Growing],
         _ => std::slice::from_ref(&plan.schedule),
     };
+    // Every candidate runs on the same samples: drawn by the first probe, reused by the rest.
+    let drawn = SharedSamples::new();
     let probe = |run: &Started, schedule: SampleSchedule| {
         crate::util::progress::stage("ZoomOut on the samples");
         let plan = ZoomOutPlan { schedule, ..plan };
-        probe_sampled(meshes, (&run.ux, &run.uy), run.init.c1.as_ref(), &plan, opts.k, cancel)
+        let units = (&run.ux, &run.uy);
+        probe_sampled(meshes, units, run.init.c1.as_ref(), (&plan, &drawn), opts.k, cancel)
     };
     let first = Started::new(meshes, (bx, by), opts, None, cancel)?;
     let t = Instant::now();

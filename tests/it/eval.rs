@@ -253,7 +253,7 @@ fn wolf_pair_zoomout_end_to_end() {
         psi,
         &by.mass,
         c0.as_ref(),
-        &ZoomOutOptions { k_final: k, step: 1, grow: false },
+        &ZoomOutOptions { k_final: k, ..Default::default() },
         &|| false,
     )
     .unwrap();
@@ -295,7 +295,7 @@ fn wolf_pair_zoomout_end_to_end() {
         c0.as_ref(),
         &sx,
         &sy,
-        &ZoomOutOptions { k_final: k, step: 1, grow: false },
+        &ZoomOutOptions { k_final: k, ..Default::default() },
         &|| false,
     )
     .unwrap();

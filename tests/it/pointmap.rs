@@ -307,7 +307,7 @@ fn zoomout_improves_and_icp_does_not_hurt() {
         psi,
         &by.mass,
         c0.as_ref(),
-        &ZoomOutOptions { k_final: kf, step: 1, grow: false },
+        &ZoomOutOptions { k_final: kf, ..Default::default() },
         &never,
     )
     .unwrap();
@@ -357,7 +357,7 @@ fn zoomout_subsampled_accuracy() {
     }
     let (phi, psi) = (bx.eigenvectors.as_ref(), by.eigenvectors.as_ref());
     let c0 = perturbed_c1(&bx, &by, &pi_yx, k0, 0.1);
-    let opts = ZoomOutOptions { k_final: kf, step: 1, grow: false };
+    let opts = ZoomOutOptions { k_final: kf, ..Default::default() };
     let never = || false;
 
     let full = zoomout(phi, psi, &by.mass, c0.as_ref(), &opts, &never).unwrap();
@@ -469,7 +469,7 @@ fn refinements_honour_cancel_and_check_sizes() {
             .unwrap_err(),
         RefineError::Cancelled
     );
-    let big = ZoomOutOptions { k_final: 30, step: 1, grow: false };
+    let big = ZoomOutOptions { k_final: 30, ..Default::default() };
     assert!(matches!(
         zoomout(phi.as_ref(), psi.as_ref(), &mass, c0.as_ref(), &big, &|| false),
         Err(RefineError::BasisTooSmall { have: 20, need: 30, .. })
