@@ -939,8 +939,8 @@ components:
           type: integer
         orientation:
           description: |-
-            Orientation score of its first full-resolution map (highest is kept; null when
-            degenerate).
+            Orientation score of its map at the retry's decision size, its sample map carried to
+            every target vertex (highest is kept; null when degenerate).
           format: double
           type:
           - number
@@ -952,7 +952,7 @@ components:
           description: Whether it is the returned map.
           type: boolean
         spectral_energy:
-          description: Spectral energy of its first full-resolution map (reported only).
+          description: Spectral energy of that map under its functional map of that size (reported only).
           format: double
           type:
           - number

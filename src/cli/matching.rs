@@ -71,8 +71,8 @@ pub struct MatchArgs {
     zoomout_full_iters: usize,
     /// `--refine zoomout` with samples: which samples the iterations use. `all` at every
     /// size; `growing`, a leading part that grows with the size (all of them in the last
-    /// eighth); `both`, the two from the same initial map, the better-oriented first
-    /// full-resolution map going on (with `--method fm` and the retry on).
+    /// eighth); `both`, the two from the same initial map, the one better oriented at the
+    /// retry's decision size going on (with `--method fm` and the retry on).
     #[arg(long, value_enum, default_value_t = ScheduleArg::All)]
     zoomout_schedule: ScheduleArg,
     /// `--refine zoomout` with samples: bijective ZoomOut of both directions from size
@@ -83,10 +83,10 @@ pub struct MatchArgs {
     /// Eigenpairs the spectral descriptors are computed from (0 = all k).
     #[arg(long, default_value_t = 0)]
     descr_k: usize,
-    /// Orientation retry: when the final map's orientation score is below this, also run
-    /// from descriptors on half the eigenpairs and (for a negative score) from the map
-    /// composed with the source's reflective self-map, and keep the best-oriented map;
-    /// −1 turns it off.
+    /// Orientation retry: when the orientation score of the map a quarter of the way through
+    /// the ZoomOut is below this, also run that far from descriptors on half the eigenpairs
+    /// and (for a negative score) from the map composed with the source's reflective
+    /// self-map, and finish the best-oriented one; −1 turns it off.
     #[arg(long, default_value_t = 0.5, allow_hyphen_values = true)]
     retry_below: f64,
     /// For `--method cfm`: start from the oriented FM maps (true) or from CFM's own default

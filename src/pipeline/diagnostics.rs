@@ -31,7 +31,7 @@ pub struct Diagnostics {
     /// The candidates of the orientation retry ([`super::MatchOptions::retry_below`]), the
     /// first run first (with [`super::SampleSchedule::Both`] its two schedules, then the
     /// retry's); empty when there was one schedule and the orientation score of the first
-    /// run's probe was not below the threshold.
+    /// run at the decision size ([`super::decision_size`]) was not below the threshold.
     pub orientation_retry: Vec<RetryCandidate>,
     /// The vertex counts (source, target) of the meshes the pipeline ran on when the pair was
     /// matched through proxies ([`super::ProxyPlan`]; a mesh below the threshold counts its
@@ -62,11 +62,13 @@ pub struct RetryCandidate {
     /// The samples its ZoomOut used ([`super::SampleSchedule::All`] or
     /// [`super::SampleSchedule::Growing`]).
     pub schedule: super::SampleSchedule,
-    /// The orientation score of its first full-resolution map, the probe (the selection
-    /// criterion: highest wins; the returned map's own score is in
-    /// [`Diagnostics::orientation`]).
+    /// The orientation score of its map at the decision size ([`super::decision_size`]): the
+    /// sample map of its ZoomOut there, each target vertex taking the match of its nearest
+    /// target sample (the selection criterion: highest wins; the returned map's own score is
+    /// in [`Diagnostics::orientation`]).
     pub orientation: f64,
-    /// The spectral energy of its probe (reported, not used).
+    /// The spectral energy of that map under the functional map of that size (reported, not
+    /// used).
     pub spectral_energy: f64,
     /// Whether it is the returned map.
     pub selected: bool,

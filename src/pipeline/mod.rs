@@ -18,19 +18,22 @@
 //!    on the vertex order), one full-resolution iteration at `k`, then both point maps from
 //!    the refined C1 at full resolution ([`ZoomOutPlan`]).
 //! 4. `retry::run_with_retry`: the orientation retry ([`MatchOptions::retry_below`], default
-//!    0.5), on the sampled ZoomOut of step 3. The run stops after its first full-resolution
-//!    map π_YX = R1(C1) (the probe); when the probe's orientation score
-//!    ([`crate::eval::orientation::map_orientation`]) is below the threshold, i.e. more than a
-//!    quarter of the target is mapped mirrored, the pipeline is also probed from WKS on half
-//!    the eigenpairs and, when the score is negative (a mirror map), from the first probe
-//!    composed with the source's reflective self-map ([`reflective_self_map`], refined as by
-//!    [`match_bases_from`]); only the candidate of highest probe score is finished (its
-//!    full-resolution iteration and final searches). No ground truth is involved. The
-//!    probe's score is that of the final map to two decimals on every pair of the data
-//!    folder. It fires on cat/lion (first score 0.29; the half-band map, 0.85, is kept), on
-//!    the non-isometric gorilla/man pair (0.31; the first map is kept) and on the held-out
-//!    FAUST 012 → BCICP 001 (−0.32; the mirror repair, 0.68, is kept), and on no other pair,
-//!    whose default maps score 0.82–0.99 (bench/MATCH.md).
+//!    0.5), on the sampled ZoomOut of step 3. The run pauses a quarter of the way from k_init
+//!    to k ([`decision_size`]: 40 for 20 → 100), and its sample map, carried to every target
+//!    vertex (each takes the match of its nearest target sample), is scored
+//!    ([`crate::eval::orientation::map_orientation`]). When the score is below the threshold,
+//!    i.e. more than a quarter of the target is mapped mirrored, the pipeline is also run to
+//!    the same size from WKS on half the eigenpairs and, when the score is negative (a mirror
+//!    map), from the first map composed with the source's reflective self-map
+//!    ([`reflective_self_map`], its ZoomOut also stopped at that size); only the candidate of
+//!    highest score goes on (the rest of its ZoomOut, its full-resolution iteration and final
+//!    searches), so the returned map is that of its run alone. No ground truth is involved.
+//!    On every pair of the data folder and the held-out pairs the decision falls as it would
+//!    on the first full-resolution maps at the final size. It fires on cat/lion (first score
+//!    0.33; the half-band map, 0.90, is kept), on the non-isometric gorilla/man pair (0.23;
+//!    the first map is kept) and on the held-out FAUST 012 → BCICP 001 (−0.53; the mirror
+//!    repair, 0.70, is kept), and on no other pair, whose scores there are 0.69–0.95
+//!    (bench/MATCH.md).
 //!
 //! Meshes above [`MatchOptions::proxy`]'s threshold (60 000 vertices by default) are matched
 //! through coarse proxies, and the point maps lifted to every vertex ([`proxy`]).
@@ -59,7 +62,7 @@ pub use options::{
     SampleSchedule, ZoomOutPlan,
 };
 pub use proxy::{Proxies, ProxyPlan};
-pub use retry::reflective_self_map;
+pub use retry::{decision_size, reflective_self_map};
 
 use crate::fmap;
 use crate::mesh::{MeshId, TriMesh};

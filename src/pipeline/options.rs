@@ -76,8 +76,8 @@ pub enum SampleSchedule {
     /// `samples · k / k_final`, in eighths), all of them in the last eighth of the sizes.
     Growing,
     /// Both schedules from the same initial map, with [`Method::Fm`] and the orientation retry
-    /// on: the one whose first full-resolution map is better oriented goes on (as a retry
-    /// candidate is chosen; [`MatchOptions::retry_below`]). Otherwise as [`Self::All`].
+    /// on: the one whose map is better oriented at the retry's decision size goes on (as a
+    /// retry candidate is chosen; [`MatchOptions::retry_below`]). Otherwise as [`Self::All`].
     Both,
 }
 
@@ -274,10 +274,11 @@ pub struct MatchOptions {
     pub refine: Refinement,
     /// Orientation retry of [`Method::Fm`] with the ZoomOut on samples (the default path; not
     /// used otherwise): `Some(t)` (default 0.5) retries when the orientation score
-    /// ([`super::Diagnostics::orientation`]) of the first full-resolution map is below t,
-    /// `None` never. The retry probes the pipeline again from descriptors on half the
-    /// eigenpairs (not for SHOT without landmarks, which does not depend on them) and, when the
-    /// score is negative (a mirror map) and the descriptors are intrinsic (WKS/HKS without
+    /// ([`super::Diagnostics::orientation`]) of the first run's map at
+    /// [`super::decision_size`] (its sample map carried to every target vertex) is below t,
+    /// `None` never. The retry runs the pipeline to that size again from descriptors on half
+    /// the eigenpairs (not for SHOT without landmarks, which does not depend on them) and, when
+    /// the score is negative (a mirror map) and the descriptors are intrinsic (WKS/HKS without
     /// landmarks or user fields), from the first map composed with the source's reflective
     /// self-map; only the best-oriented candidate is refined to the end. The score is
     /// 1 − 2·(area fraction mapped mirrored), so 0.5 retries when more than a quarter of the

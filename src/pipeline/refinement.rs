@@ -60,7 +60,8 @@ pub(crate) fn refine(
 /// The single-direction ZoomOut of [`Method::Fm`]: C1 from k_init to `k` (on the plan's
 /// samples, or at full resolution), then `plan.full_iters` full-resolution iterations at size
 /// k, then both point maps from C1 (R1 both ways) and C2 induced by `source_to_target`. On
-/// samples without the bijective stage: [`probe_sampled`] then [`finish_sampled`].
+/// samples without the bijective stage: [`start_sampled`], [`SampledRun::probe`], then
+/// [`finish_sampled`].
 fn zoomout_one(
     (source, target): (&TriMesh, &TriMesh),
     (ux, uy): (&UnitAreaBasis, &UnitAreaBasis),
@@ -70,8 +71,9 @@ fn zoomout_one(
     cancel: &dyn Fn() -> bool,
 ) -> Result<Refined, MatchError> {
     let fresh = SharedSamples::new();
-    if let Some(p) = probe_sampled((source, target), (ux, uy), c1_init, (plan, &fresh), k, cancel)?
-    {
+    let meshes = (source, target);
+    if let Some(run) = start_sampled(meshes, (ux, uy), c1_init, (plan, &fresh), (k, k), cancel)? {
+        let p = run.probe(target, (ux, uy), &fresh, cancel)?;
         return finish_sampled(source.vertices(), (ux, uy), p, plan, cancel);
     }
     let (phi, psi) = (ux.eigenvectors.as_ref(), uy.eigenvectors.as_ref());
@@ -112,7 +114,7 @@ fn zoomout_one(
 }
 
 /// The sampled single-direction ZoomOut ([`Method::Fm`]) up to its first full-resolution
-/// search: what the orientation retry scores a candidate by before it pays for the rest.
+/// search: the map [`finish_sampled`] continues from.
 pub(crate) struct SampledProbe {
     /// C1 (k×k) after the ZoomOut on the samples.
     pub c1: Mat<f64>,
@@ -123,47 +125,100 @@ pub(crate) struct SampledProbe {
     pub seconds: [(&'static str, f64); 3],
 }
 
-/// The farthest-point samples of both shapes (source, target), drawn by the first probe that
-/// needs them ([`probe_sampled`]).
+/// The farthest-point samples of both shapes (source, target), drawn by the first run that
+/// needs them ([`start_sampled`]).
 pub(crate) type SharedSamples = OnceCell<(Vec<u32>, Vec<u32>)>;
 
-/// The ZoomOut of C1 from k_init to `k` on the plan's samples, then π_YX = R1(C1) at full
-/// resolution (hinted by the samples' map); `None` (nothing computed) when the plan does not
-/// run on samples or hands over to the bijective stage. [`finish_sampled`] continues from it.
-/// `samples` holds the farthest-point samples of both shapes once the first probe of the pair
-/// has drawn them; later probes of the same pair and plan (the retry's candidates) reuse them.
-pub(crate) fn probe_sampled(
+/// A sampled single-direction ZoomOut paused at an intermediate size ([`start_sampled`]):
+/// where the orientation retry compares its candidates before it pays for the rest.
+pub(crate) struct SampledRun {
+    chain: refine::SampledZoomOut,
+    k: usize,
+    sampling: f64,
+    zoomout: f64,
+}
+
+impl SampledRun {
+    /// The sample map of the size reached, carried to every Y vertex: each gets the X match of
+    /// its nearest Y sample ([`seed_from_samples`]); n_Y indices into X. Before the first
+    /// iteration (an initial map of the final size) the sample map is searched for.
+    pub(crate) fn spread_map(
+        &self,
+        target: &TriMesh,
+        samples: &SharedSamples,
+        cancel: &dyn Fn() -> bool,
+    ) -> Result<Vec<u32>, MatchError> {
+        let (sx, sy) = samples.get().expect("a started run has drawn its samples");
+        let map = self.chain.current_sample_map(cancel)?;
+        Ok(seed_from_samples(target.vertices(), sx, sy, &map))
+    }
+
+    /// Seconds its samples took to draw (0 when an earlier run of the pair drew them).
+    pub(crate) fn sampling(&self) -> f64 {
+        self.sampling
+    }
+
+    /// The current C1 (k_Y×k_X).
+    pub(crate) fn c1(&self) -> MatRef<'_, f64> {
+        self.chain.c1()
+    }
+
+    /// The rest of the ZoomOut on the samples, to size k, then π_YX = R1(C1) at full
+    /// resolution, hinted by the samples' map.
+    pub(crate) fn probe(
+        self,
+        target: &TriMesh,
+        (ux, uy): (&UnitAreaBasis, &UnitAreaBasis),
+        samples: &SharedSamples,
+        cancel: &dyn Fn() -> bool,
+    ) -> Result<SampledProbe, MatchError> {
+        let t = Instant::now();
+        let r = self.chain.finish(cancel)?;
+        let t_zoomout = self.zoomout + t.elapsed().as_secs_f64();
+        let t = Instant::now();
+        let (sx, sy) = samples.get().expect("a started run has drawn its samples");
+        // For each Y vertex a guess of its X match (the match of its nearest Y sample), the
+        // hint of the first full-resolution search.
+        let seed = seed_from_samples(target.vertices(), sx, sy, &r.sample_map);
+        let (phi, psi) = (ux.eigenvectors.as_ref(), uy.eigenvectors.as_ref());
+        let t2s = pointmap_maybe_hinted(phi, psi, r.c1.as_ref(), Some(&seed), cancel)?;
+        debug_assert_eq!(r.c1.nrows(), self.k);
+        let seconds = [
+            ("sampling", self.sampling),
+            ("zoomout_samples", t_zoomout),
+            ("probe_search", t.elapsed().as_secs_f64()),
+        ];
+        Ok(SampledProbe { c1: r.c1, t2s, seconds })
+    }
+}
+
+/// The ZoomOut of C1 from k_init towards `k` on the plan's samples, run as far as size
+/// `pause` (≤ k); `None` (nothing computed) when the plan does not run on samples or hands
+/// over to the bijective stage. [`SampledRun::probe`] goes on from there. `samples` holds the
+/// farthest-point samples of both shapes once the first run of the pair has drawn them; later
+/// runs of the same pair and plan (the retry's candidates) reuse them.
+pub(crate) fn start_sampled(
     (source, target): (&TriMesh, &TriMesh),
     (ux, uy): (&UnitAreaBasis, &UnitAreaBasis),
     c1_init: MatRef<'_, f64>,
     (plan, samples): (&ZoomOutPlan, &SharedSamples),
-    k: usize,
+    (pause, k): (usize, usize),
     cancel: &dyn Fn() -> bool,
-) -> Result<Option<SampledProbe>, MatchError> {
+) -> Result<Option<SampledRun>, MatchError> {
     let Some(ns) = plan.sample_count(k).filter(|_| plan.bijective.is_none()) else {
         return Ok(None);
     };
     let (phi, psi) = (ux.eigenvectors.as_ref(), uy.eigenvectors.as_ref());
     let t = Instant::now();
     let (sx, sy) = samples.get_or_init(|| samples_of_both(source, target, ns));
-    let t_sampling = t.elapsed().as_secs_f64();
+    let sampling = t.elapsed().as_secs_f64();
     let t = Instant::now();
-    let r = refine::zoomout_subsampled(phi, psi, c1_init, sx, sy, &plan.options(k), cancel)?;
-    let t_zoomout = t.elapsed().as_secs_f64();
-    let t = Instant::now();
-    // For each Y vertex a guess of its X match (the match of its nearest Y sample), the hint
-    // of the first full-resolution search.
-    let seed = seed_from_samples(target.vertices(), sx, sy, &r.sample_map);
-    let t2s = pointmap_maybe_hinted(phi, psi, r.c1.as_ref(), Some(&seed), cancel)?;
-    let seconds = [
-        ("sampling", t_sampling),
-        ("zoomout_samples", t_zoomout),
-        ("probe_search", t.elapsed().as_secs_f64()),
-    ];
-    Ok(Some(SampledProbe { c1: r.c1, t2s, seconds }))
+    let mut chain = refine::SampledZoomOut::new(phi, psi, c1_init, sx, sy, &plan.options(k))?;
+    chain.run_to(pause, cancel)?;
+    Ok(Some(SampledRun { chain, k, sampling, zoomout: t.elapsed().as_secs_f64() }))
 }
 
-/// The rest of the sampled ZoomOut after [`probe_sampled`]: `plan.full_iters` full-resolution
+/// The rest of the sampled ZoomOut after [`SampledRun::probe`]: `plan.full_iters` full-resolution
 /// iterations at size k (C1 from π_YX, then π_YX = R1(C1), the first π being the probe's),
 /// then both point maps from C1 (R1 both ways, hinted by the last π_YX) and C2 induced by
 /// `source_to_target`. `points_x`: the source's vertices.
@@ -355,14 +410,16 @@ pub(crate) fn pointmap_maybe_hinted(
 }
 
 /// For each Y vertex, the X match of its nearest Y sample (Euclidean, in 3D): `sample_map`
-/// holds, for each entry of `sy`, an index into `sx`. A guess, used only as a search hint.
-fn seed_from_samples(
+/// holds, for each of the leading `sample_map.len()` entries of `sy` (all of them but in the
+/// early iterations of the growing schedule), an index into `sx`.
+pub(crate) fn seed_from_samples(
     points_y: &[[f64; 3]],
     sx: &[u32],
     sy: &[u32],
     sample_map: &[u32],
 ) -> Vec<u32> {
-    let centres: Vec<[f64; 3]> = sy.iter().map(|&v| points_y[v as usize]).collect();
+    let used = &sy[..sample_map.len()];
+    let centres: Vec<[f64; 3]> = used.iter().map(|&v| points_y[v as usize]).collect();
     let owner = pointmap::nearest_3d(&centres, points_y);
     owner.iter().map(|&s| sx[sample_map[s as usize] as usize]).collect()
 }

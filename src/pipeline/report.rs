@@ -117,10 +117,10 @@ pub struct RetryReport {
     pub descr_k: usize,
     /// The samples its ZoomOut used.
     pub schedule: ReportSchedule,
-    /// Orientation score of its first full-resolution map (highest is kept; null when
-    /// degenerate).
+    /// Orientation score of its map at the retry's decision size, its sample map carried to
+    /// every target vertex (highest is kept; null when degenerate).
     pub orientation: Option<f64>,
-    /// Spectral energy of its first full-resolution map (reported only).
+    /// Spectral energy of that map under its functional map of that size (reported only).
     pub spectral_energy: Option<f64>,
     /// Whether it is the returned map.
     pub selected: bool,

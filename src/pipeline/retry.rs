@@ -12,40 +12,51 @@ use super::options::{
     DescriptorOptions, Descriptors, MatchError, MatchOptions, Method, SampleSchedule, ZoomOutPlan,
 };
 use super::refinement::{
-    SampledProbe, SharedSamples, finish_sampled, pointmap_maybe_hinted, probe_sampled, refine,
-    samples,
+    SampledRun, SharedSamples, finish_sampled, pointmap_maybe_hinted, refine, samples,
+    seed_from_samples, start_sampled,
 };
 use crate::descriptors;
 use crate::eval::orientation::map_orientation;
 use crate::fmap;
 use crate::fmap::fm::{PyFmOptions, PyFmProblem};
 use crate::mesh::TriMesh;
-use crate::refine;
+use crate::refine::{self, ZoomOutOptions};
 use crate::spectral::{self, SpectralBasis, UnitAreaBasis};
 
-/// A candidate of the retry, probed: where it started, its descriptor band, its initial maps
-/// (`run`, an index into the list of runs: the two sample schedules share one), its sample
-/// schedule and its sampled ZoomOut up to the first full-resolution map, with that map's
-/// orientation score.
+/// A candidate of the retry, paused at the decision size: where it started, its descriptor
+/// band, its initial maps (`run`, an index into the list of runs: the two sample schedules
+/// share one), its sample schedule, its sampled ZoomOut so far, and the orientation score and
+/// spectral energy of that ZoomOut's sample map carried to every target vertex.
 struct Candidate {
     start: RetryStart,
     band: usize,
     run: usize,
     schedule: SampleSchedule,
-    probe: SampledProbe,
+    zoomout: SampledRun,
     score: f64,
+    energy: f64,
+}
+
+/// The size at which the retry compares its candidates: a quarter of the way from k_init to
+/// k (40 for 20 → 100), at least one size increase when k > k_init. A run up to there costs
+/// about an eighth of the ZoomOut on the samples (each iteration's search grows with the size).
+pub fn decision_size(k_init: usize, k: usize) -> usize {
+    (k_init + k.saturating_sub(k_init).div_ceil(4)).min(k)
 }
 
 /// The pipeline with the orientation retry ([`MatchOptions::retry_below`]), on the path it
 /// applies to ([`Method::Fm`] with the sampled ZoomOut; any other path is one plain run).
 /// `bx`, `by` have exactly `opts.k` pairs.
 ///
-/// The first run goes as far as its probe ([`probe_sampled`]: the ZoomOut on the samples and
-/// the first full-resolution map π_YX). When the orientation score of that map is below the
-/// threshold, the half-band run and, for a negative score, the mirror repair are probed too;
-/// only the candidate of the highest probe score (the first one on ties, NaN never wins) is
-/// finished ([`finish_sampled`]), so a retry costs each further candidate's initial map and
-/// probe, not its full-resolution iterations and final searches.
+/// The first run's ZoomOut on the samples pauses at [`decision_size`], and its sample map,
+/// carried to every target vertex, is scored ([`map_orientation`]). When the score is below
+/// the threshold, the half-band run and, for a negative score, the mirror repair (started from
+/// that map composed with the reflective self-map, itself refined to the decision size) are
+/// run as far and scored alike. Only the candidate of the highest score (the first one on
+/// ties, NaN never wins) goes on: the rest of its ZoomOut, its first full-resolution map, its
+/// full-resolution iterations and final searches. So a retry costs each further candidate's
+/// initial map and the first part of its ZoomOut, and a map that wins is the map of its run
+/// alone, bit for bit.
 pub(crate) fn run_with_retry(
     source: &TriMesh,
     target: &TriMesh,
@@ -59,45 +70,51 @@ pub(crate) fn run_with_retry(
         (Some(plan), Some(below)) if opts.method == Method::Fm => (*plan, below),
         _ => return super::run_once(source, target, bx, by, opts, None, cancel),
     };
-    // With both schedules the first run is probed with every sample first, then growing.
+    // With both schedules the first run is started with every sample first, then growing.
     let schedules: &[SampleSchedule] = match plan.schedule {
         SampleSchedule::Both => &[SampleSchedule::All, SampleSchedule::Growing],
         _ => std::slice::from_ref(&plan.schedule),
     };
-    // Every candidate runs on the same samples: drawn by the first probe, reused by the rest.
+    let pause = decision_size(opts.k_init, opts.k);
+    // Every candidate runs on the same samples: drawn by the first run, reused by the rest.
     let drawn = SharedSamples::new();
-    let probe = |run: &Started, schedule: SampleSchedule| {
+    let begin = |run: &Started, schedule: SampleSchedule| {
         crate::util::progress::stage("ZoomOut on the samples");
         let plan = ZoomOutPlan { schedule, ..plan };
         let units = (&run.ux, &run.uy);
-        probe_sampled(meshes, units, run.init.c1.as_ref(), (&plan, &drawn), opts.k, cancel)
+        let c1 = run.init.c1.as_ref();
+        start_sampled(meshes, units, c1, (&plan, &drawn), (pause, opts.k), cancel)
     };
     let first = Started::new(meshes, (bx, by), opts, None, cancel)?;
-    let t = Instant::now();
-    let Some(p) = probe(&first, schedules[0])? else {
-        // Not on samples: no probe, no retry.
+    let t_refine = Instant::now();
+    let Some(z) = begin(&first, schedules[0])? else {
+        // Not on samples: no decision point, no retry.
         let mut first = first;
         let maps = (first.init.c1.clone(), first.init.c2.clone());
         let r = refine((source, target), (&first.ux, &first.uy), maps, opts, cancel)?;
-        first.seconds.push(("refine_and_pointmaps", t.elapsed().as_secs_f64()));
+        first.seconds.push(("refine_and_pointmaps", t_refine.elapsed().as_secs_f64()));
         return Ok(first.finish(meshes, r));
     };
-    let score = map_orientation(source, target, &p.t2s);
-    let first_probe = t.elapsed().as_secs_f64();
-    let first_probe_seconds = p.seconds;
     let band = opts.descriptors.band(opts.k);
     let start = RetryStart::Descriptors;
-    let mut candidates =
-        vec![Candidate { start, band, run: 0, schedule: schedules[0], probe: p, score }];
     let mut runs = vec![first];
+    let first = scored(meshes, (start, band, schedules[0]), (&runs, 0), (z, &drawn), cancel)?;
+    let mut candidates = vec![first];
     let t_schedules = Instant::now();
     for &schedule in &schedules[1..] {
-        let c = probed(meshes, (start, band, schedule), (&runs, 0), &probe)?;
-        candidates.extend(c);
+        if let Some(z) = begin(&runs[0], schedule)? {
+            candidates.push(scored(
+                meshes,
+                (start, band, schedule),
+                (&runs, 0),
+                (z, &drawn),
+                cancel,
+            )?);
+        }
     }
     let schedule_seconds = t_schedules.elapsed().as_secs_f64();
-    // The retry fires on the first probe's score (the first schedule's), as with one schedule,
-    // and its candidates run with that schedule; the selection is over all candidates.
+    // The retry fires on the first schedule's score, as with one schedule, and its
+    // candidates run with that schedule; the selection is over all candidates.
     let (score, schedule) = (candidates[0].score, schedules[0]);
     let fired = score < below;
     let t_retry = Instant::now();
@@ -110,14 +127,32 @@ pub(crate) fn run_with_retry(
             let alt = MatchOptions { descriptors: d, ..opts.clone() };
             runs.push(Started::new(meshes, (bx, by), &alt, None, cancel)?);
             let kind = (RetryStart::HalfBand, band / 2, schedule);
-            candidates.extend(probed(meshes, kind, (&runs, runs.len() - 1), &probe)?);
+            if let Some(z) = begin(&runs[runs.len() - 1], schedule)? {
+                candidates.push(scored(
+                    meshes,
+                    kind,
+                    (&runs, runs.len() - 1),
+                    (z, &drawn),
+                    cancel,
+                )?);
+            }
         }
         if score < 0.0 && mirror_repair_applies(opts) {
-            let s = reflective_self_map(source, bx, opts, Some(cancel))?;
-            let t2s0: Vec<u32> = candidates[0].probe.t2s.iter().map(|&x| s[x as usize]).collect();
+            let source_samples = drawn.get().map(|(sx, _)| sx.as_slice());
+            let s = self_map(source, bx, opts, (pause, source_samples), cancel)?;
+            let first_map = candidates[0].zoomout.spread_map(target, &drawn, cancel)?;
+            let t2s0: Vec<u32> = first_map.iter().map(|&x| s[x as usize]).collect();
             runs.push(Started::new(meshes, (bx, by), opts, Some(&t2s0), cancel)?);
             let kind = (RetryStart::Mirrored, band, schedule);
-            candidates.extend(probed(meshes, kind, (&runs, runs.len() - 1), &probe)?);
+            if let Some(z) = begin(&runs[runs.len() - 1], schedule)? {
+                candidates.push(scored(
+                    meshes,
+                    kind,
+                    (&runs, runs.len() - 1),
+                    (z, &drawn),
+                    cancel,
+                )?);
+            }
         }
     }
     let retry_seconds = t_retry.elapsed().as_secs_f64();
@@ -130,20 +165,25 @@ pub(crate) fn run_with_retry(
             descr_k: c.band,
             schedule: c.schedule,
             orientation: c.score,
-            spectral_energy: spectral_energy_of_probe(&runs[c.run], &c.probe),
+            spectral_energy: c.energy,
             selected: i == best,
         })
         .collect();
     let mut seconds = runs[0].seconds.clone();
+    let sampling = candidates[0].zoomout.sampling();
     let chosen = candidates.swap_remove(best);
     let run = runs.swap_remove(chosen.run);
+    let probe = chosen.zoomout.probe(target, (&run.ux, &run.uy), &drawn, cancel)?;
     let t = Instant::now();
     crate::util::progress::stage("full-resolution maps");
-    let r = finish_sampled(source.vertices(), (&run.ux, &run.uy), chosen.probe, &plan, cancel)?;
+    let [_, zoomout_samples, probe_search] = probe.seconds;
+    let r = finish_sampled(source.vertices(), (&run.ux, &run.uy), probe, &plan, cancel)?;
     let t_finish = t.elapsed().as_secs_f64();
-    seconds.push(("refine_and_pointmaps", first_probe + schedule_seconds + t_finish));
-    // Where the first run's refinement went (a retry's candidates are in orientation_retry).
-    seconds.extend(first_probe_seconds);
+    let refine_seconds = t_refine.elapsed().as_secs_f64() - retry_seconds;
+    seconds.push(("refine_and_pointmaps", refine_seconds));
+    // Where the returned run's refinement went (the other candidates are in
+    // orientation_retry and second_schedule).
+    seconds.extend([("sampling", sampling), zoomout_samples, probe_search]);
     if schedules.len() > 1 {
         seconds.push(("second_schedule", schedule_seconds));
     }
@@ -159,7 +199,7 @@ pub(crate) fn run_with_retry(
     Ok(result)
 }
 
-/// The candidate of the highest probe score, the first one on ties (NaN never wins).
+/// The candidate of the highest score, the first one on ties (NaN never wins).
 fn best_of(candidates: &[Candidate]) -> usize {
     let mut best = 0;
     for (i, c) in candidates.iter().enumerate() {
@@ -170,28 +210,21 @@ fn best_of(candidates: &[Candidate]) -> usize {
     best
 }
 
-/// A run's sampled ZoomOut up to its probe, with the given schedule ([`probe_sampled`]).
-type Probe<'a> = dyn Fn(&Started, SampleSchedule) -> Result<Option<SampledProbe>, MatchError> + 'a;
-
-/// The candidate `(start, band, schedule)` of `runs[run]` probed by `probe` with that schedule,
-/// with its score (`None` if the plan does not probe, which the first run has already ruled
-/// out).
-fn probed(
+/// The candidate `(start, band, schedule)` of `runs[run]`, paused at the decision size as
+/// `zoomout`, with its score and spectral energy.
+fn scored(
     (source, target): (&TriMesh, &TriMesh),
     (start, band, schedule): (RetryStart, usize, SampleSchedule),
     (runs, run): (&[Started], usize),
-    probe: &Probe<'_>,
-) -> Result<Option<Candidate>, MatchError> {
-    Ok(probe(&runs[run], schedule)?.map(|p| {
-        let score = map_orientation(source, target, &p.t2s);
-        Candidate { start, band, run, schedule, probe: p, score }
-    }))
-}
-
-/// The spectral energy of a probe's map (C1 and its first full-resolution π_YX).
-fn spectral_energy_of_probe(run: &Started, p: &SampledProbe) -> f64 {
-    let (phi, psi) = (run.ux.eigenvectors.as_ref(), run.uy.eigenvectors.as_ref());
-    super::diagnostics::spectral_energy(phi, psi, &run.uy.mass, p.c1.as_ref(), &p.t2s)
+    (zoomout, drawn): (SampledRun, &SharedSamples),
+    cancel: &dyn Fn() -> bool,
+) -> Result<Candidate, MatchError> {
+    let map = zoomout.spread_map(target, drawn, cancel)?;
+    let score = map_orientation(source, target, &map);
+    let (ux, uy) = (&runs[run].ux, &runs[run].uy);
+    let (phi, psi) = (ux.eigenvectors.as_ref(), uy.eigenvectors.as_ref());
+    let energy = super::diagnostics::spectral_energy(phi, psi, &uy.mass, zoomout.c1(), &map);
+    Ok(Candidate { start, band, run, schedule, zoomout, score, energy })
 }
 
 /// Whether the mirror repair may run: WKS or HKS only (intrinsic, so the same on a shape and
@@ -226,7 +259,20 @@ pub fn reflective_self_map(
     opts: &MatchOptions,
     cancel: Option<&dyn Fn() -> bool>,
 ) -> Result<Vec<u32>, MatchError> {
-    let cancel = crate::util::cancel_or_never(cancel);
+    self_map(mesh, basis, opts, (opts.k, None), crate::util::cancel_or_never(cancel))
+}
+
+/// [`reflective_self_map`] with its ZoomOut stopped at size `k_zoom` (≤ `opts.k`; the
+/// descriptors and samples are those of `opts.k`), on `drawn` when given (the samples
+/// [`samples`] gives the mesh for `opts.k`, drawn before). The retry's mirror repair needs the
+/// self-map only to start a run at k_init, and takes it at the decision size.
+fn self_map(
+    mesh: &TriMesh,
+    basis: &SpectralBasis,
+    opts: &MatchOptions,
+    (k_zoom, drawn): (usize, Option<&[u32]>),
+    cancel: &dyn Fn() -> bool,
+) -> Result<Vec<u32>, MatchError> {
     let max = spectral::max_k(mesh.n_vertices()).min(basis.k());
     if opts.k_init < 2 || opts.k_init > opts.k || opts.k > max {
         return Err(MatchError::InvalidK { k_init: opts.k_init, k: opts.k, max });
@@ -257,7 +303,8 @@ pub fn reflective_self_map(
     let u = UnitAreaBasis::new(bx);
     let c_init = reversed_fm(mesh, &u, f, opts, cancel)?;
     let plan = opts.zoomout_plan().copied().unwrap_or_default();
-    self_zoomout(mesh, &u, c_init, &plan, opts.k, cancel)
+    let sizes = (k_zoom.clamp(opts.k_init, opts.k), opts.k);
+    self_zoomout(mesh, &u, c_init, (&plan, drawn), sizes, cancel)
 }
 
 /// The FM of the self-map at size k_init: the pyFM energy from the shape (fields `f`) to
@@ -289,24 +336,32 @@ fn reversed_fm(
     Ok(fmap::fm::fm_pyfm(p, &po, cancel)?.c)
 }
 
-/// ZoomOut of the self-map's C (k_init×k_init) to `k` by `plan` (on its samples, or at full
-/// resolution), then its point map at full resolution.
+/// ZoomOut of the self-map's C (k_init×k_init) to `k_zoom` by `plan` (on its samples, as
+/// many as for size `k`, `drawn` when given; or at full resolution), then its point map at
+/// full resolution (hinted by the samples' map).
 fn self_zoomout(
     mesh: &TriMesh,
     u: &UnitAreaBasis,
     c_init: Mat<f64>,
-    plan: &ZoomOutPlan,
-    k: usize,
+    (plan, drawn): (&ZoomOutPlan, Option<&[u32]>),
+    (k_zoom, k): (usize, usize),
     cancel: &dyn Fn() -> bool,
 ) -> Result<Vec<u32>, MatchError> {
     let phi = u.eigenvectors.as_ref();
-    let zo = plan.options(k);
+    let zo = ZoomOutOptions { k_final: k_zoom, ..plan.options(k) };
     match plan.sample_count(k) {
         Some(ns) => {
-            let sx = samples(mesh.vertices(), ns);
-            let c =
-                refine::zoomout_subsampled(phi, phi, c_init.as_ref(), &sx, &sx, &zo, cancel)?.c1;
-            pointmap_maybe_hinted(phi, phi, c.as_ref(), None, cancel)
+            let fresh;
+            let sx = match drawn {
+                Some(sx) => sx,
+                None => {
+                    fresh = samples(mesh.vertices(), ns);
+                    &fresh
+                }
+            };
+            let r = refine::zoomout_subsampled(phi, phi, c_init.as_ref(), sx, sx, &zo, cancel)?;
+            let seed = seed_from_samples(mesh.vertices(), sx, sx, &r.sample_map);
+            pointmap_maybe_hinted(phi, phi, r.c1.as_ref(), Some(&seed), cancel)
         }
         None => Ok(refine::zoomout(phi, phi, &u.mass, c_init.as_ref(), &zo, cancel)?.pi_yx),
     }

@@ -22,7 +22,9 @@ use crate::pointmap::pointmap_from_c1;
 pub use bijective::{BijectiveOptions, SampleBijective, bijective_zoomout_subsampled};
 pub(crate) use bijective::{bijective_fit, stacked};
 pub use icp::{IcpOptions, icp};
-pub use zoomout::{SampleZoomOut, ZoomOutOptions, active_samples, zoomout, zoomout_subsampled};
+pub use zoomout::{
+    SampleZoomOut, SampledZoomOut, ZoomOutOptions, active_samples, zoomout, zoomout_subsampled,
+};
 
 /// Errors of the refinements.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]

@@ -145,6 +145,9 @@ pub struct SampleZoomOut {
 ///   [`crate::geometry::sampling::euclidean_farthest_points`] with 200–2000 points; the
 ///   pipeline uses 2000).
 /// * Returns C1 (k_final×k_final), the last sample map and the iteration count.
+///
+/// The same as [`SampledZoomOut::new`] then [`SampledZoomOut::finish`]; [`SampledZoomOut`]
+/// can also stop at an intermediate size and go on later.
 pub fn zoomout_subsampled(
     phi: MatRef<'_, f64>,
     psi: MatRef<'_, f64>,
@@ -154,68 +157,156 @@ pub fn zoomout_subsampled(
     opts: &ZoomOutOptions,
     cancel: &dyn Fn() -> bool,
 ) -> Result<SampleZoomOut, RefineError> {
-    let kf = final_size(phi, psi, c1_init, opts)?;
-    check_sample("x", sample_x, phi.nrows(), kf)?;
-    check_sample("y", sample_y, psi.nrows(), kf)?;
-    let phi_s = gather_rows(phi, sample_x, kf); // |S_X|×kf
-    let psi_s = gather_rows(psi, sample_y, kf); // |S_Y|×kf
-    // One thin QR of all kf columns of the active Y samples serves every iteration with those
-    // samples: Householder QR works column by column, so Ψ_S[:, :ky] = Q[:, :ky] R[:ky, :ky]
-    // for every ky, and the least-squares fit is R[:ky, :ky]⁻¹ Q[:, :ky]ᵀ rhs. With growing
-    // samples it is recomputed when their number changes (at most eight times).
-    let mut qr_rows = 0;
-    let (mut q_thin, mut r_thin) = (Mat::<f64>::zeros(0, 0), Mat::<f64>::zeros(0, 0));
-    let mut c1 = c1_init.to_owned();
-    let mut iterations = 0;
-    let mut prev: Option<Vec<u32>> = None;
-    while c1.nrows() < kf || c1.ncols() < kf {
+    SampledZoomOut::new(phi, psi, c1_init, sample_x, sample_y, opts)?.finish(cancel)
+}
+
+/// A [`zoomout_subsampled`] run that can pause: [`SampledZoomOut::run_to`] an intermediate
+/// size, look at the map there ([`SampledZoomOut::c1`], [`SampledZoomOut::sample_map`]), then
+/// go on to the final size ([`SampledZoomOut::finish`]). Pausing changes nothing: the
+/// iterations, and so the result, are those of one uninterrupted run bit for bit. Owns copies
+/// of the sampled rows of both bases (|S_X|×k_final and |S_Y|×k_final).
+#[derive(Debug, Clone)]
+pub struct SampledZoomOut {
+    opts: ZoomOutOptions,
+    kf: usize,
+    phi_s: Mat<f64>,
+    psi_s: Mat<f64>,
+    /// Rows of the thin QR below (0: none yet).
+    qr_rows: usize,
+    q_thin: Mat<f64>,
+    r_thin: Mat<f64>,
+    c1: Mat<f64>,
+    iterations: usize,
+    prev: Option<Vec<u32>>,
+}
+
+impl SampledZoomOut {
+    /// A run from `c1_init` (k_Y0×k_X0) to `opts.k_final` on the samples, not started; the
+    /// arguments and their errors as in [`zoomout_subsampled`].
+    pub fn new(
+        phi: MatRef<'_, f64>,
+        psi: MatRef<'_, f64>,
+        c1_init: MatRef<'_, f64>,
+        sample_x: &[u32],
+        sample_y: &[u32],
+        opts: &ZoomOutOptions,
+    ) -> Result<Self, RefineError> {
+        let kf = final_size(phi, psi, c1_init, opts)?;
+        check_sample("x", sample_x, phi.nrows(), kf)?;
+        check_sample("y", sample_y, psi.nrows(), kf)?;
+        Ok(Self {
+            opts: opts.clone(),
+            kf,
+            phi_s: gather_rows(phi, sample_x, kf), // |S_X|×kf
+            psi_s: gather_rows(psi, sample_y, kf), // |S_Y|×kf
+            qr_rows: 0,
+            q_thin: Mat::zeros(0, 0),
+            r_thin: Mat::zeros(0, 0),
+            c1: c1_init.to_owned(),
+            iterations: 0,
+            prev: None,
+        })
+    }
+
+    /// The current C1 (k_Y×k_X: `c1_init`'s shape before the first iteration, k_final×k_final
+    /// at the end).
+    pub fn c1(&self) -> MatRef<'_, f64> {
+        self.c1.as_ref()
+    }
+
+    /// The sample point map of the last iteration run (for each entry of `sample_y`, an index
+    /// into `sample_x`), `None` before the first.
+    pub fn sample_map(&self) -> Option<&[u32]> {
+        self.prev.as_deref()
+    }
+
+    /// Iterations run so far.
+    pub fn iterations(&self) -> usize {
+        self.iterations
+    }
+
+    /// Runs iterations until both sides of C1 are at least `min(k, k_final)` (none if they
+    /// already are).
+    pub fn run_to(&mut self, k: usize, cancel: &dyn Fn() -> bool) -> Result<(), RefineError> {
+        let k = k.min(self.kf);
+        while self.c1.nrows() < k || self.c1.ncols() < k {
+            self.step(cancel)?;
+        }
+        Ok(())
+    }
+
+    /// The sample map of the current C1's size: that of the last iteration, or before the
+    /// first one the map R1 of the initial C1 on the samples (one search).
+    pub fn current_sample_map(&self, cancel: &dyn Fn() -> bool) -> Result<Vec<u32>, RefineError> {
+        if let Some(map) = &self.prev {
+            return Ok(map.clone());
+        }
+        let emb_x = self.phi_s.as_ref().subcols(0, self.c1.ncols()) * self.c1.transpose();
+        let queries = self.psi_s.as_ref().subcols(0, self.c1.nrows());
+        nearest_rows(queries, emb_x.as_ref(), Some(cancel)).ok_or(RefineError::Cancelled)
+    }
+
+    /// Runs to k_final and returns the result of [`zoomout_subsampled`].
+    pub fn finish(mut self, cancel: &dyn Fn() -> bool) -> Result<SampleZoomOut, RefineError> {
+        self.run_to(self.kf, cancel)?;
+        let sample_map = match self.prev.take() {
+            Some(map) => map,
+            None => self.current_sample_map(cancel)?,
+        };
+        Ok(SampleZoomOut { c1: self.c1, sample_map, iterations: self.iterations })
+    }
+
+    /// One iteration: the sample map of the current C1, then C1 one size larger.
+    fn step(&mut self, cancel: &dyn Fn() -> bool) -> Result<(), RefineError> {
         if cancel() {
             return Err(RefineError::Cancelled);
         }
-        let (ky, kx) = (c1.nrows(), c1.ncols());
+        let (opts, kf) = (&self.opts, self.kf);
+        let (ky, kx) = (self.c1.nrows(), self.c1.ncols());
         let (ky_next, kx_next) = (next_size(ky, opts.step, kf), next_size(kx, opts.step, kf));
         let (ax, ay) = if opts.grow {
             let k_next = ky_next.max(kx_next);
-            (active_samples(sample_x.len(), k_next, kf), active_samples(sample_y.len(), k_next, kf))
+            (
+                active_samples(self.phi_s.nrows(), k_next, kf),
+                active_samples(self.psi_s.nrows(), k_next, kf),
+            )
         } else {
-            (sample_x.len(), sample_y.len())
+            (self.phi_s.nrows(), self.psi_s.nrows())
         };
         let mut emb_x = Mat::<f64>::zeros(ax, ky);
         matmul(
             emb_x.as_mut(),
             Accum::Replace,
-            phi_s.as_ref().subrows(0, ax).subcols(0, kx),
-            c1.transpose(),
+            self.phi_s.as_ref().subrows(0, ax).subcols(0, kx),
+            self.c1.transpose(),
             1.0,
             Par::Seq,
         );
         // The previous iteration's sample map is the hint of this one's exact search, which
         // runs on two threads (two halves of the queries); an iteration with more samples than
         // the previous one searches without hints.
-        let hint = prev.filter(|h| h.len() == ay);
-        let queries = psi_s.as_ref().subrows(0, ay).subcols(0, ky);
+        let hint = self.prev.take().filter(|h| h.len() == ay);
+        let queries = self.psi_s.as_ref().subrows(0, ay).subcols(0, ky);
         let found = nearest_rows_two_threads(queries, emb_x.as_ref(), hint.as_deref(), cancel);
         let local = found.ok_or(RefineError::Cancelled)?;
-        if qr_rows != ay {
-            let qr = psi_s.as_ref().subrows(0, ay).qr();
-            (q_thin, r_thin) = (qr.compute_thin_Q(), qr.thin_R().to_owned());
-            qr_rows = ay;
+        // One thin QR of all kf columns of the active Y samples serves every iteration with
+        // those samples: Householder QR works column by column, so Ψ_S[:, :ky] = Q[:, :ky]
+        // R[:ky, :ky] for every ky, and the least-squares fit is R[:ky, :ky]⁻¹ Q[:, :ky]ᵀ rhs.
+        // With growing samples it is recomputed when their number changes (at most eight
+        // times).
+        if self.qr_rows != ay {
+            let qr = self.psi_s.as_ref().subrows(0, ay).qr();
+            (self.q_thin, self.r_thin) = (qr.compute_thin_Q(), qr.thin_R().to_owned());
+            self.qr_rows = ay;
         }
         // Φ[π, :kx] on the Y samples, in sample order.
+        let phi_s = &self.phi_s;
         let rhs = Mat::<f64>::from_fn(ay, kx_next, |i, j| phi_s[(local[i] as usize, j)]);
-        c1 = qr_solve(q_thin.as_ref(), r_thin.as_ref(), rhs.as_ref(), ky_next);
-        prev = Some(local);
-        iterations += 1;
+        self.c1 = qr_solve(self.q_thin.as_ref(), self.r_thin.as_ref(), rhs.as_ref(), ky_next);
+        self.prev = Some(local);
+        self.iterations += 1;
+        Ok(())
     }
-    let sample_map = match prev {
-        Some(map) => map,
-        None => {
-            let emb_x = gather_rows(phi, sample_x, c1.ncols()) * c1.transpose();
-            let queries = psi_s.as_ref().subcols(0, c1.nrows());
-            nearest_rows(queries, emb_x.as_ref(), Some(cancel)).ok_or(RefineError::Cancelled)?
-        }
-    };
-    Ok(SampleZoomOut { c1, sample_map, iterations })
 }
 
 /// `R[:rows, :rows]⁻¹ Q[:, :rows]ᵀ rhs`: the least-squares solution X (rows×c) of

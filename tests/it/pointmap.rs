@@ -9,7 +9,7 @@ use cfm::pointmap::{
 use cfm::spectral::laplacian::{Laplacian, LaplacianOptions};
 use cfm::spectral::{EigenOptions, SpectralBasis, eigenbasis};
 use cfm::util::rng::SplitMix64;
-use faer::Mat;
+use faer::{Mat, MatRef};
 
 fn random_mat(rng: &mut SplitMix64, r: usize, c: usize) -> Mat<f64> {
     let mut m = Mat::<f64>::zeros(r, c);
@@ -252,7 +252,8 @@ fn nearest_3d_matches_brute_force() {
 
 use cfm::geometry::sampling::{euclidean_farthest_points, random_sample};
 use cfm::refine::{
-    IcpOptions, RefineError, ZoomOutOptions, active_samples, icp, zoomout, zoomout_subsampled,
+    IcpOptions, RefineError, SampledZoomOut, ZoomOutOptions, active_samples, icp, zoomout,
+    zoomout_subsampled,
 };
 
 /// Fraction of exactly recovered vertices and mean Euclidean error (positions of X).
@@ -449,6 +450,65 @@ fn growing_samples_follow_their_schedule() {
         acc.0, acc.1, acc0.0, acc0.1
     );
     assert!(acc.1 < 0.5 * acc0.1, "{acc0:?} → {acc:?}");
+}
+
+#[test]
+fn paused_sample_zoomout_is_the_uninterrupted_run() {
+    // Paused at an intermediate size, looked at and resumed, the run is the uninterrupted one
+    // bit for bit, with both schedules; before any iteration its sample map is R1 of the
+    // initial C1 on the samples.
+    let (k0, kf) = (8, 40);
+    let (bx, by, pi_yx, perm) = permuted_pair(4, kf);
+    let pos_x = asymmetric_blob(4).0;
+    let mut pos_y = vec![[0.0; 3]; pos_x.len()];
+    for (x, &y) in perm.iter().enumerate() {
+        pos_y[y as usize] = pos_x[x];
+    }
+    let (phi, psi) = (bx.eigenvectors.as_ref(), by.eigenvectors.as_ref());
+    let c0 = perturbed_c1(&bx, &by, &pi_yx, k0, 0.1);
+    let (sx, sy) =
+        (euclidean_farthest_points(&pos_x, 600, 0), euclidean_farthest_points(&pos_y, 600, 0));
+    let never = || false;
+    for grow in [false, true] {
+        let opts = ZoomOutOptions { k_final: kf, step: 1, grow };
+        let whole = zoomout_subsampled(phi, psi, c0.as_ref(), &sx, &sy, &opts, &never).unwrap();
+        let mut run = SampledZoomOut::new(phi, psi, c0.as_ref(), &sx, &sy, &opts).unwrap();
+        assert!(run.sample_map().is_none());
+        let at_start = run.current_sample_map(&never).unwrap();
+        let emb = gather(phi, &sx, k0) * c0.transpose();
+        let q = gather(psi, &sy, k0);
+        assert_eq!(at_start, nearest_rows(q.as_ref(), emb.as_ref(), None).unwrap());
+        run.run_to(17, &never).unwrap();
+        assert_eq!((run.c1().nrows(), run.c1().ncols(), run.iterations()), (17, 17, 9));
+        let paused = run.current_sample_map(&never).unwrap();
+        assert_eq!(run.sample_map(), Some(paused.as_slice()));
+        // A size already reached, or beyond the final one, runs nothing more / stops at it.
+        run.run_to(12, &never).unwrap();
+        assert_eq!(run.iterations(), 9);
+        let mut copy = run.clone();
+        let resumed = run.finish(&never).unwrap();
+        assert_eq!(resumed.c1, whole.c1, "grow {grow}");
+        assert_eq!(resumed.sample_map, whole.sample_map);
+        assert_eq!(resumed.iterations, whole.iterations);
+        copy.run_to(1000, &never).unwrap();
+        assert_eq!(copy.c1().nrows(), kf);
+        assert_eq!(copy.c1().to_owned(), whole.c1);
+    }
+    // An initial map of the final size: no iteration, the map of R1 on the samples.
+    let c_full = perturbed_c1(&bx, &by, &pi_yx, kf, 0.1);
+    let opts = ZoomOutOptions { k_final: kf, step: 1, grow: false };
+    let r = zoomout_subsampled(phi, psi, c_full.as_ref(), &sx, &sy, &opts, &never).unwrap();
+    let run = SampledZoomOut::new(phi, psi, c_full.as_ref(), &sx, &sy, &opts).unwrap();
+    assert_eq!(r.iterations, 0);
+    assert_eq!(run.current_sample_map(&never).unwrap(), r.sample_map);
+    // A cancelled pause says so.
+    let mut run = SampledZoomOut::new(phi, psi, c0.as_ref(), &sx, &sy, &opts).unwrap();
+    assert_eq!(run.run_to(20, &|| true), Err(RefineError::Cancelled));
+}
+
+/// Rows `idx` of the first `k` columns of `m`.
+fn gather(m: MatRef<'_, f64>, idx: &[u32], k: usize) -> Mat<f64> {
+    Mat::from_fn(idx.len(), k, |i, j| m[(idx[i] as usize, j)])
 }
 
 #[test]

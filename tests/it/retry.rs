@@ -10,7 +10,7 @@ use cfm::pipeline::{
     self, BijectivePlan, DescriptorOptions, MatchError, MatchOptions, Method, Refinement,
     RetryStart, SampleSchedule, ZoomOutPlan,
 };
-use cfm::spectral::SpectralBasis;
+use cfm::spectral::{SpectralBasis, UnitAreaBasis};
 
 fn trimesh(m: &RawMesh) -> TriMesh {
     TriMesh::try_new(m.0.clone(), m.1.clone(), &Default::default()).unwrap()
@@ -84,6 +84,40 @@ fn pair() -> Pair {
 fn round_trip(t2s: &[u32], s2t: &[u32]) -> f64 {
     let back = t2s.iter().enumerate().filter(|&(y, &x)| s2t[x as usize] as usize == y).count();
     back as f64 / t2s.len() as f64
+}
+
+/// The score the retry compares runs by, recomputed from public parts: the run's initial C1
+/// (the pipeline without refinement), its sampled ZoomOut paused at the decision size, the
+/// sample map carried to every target vertex (the match of its nearest target sample) and
+/// scored. `opts` says the descriptors and the plan (samples, schedule).
+fn decision_score(
+    (x, y): (&TriMesh, &TriMesh),
+    (bx, by): (&SpectralBasis, &SpectralBasis),
+    opts: &MatchOptions,
+) -> f64 {
+    use cfm::geometry::sampling::{euclidean_farthest_points, farthest_from_centroid};
+    use cfm::refine::{SampledZoomOut, ZoomOutOptions};
+    let Refinement::ZoomOut(plan) = &opts.refine else { panic!("a ZoomOut plan") };
+    let none = MatchOptions { refine: Refinement::None, retry_below: None, ..opts.clone() };
+    let c0 = pipeline::match_bases(x, y, bx, by, &none, None).unwrap().c1;
+    let (ux, uy) = (UnitAreaBasis::new(bx), UnitAreaBasis::new(by));
+    let ns = plan.samples.unwrap().max(opts.k);
+    let sample = |m: &TriMesh| {
+        euclidean_farthest_points(m.vertices(), ns, farthest_from_centroid(m.vertices()))
+    };
+    let (sx, sy) = (sample(x), sample(y));
+    let grow = plan.schedule == SampleSchedule::Growing;
+    let zo = ZoomOutOptions { k_final: opts.k, step: 1, grow };
+    let (phi, psi) = (ux.eigenvectors.as_ref(), uy.eigenvectors.as_ref());
+    let mut run = SampledZoomOut::new(phi, psi, c0.as_ref(), &sx, &sy, &zo).unwrap();
+    run.run_to(pipeline::decision_size(opts.k_init, opts.k), &|| false).unwrap();
+    let map = run.current_sample_map(&|| false).unwrap();
+    // The samples the map covers: a leading part of them in early growing iterations.
+    let used = &sy[..map.len()];
+    let centres: Vec<[f64; 3]> = used.iter().map(|&v| y.vertices()[v as usize]).collect();
+    let owner = cfm::pointmap::nearest_3d(&centres, y.vertices());
+    let t2s: Vec<u32> = owner.iter().map(|&s| sx[map[s as usize] as usize]).collect();
+    map_orientation(x, y, &t2s)
 }
 
 #[test]
@@ -199,8 +233,9 @@ fn retry_keeps_the_best_oriented_candidate() {
     assert!(r.diagnostics.orientation_retry.is_empty());
     // A threshold above every score forces the retry: the first run and the half-band run
     // are reported, exactly one is selected, it has the highest score, and it is returned.
-    // A candidate's score is that of its first full-resolution map, i.e. of the final map of
-    // the same run without full-resolution iterations.
+    // A candidate's score is that of its sample map at the decision size (k_init 10 → k 30:
+    // size 15), carried to every target vertex.
+    assert_eq!(pipeline::decision_size(10, 30), 15);
     let always = MatchOptions { retry_below: Some(2.0), ..small_opts() };
     let r = pipeline::match_bases(&x, &y, &bx, &by, &always, None).unwrap();
     let c = &r.diagnostics.orientation_retry;
@@ -208,18 +243,11 @@ fn retry_keeps_the_best_oriented_candidate() {
     assert_eq!((c[0].start, c[0].descr_k), (RetryStart::Descriptors, 30));
     assert_eq!((c[1].start, c[1].descr_k), (RetryStart::HalfBand, 15));
     let half_band = || DescriptorOptions { band: Some(15), ..Default::default() };
-    let probe_of = |descriptors: DescriptorOptions| {
-        let plan = ZoomOutPlan { samples: Some(400), full_iters: 0, ..Default::default() };
-        let o = MatchOptions {
-            descriptors,
-            retry_below: None,
-            refine: Refinement::ZoomOut(plan),
-            ..small_opts()
-        };
-        pipeline::match_bases(&x, &y, &bx, &by, &o, None).unwrap().diagnostics.orientation
+    let score_of = |descriptors: DescriptorOptions| {
+        decision_score((&x, &y), (&bx, &by), &MatchOptions { descriptors, ..small_opts() })
     };
-    assert_eq!(c[0].orientation, probe_of(DescriptorOptions::default()));
-    assert_eq!(c[1].orientation, probe_of(half_band()));
+    assert_eq!(c[0].orientation, score_of(DescriptorOptions::default()));
+    assert_eq!(c[1].orientation, score_of(half_band()));
     assert_eq!(c.iter().filter(|c| c.selected).count(), 1);
     let sel = c.iter().find(|c| c.selected).unwrap();
     assert!(c.iter().all(|o| o.orientation <= sel.orientation));
@@ -259,22 +287,15 @@ fn both_schedules_keep_the_better_oriented_one() {
     let c = &both.diagnostics.orientation_retry;
     println!("{c:?}");
     // Both schedules of the first run are reported (the retry does not fire on this pair), in
-    // order, each with its probe's score: the score of the same schedule's map without
-    // full-resolution iterations.
+    // order, each with its score at the decision size.
     assert_eq!(c.len(), 2, "{c:?}");
     assert_eq!((c[0].start, c[0].schedule), (RetryStart::Descriptors, SampleSchedule::All));
     assert_eq!((c[1].start, c[1].schedule), (RetryStart::Descriptors, SampleSchedule::Growing));
     for cand in c {
-        let plan = ZoomOutPlan {
-            samples: Some(400),
-            schedule: cand.schedule,
-            full_iters: 0,
-            ..Default::default()
-        };
-        let o =
-            MatchOptions { refine: Refinement::ZoomOut(plan), retry_below: None, ..small_opts() };
-        let probe = pipeline::match_bases(&x, &y, &bx, &by, &o, None).unwrap();
-        assert_eq!(cand.orientation, probe.diagnostics.orientation);
+        let plan =
+            ZoomOutPlan { samples: Some(400), schedule: cand.schedule, ..Default::default() };
+        let o = MatchOptions { refine: Refinement::ZoomOut(plan), ..small_opts() };
+        assert_eq!(cand.orientation, decision_score((&x, &y), (&bx, &by), &o));
     }
     // The better-oriented one (the first on a tie) is returned: the map of that schedule alone.
     let sel = if c[1].orientation > c[0].orientation { 1 } else { 0 };
@@ -343,4 +364,37 @@ fn default_maps_do_not_depend_on_the_vertex_order() {
     assert_eq!(perm[p1] as usize, p2);
     let m = synthetic::transform(&y1, [1.0, 0.0, 0.0], 1.1, 0.01, [9.0, 9.0, 9.0]);
     assert_eq!(cfm::geometry::sampling::farthest_from_centroid(&m.0), p1);
+}
+
+#[test]
+fn retry_on_cat_lion_keeps_the_half_band_run() {
+    // The development pair on which the default retry fires with a spectral candidate
+    // (bench/MATCH.md): the first run scores below 0.5 at the decision size, the half-band
+    // run above it; the returned map is the half-band run's alone, bit for bit, and keeps its
+    // orientation to the end. Skipped without the data folder.
+    let test = "retry::retry_on_cat_lion_keeps_the_half_band_run";
+    let file = |f: &str| crate::support::data_file_or_skip(test, f);
+    let (Some(pc), Some(pl)) =
+        (file("nonisometric_pyfm/cat-00.off"), file("nonisometric_pyfm/lion-00.off"))
+    else {
+        return;
+    };
+    let read = |p| cfm::mesh::read(p, None, &Default::default()).unwrap();
+    let (x, y) = (read(&pc), read(&pl));
+    let opts = MatchOptions::default();
+    let bx = pipeline::basis(&x, opts.k, "source", None).unwrap();
+    let by = pipeline::basis(&y, opts.k, "target", None).unwrap();
+    let r = pipeline::match_bases(&x, &y, &bx, &by, &opts, None).unwrap();
+    let c = &r.diagnostics.orientation_retry;
+    println!("{c:?}; final orientation {:.3}", r.diagnostics.orientation);
+    assert_eq!(c.len(), 2, "{c:?}");
+    assert_eq!((c[0].start, c[1].start), (RetryStart::Descriptors, RetryStart::HalfBand));
+    assert!(c[0].orientation < 0.5 && c[1].orientation > 0.8, "{c:?}");
+    assert!(c[1].selected && !c[0].selected);
+    assert!(r.diagnostics.orientation > 0.8);
+    let d = DescriptorOptions { band: Some(50), ..Default::default() };
+    let half = MatchOptions { descriptors: d, retry_below: None, ..Default::default() };
+    let alone = pipeline::match_bases(&x, &y, &bx, &by, &half, None).unwrap();
+    assert_eq!(r.target_to_source, alone.target_to_source);
+    assert_eq!(r.source_to_target, alone.source_to_target);
 }
