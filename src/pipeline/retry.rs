@@ -100,17 +100,16 @@ pub(crate) fn run_with_retry(
     let mut runs = vec![first];
     let first = scored(meshes, (start, band, schedules[0]), (&runs, 0), (z, &drawn), cancel)?;
     let mut candidates = vec![first];
+    // The candidate `kind` (start, band, schedule) of `runs[run]`, paused at the decision size
+    // and scored.
+    let candidate = |runs: &[Started], run: usize, kind: (RetryStart, usize, SampleSchedule)| {
+        begin(&runs[run], kind.2)?
+            .map(|z| scored(meshes, kind, (runs, run), (z, &drawn), cancel))
+            .transpose()
+    };
     let t_schedules = Instant::now();
     for &schedule in &schedules[1..] {
-        if let Some(z) = begin(&runs[0], schedule)? {
-            candidates.push(scored(
-                meshes,
-                (start, band, schedule),
-                (&runs, 0),
-                (z, &drawn),
-                cancel,
-            )?);
-        }
+        candidates.extend(candidate(&runs, 0, (start, band, schedule))?);
     }
     let schedule_seconds = t_schedules.elapsed().as_secs_f64();
     // The retry fires on the first schedule's score, as with one schedule, and its
@@ -127,15 +126,7 @@ pub(crate) fn run_with_retry(
             let alt = MatchOptions { descriptors: d, ..opts.clone() };
             runs.push(Started::new(meshes, (bx, by), &alt, None, cancel)?);
             let kind = (RetryStart::HalfBand, band / 2, schedule);
-            if let Some(z) = begin(&runs[runs.len() - 1], schedule)? {
-                candidates.push(scored(
-                    meshes,
-                    kind,
-                    (&runs, runs.len() - 1),
-                    (z, &drawn),
-                    cancel,
-                )?);
-            }
+            candidates.extend(candidate(&runs, runs.len() - 1, kind)?);
         }
         if score < 0.0 && mirror_repair_applies(opts) {
             let source_samples = drawn.get().map(|(sx, _)| sx.as_slice());
@@ -144,15 +135,7 @@ pub(crate) fn run_with_retry(
             let t2s0: Vec<u32> = first_map.iter().map(|&x| s[x as usize]).collect();
             runs.push(Started::new(meshes, (bx, by), opts, Some(&t2s0), cancel)?);
             let kind = (RetryStart::Mirrored, band, schedule);
-            if let Some(z) = begin(&runs[runs.len() - 1], schedule)? {
-                candidates.push(scored(
-                    meshes,
-                    kind,
-                    (&runs, runs.len() - 1),
-                    (z, &drawn),
-                    cancel,
-                )?);
-            }
+            candidates.extend(candidate(&runs, runs.len() - 1, kind)?);
         }
     }
     let retry_seconds = t_retry.elapsed().as_secs_f64();
