@@ -133,7 +133,6 @@ pub(crate) type SharedSamples = OnceCell<(Vec<u32>, Vec<u32>)>;
 /// where the orientation retry compares its candidates before it pays for the rest.
 pub(crate) struct SampledRun {
     chain: refine::SampledZoomOut,
-    k: usize,
     sampling: f64,
     zoomout: f64,
 }
@@ -182,7 +181,6 @@ impl SampledRun {
         let seed = seed_from_samples(target.vertices(), sx, sy, &r.sample_map);
         let (phi, psi) = (ux.eigenvectors.as_ref(), uy.eigenvectors.as_ref());
         let t2s = pointmap_maybe_hinted(phi, psi, r.c1.as_ref(), Some(&seed), cancel)?;
-        debug_assert_eq!(r.c1.nrows(), self.k);
         let seconds = [
             ("sampling", self.sampling),
             ("zoomout_samples", t_zoomout),
@@ -215,7 +213,7 @@ pub(crate) fn start_sampled(
     let t = Instant::now();
     let mut chain = refine::SampledZoomOut::new(phi, psi, c1_init, sx, sy, &plan.options(k))?;
     chain.run_to(pause, cancel)?;
-    Ok(Some(SampledRun { chain, k, sampling, zoomout: t.elapsed().as_secs_f64() }))
+    Ok(Some(SampledRun { chain, sampling, zoomout: t.elapsed().as_secs_f64() }))
 }
 
 /// The rest of the sampled ZoomOut after [`SampledRun::probe`]: `plan.full_iters` full-resolution

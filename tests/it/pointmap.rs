@@ -392,6 +392,31 @@ fn zoomout_subsampled_accuracy() {
     assert!(acc_full.0 > 0.9);
 }
 
+/// The permuted blob pair of [`permuted_pair`] at `kf` pairs, its true π_YX, the source's
+/// positions, a perturbed k0×k0 start and 600 farthest-point samples per shape.
+struct SampledPair {
+    bx: SpectralBasis,
+    by: SpectralBasis,
+    pi_yx: Vec<u32>,
+    pos_x: Vec<[f64; 3]>,
+    c0: Mat<f64>,
+    sx: Vec<u32>,
+    sy: Vec<u32>,
+}
+
+fn sampled_pair(k0: usize, kf: usize) -> SampledPair {
+    let (bx, by, pi_yx, perm) = permuted_pair(4, kf);
+    let pos_x = asymmetric_blob(4).0;
+    let mut pos_y = vec![[0.0; 3]; pos_x.len()];
+    for (x, &y) in perm.iter().enumerate() {
+        pos_y[y as usize] = pos_x[x];
+    }
+    let c0 = perturbed_c1(&bx, &by, &pi_yx, k0, 0.1);
+    let (sx, sy) =
+        (euclidean_farthest_points(&pos_x, 600, 0), euclidean_farthest_points(&pos_y, 600, 0));
+    SampledPair { bx, by, pi_yx, pos_x, c0, sx, sy }
+}
+
 #[test]
 fn growing_samples_follow_their_schedule() {
     // The schedule: eighths of the samples in proportion to the size, at least k_next rows,
@@ -413,16 +438,8 @@ fn growing_samples_follow_their_schedule() {
     // names (each from the previous C1): the same exact searches, the same fits up to the
     // rounding of QRs of different widths.
     let (k0, kf) = (8, 40);
-    let (bx, by, pi_yx, perm) = permuted_pair(4, kf);
-    let pos_x = asymmetric_blob(4).0;
-    let mut pos_y = vec![[0.0; 3]; pos_x.len()];
-    for (x, &y) in perm.iter().enumerate() {
-        pos_y[y as usize] = pos_x[x];
-    }
+    let SampledPair { bx, by, pi_yx, pos_x, c0, sx, sy } = sampled_pair(k0, kf);
     let (phi, psi) = (bx.eigenvectors.as_ref(), by.eigenvectors.as_ref());
-    let c0 = perturbed_c1(&bx, &by, &pi_yx, k0, 0.1);
-    let (sx, sy) =
-        (euclidean_farthest_points(&pos_x, 600, 0), euclidean_farthest_points(&pos_y, 600, 0));
     let never = || false;
     let grow = ZoomOutOptions { k_final: kf, step: 1, grow: true };
     let g = zoomout_subsampled(phi, psi, c0.as_ref(), &sx, &sy, &grow, &never).unwrap();
@@ -458,16 +475,8 @@ fn paused_sample_zoomout_is_the_uninterrupted_run() {
     // bit for bit, with both schedules; before any iteration its sample map is R1 of the
     // initial C1 on the samples.
     let (k0, kf) = (8, 40);
-    let (bx, by, pi_yx, perm) = permuted_pair(4, kf);
-    let pos_x = asymmetric_blob(4).0;
-    let mut pos_y = vec![[0.0; 3]; pos_x.len()];
-    for (x, &y) in perm.iter().enumerate() {
-        pos_y[y as usize] = pos_x[x];
-    }
+    let SampledPair { bx, by, pi_yx, c0, sx, sy, .. } = sampled_pair(k0, kf);
     let (phi, psi) = (bx.eigenvectors.as_ref(), by.eigenvectors.as_ref());
-    let c0 = perturbed_c1(&bx, &by, &pi_yx, k0, 0.1);
-    let (sx, sy) =
-        (euclidean_farthest_points(&pos_x, 600, 0), euclidean_farthest_points(&pos_y, 600, 0));
     let never = || false;
     for grow in [false, true] {
         let opts = ZoomOutOptions { k_final: kf, step: 1, grow };
