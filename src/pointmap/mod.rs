@@ -19,6 +19,8 @@
 use faer::linalg::matmul::matmul;
 use faer::{Accum, Mat, MatRef, Par};
 
+use crate::util::col_slice;
+
 mod prune;
 pub use prune::{PRUNE_MIN_QUERIES, PRUNE_MIN_REFS, PruneOptions, nearest_rows_pruned};
 
@@ -245,7 +247,7 @@ fn nearest_impl(
     for j0 in (0..n).step_by(8) {
         let j1 = (j0 + 8).min(n);
         for c in 0..d {
-            let col = &contiguous_col(refs, c)[j0..j1];
+            let col = &col_slice(refs, c)[j0..j1];
             for (j, &v) in (j0..j1).zip(col) {
                 r_rows[j * d + c] = v;
             }
@@ -277,14 +279,14 @@ fn nearest_impl(
         for i0 in (0..qb).step_by(8) {
             let i1 = (i0 + 8).min(qb);
             for c in 0..d {
-                let col = &contiguous_col(queries, c)[q0 + i0..q0 + i1];
+                let col = &col_slice(queries, c)[q0 + i0..q0 + i1];
                 for (i, &v) in (i0..i1).zip(col) {
                     q_rows[i * d + c] = v;
                 }
             }
         }
         for c in 0..p {
-            let col = &contiguous_col(queries, c)[q0..q0 + qb];
+            let col = &col_slice(queries, c)[q0..q0 + qb];
             let dst = &mut q32.col_as_slice_mut(c)[..qb];
             for (t, &v) in dst.iter_mut().zip(col) {
                 *t = (v - mean[c]) as f32;
@@ -514,11 +516,6 @@ fn dist2(q: &[f64], r: &[f64]) -> f64 {
         tail += (a - b) * (a - b);
     }
     ((acc[0] + acc[4]) + (acc[1] + acc[5])) + ((acc[2] + acc[6]) + (acc[3] + acc[7])) + tail
-}
-
-/// Column `c` of a matrix with unit row stride, as a slice.
-fn contiguous_col(m: MatRef<'_, f64>, c: usize) -> &[f64] {
-    m.col(c).try_as_col_major().expect("unit row stride").as_slice()
 }
 
 /// [`dist2`] with explicit SIMD vectors of 8 or 4 lanes (the same eight partial sums, in the

@@ -6,9 +6,9 @@ use faer::linalg::matmul::matmul;
 use faer::{Accum, Mat, MatRef, Par};
 
 use super::{
-    PREFIX_MIN_DIM, QUERY_BLOCK, contiguous_col, dist2, dist2_simd, filter_slack, hint_threshold,
-    nearest_impl,
+    PREFIX_MIN_DIM, QUERY_BLOCK, dist2, dist2_simd, filter_slack, hint_threshold, nearest_impl,
 };
+use crate::util::col_slice;
 
 /// Sizes of the partitions of [`nearest_rows_pruned`].
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -174,7 +174,7 @@ fn row_major(a: MatRef<'_, f64>) -> Vec<f64> {
     for j0 in (0..n).step_by(8) {
         let j1 = (j0 + 8).min(n);
         for c in 0..d {
-            let col = &contiguous_col(a, c)[j0..j1];
+            let col = &col_slice(a, c)[j0..j1];
             for (j, &v) in (j0..j1).zip(col) {
                 out[j * d + c] = v;
             }

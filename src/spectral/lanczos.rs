@@ -18,6 +18,7 @@ use faer::reborrow::{Reborrow, ReborrowMut};
 use faer::{Accum, Mat, MatMut, MatRef, Par, Side};
 
 use super::SpectralError;
+use crate::util::col_slice;
 use crate::util::rng::SplitMix64;
 
 /// Parallelism of the tall-and-thin products of the expansion loop. They stream the basis
@@ -312,10 +313,6 @@ struct GramKernel<'a, const B: usize, const NC: usize> {
     out: &'a mut [f64],
     W: MatRef<'a, f64>,
     V: MatRef<'a, f64>,
-}
-
-fn col_slice<'a>(M: MatRef<'a, f64>, c: usize) -> &'a [f64] {
-    M.col(c).try_as_col_major().expect("contiguous column").as_slice()
 }
 
 impl<const B: usize, const NC: usize> pulp::WithSimd for GramKernel<'_, B, NC> {

@@ -5,6 +5,14 @@ pub(crate) mod join;
 pub mod progress;
 pub mod rng;
 
+/// Column `c` of a matrix with unit row stride (contiguous columns, as `Mat` has), as a slice.
+///
+/// # Panics
+/// If the matrix's row stride is not 1.
+pub(crate) fn col_slice(m: faer::MatRef<'_, f64>, c: usize) -> &[f64] {
+    m.col(c).try_as_col_major().expect("unit row stride").as_slice()
+}
+
 /// The poll that never cancels: the default of an optional `cancel: Option<&dyn Fn() -> bool>`.
 fn never() -> bool {
     false
