@@ -2,7 +2,7 @@
 //! checks):
 //!
 //! ```text
-//! cargo bench --bench kernels -- [pointmap] [zoomout] [heat] [parse]
+//! cargo bench --bench kernels -- [pointmap] [zoomout] [heat] [parse] [operators]
 //! ```
 //! No argument runs them all.
 //! * `pointmap`: `pointmap_from_c1` on random 7000×100 / 6890×100 embeddings (content does not
@@ -13,15 +13,19 @@
 //! * `heat`: heat-method geodesics on FAUST `tr_reg_000.off` of the research data folder: the
 //!   factorisation, then 50 sources.
 //! * `parse`: reading each mesh of the research data folder.
+//! * `operators`: the descriptor-multiplication and orientation operators of the initial
+//!   functional map (k = 20, 20 descriptor fields) on FAUST `tr_reg_000.off` and TOSCA
+//!   `horse0.off` of the research data folder, best of 5.
 //!
 //! The research data folder is `$CFM_DATA_DIR`, by default `../shared/data` next to the crate;
-//! `heat` and `parse` say so and do nothing when it is absent. The CFM solve against its
+//! `heat`, `parse` and `operators` say so and do nothing when it is absent. The CFM solve against its
 //! iteration budget is `cargo bench --bench cfm_bench`, the nearest-neighbour search
 //! `cargo bench --bench nn_bench`.
 
 use std::path::PathBuf;
 use std::time::Instant;
 
+use cfm::descriptors::{multiplication_operators, orientation_operators};
 use cfm::geodesic::{HeatGeodesics, HeatOptions};
 use cfm::geometry::sampling::{euclidean_farthest_points, random_sample};
 use cfm::mesh::{MeshOptions, TriMesh, synthetic};
@@ -185,16 +189,50 @@ fn bench_parse() {
     }
 }
 
+fn bench_operators() {
+    let Some(dir) = data_dir() else { return };
+    let (k, q) = (20, 20);
+    for file in ["faust/tr_reg_000.off", "tosca/horse0.off"] {
+        let path = dir.join(file);
+        if !path.is_file() {
+            println!("  {file}: not found");
+            continue;
+        }
+        let m = cfm::mesh::read(&path, None, &MeshOptions::default()).unwrap();
+        let lap = Laplacian::new(&m, &LaplacianOptions::default()).unwrap();
+        let b = eigenbasis(&lap, &EigenOptions { k: k + q, ..Default::default() }, None).unwrap();
+        let phi = b.eigenvectors.as_ref().subcols(0, k);
+        // Smooth positive fields, as descriptors are: squares of the next eigenfunctions.
+        let f = Mat::<f64>::from_fn(m.n_vertices(), q, |i, p| b.eigenvectors[(i, k + p)].powi(2));
+        let faces = m.outward_orientation().faces;
+        let t_mult = best_of(5, || {
+            std::hint::black_box(multiplication_operators(phi, &b.mass, f.as_ref()).unwrap());
+        });
+        let t_orient = best_of(5, || {
+            let ops = orientation_operators(m.vertices(), &faces, phi, f.as_ref(), 1.0);
+            std::hint::black_box(ops.unwrap());
+        });
+        println!(
+            "  {file} ({} vertices, k = {k}, {q} fields): multiplication {:.1} ms, \
+             orientation {:.1} ms (best of 5)",
+            m.n_vertices(),
+            t_mult * 1e3,
+            t_orient * 1e3
+        );
+    }
+}
+
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).filter(|a| !a.starts_with("--")).collect();
-    let benches: [(&str, fn()); 4] = [
+    let benches: [(&str, fn()); 5] = [
         ("pointmap", bench_pointmap),
         ("zoomout", bench_zoomout),
         ("heat", bench_heat),
         ("parse", bench_parse),
+        ("operators", bench_operators),
     ];
     if let Some(bad) = args.iter().find(|a| !benches.iter().any(|(n, _)| n == a)) {
-        eprintln!("unknown bench '{bad}'; known: pointmap zoomout heat parse");
+        eprintln!("unknown bench '{bad}'; known: pointmap zoomout heat parse operators");
         std::process::exit(2);
     }
     for (name, f) in benches {

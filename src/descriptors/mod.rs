@@ -41,6 +41,7 @@ use thiserror::Error;
 use crate::geodesic::{GeodesicError, HeatGeodesics};
 use crate::geometry::v3::{cross, dot};
 use crate::spectral::{SpectralBasis, UnitAreaBasis};
+use crate::util::col_slice;
 
 /// Eigenvalues at or below this (on the unit-area spectrum) count as zero (pyFM's WKS
 /// threshold, used here for the HKS time range too).
@@ -295,10 +296,16 @@ fn wave_weights(u: &UnitAreaBasis, k: usize, grid: &WksGrid, scaled: bool) -> Ve
 
 /// `out[x, s] = Σ_i W[s][i] φ_i(x)²` (n×q).
 fn diagonal_kernel(u: &UnitAreaBasis, k: usize, w: &[Vec<f64>]) -> Mat<f64> {
-    let phi = u.eigenvectors.as_ref().subcols(0, k);
-    let sq = Mat::<f64>::from_fn(u.n(), k, |x, i| phi[(x, i)] * phi[(x, i)]);
+    let n = u.n();
+    let mut sq = Mat::<f64>::zeros(n, k);
+    for i in 0..k {
+        let src = u.eigenvectors.col(i);
+        for (d, &x) in sq.col_as_slice_mut(i).iter_mut().zip(src.iter()) {
+            *d = x * x;
+        }
+    }
     let wt = Mat::<f64>::from_fn(k, w.len(), |i, s| w[s][i]);
-    let mut out = Mat::<f64>::zeros(u.n(), w.len());
+    let mut out = Mat::<f64>::zeros(n, w.len());
     matmul(out.as_mut(), Accum::Replace, sq.as_ref(), wt.as_ref(), 1.0, Par::Seq);
     out
 }
@@ -322,6 +329,18 @@ fn landmark_kernel(u: &UnitAreaBasis, k: usize, w: &[Vec<f64>], lms: &[usize]) -
 pub fn hks(basis: &SpectralBasis, opts: &HksOptions) -> Result<Mat<f64>, DescriptorError> {
     let u = UnitAreaBasis::new(basis);
     let times = times_of(&u, opts)?;
+    hks_at(&u, &times, opts)
+}
+
+/// Every `step`-th column of [`hks`] (times 0, step, 2·step, … of the same grid; pyFM's
+/// `subsample_step`), computed alone: n×⌈num_t/step⌉. `step = 0` is taken as 1.
+pub fn hks_every(
+    basis: &SpectralBasis,
+    opts: &HksOptions,
+    step: usize,
+) -> Result<Mat<f64>, DescriptorError> {
+    let u = UnitAreaBasis::new(basis);
+    let times: Vec<f64> = times_of(&u, opts)?.into_iter().step_by(step.max(1)).collect();
     hks_at(&u, &times, opts)
 }
 
@@ -360,8 +379,19 @@ fn hks_at(
 /// `Σ_{i<k, λ_i>1e−5} exp(−(e_s − ln λ_i)²/(2σ²)) φ_i(x)²` on the grid of [`wks_grid`],
 /// divided by the sum of the weights when `scaled`.
 pub fn wks(basis: &SpectralBasis, opts: &WksOptions) -> Result<Mat<f64>, DescriptorError> {
+    wks_every(basis, opts, 1)
+}
+
+/// Every `step`-th column of [`wks`] (columns 0, step, 2·step, … of the same grid; pyFM's
+/// `subsample_step`), computed alone: n×⌈num_e/step⌉. `step = 0` is taken as 1.
+pub fn wks_every(
+    basis: &SpectralBasis,
+    opts: &WksOptions,
+    step: usize,
+) -> Result<Mat<f64>, DescriptorError> {
     let u = UnitAreaBasis::new(basis);
-    let grid = grid_of(&u, opts)?;
+    let mut grid = grid_of(&u, opts)?;
+    grid.energies = grid.energies.into_iter().step_by(step.max(1)).collect();
     let k = used_k(&u, opts.k)?;
     Ok(diagonal_kernel(&u, k, &wave_weights(&u, k, &grid, opts.scaled)))
 }
@@ -577,7 +607,13 @@ pub fn farthest_point_sampling(
 }
 
 /// Descriptor multiplication operators (§4.3): for every column `f_p` of `f` (n×q), the k×k
-/// matrix `Φᵀ D diag(f_p) Φ`, with `phi` n×k (D-orthonormal in `mass`). Cost O(q·n·k²).
+/// matrix `Φᵀ D diag(f_p) Φ`, with `phi` n×k (D-orthonormal in `mass`). Exactly symmetric.
+///
+/// All q at once: entry (a, b ≥ a) of operator p is `Σ_v w_vp φ_va φ_vb` with `w = D f`, so
+/// the operators are the rows of one product `Wᵀ P`, `P` (n × k(k+1)/2) holding the products
+/// `φ_va φ_vb` of every vertex. It runs over blocks of 1024 vertices, so that each
+/// block of `P` is built and used while in cache: `q·n·k(k+1)` flops in one GEMM per block,
+/// about half those of q separate `Φᵀ (w_p ∘ Φ)` products.
 pub fn multiplication_operators(
     phi: MatRef<'_, f64>,
     mass: &[f64],
@@ -587,20 +623,64 @@ pub fn multiplication_operators(
     if f.nrows() != phi.nrows() {
         return Err(DescriptorError::WrongRows { expected: phi.nrows(), got: f.nrows() });
     }
-    let (n, k) = (phi.nrows(), phi.ncols());
-    let mut w = Mat::<f64>::zeros(n, k);
-    Ok((0..f.ncols())
+    let (n, k, q) = (phi.nrows(), phi.ncols(), f.ncols());
+    let (mut phi_own, mut f_own) = (None, None);
+    let phi = unit_row_stride(phi, &mut phi_own);
+    let f = unit_row_stride(f, &mut f_own);
+    let pairs = k * (k + 1) / 2;
+    let mut w = Mat::<f64>::zeros(ROW_BLOCK.min(n), q);
+    let mut prod = Mat::<f64>::zeros(ROW_BLOCK.min(n), pairs);
+    let mut acc = Mat::<f64>::zeros(q, pairs);
+    for v0 in (0..n).step_by(ROW_BLOCK) {
+        let nb = ROW_BLOCK.min(n - v0);
+        let m = &mass[v0..v0 + nb];
+        for p in 0..q {
+            let src = &col_slice(f, p)[v0..v0 + nb];
+            for ((d, &mv), &fv) in w.col_as_slice_mut(p)[..nb].iter_mut().zip(m).zip(src) {
+                *d = mv * fv;
+            }
+        }
+        let mut col = 0;
+        for a in 0..k {
+            let pa = &col_slice(phi, a)[v0..v0 + nb];
+            for b in a..k {
+                let pb = &col_slice(phi, b)[v0..v0 + nb];
+                let dst = &mut prod.col_as_slice_mut(col)[..nb];
+                for ((d, &x), &y) in dst.iter_mut().zip(pa).zip(pb) {
+                    *d = x * y;
+                }
+                col += 1;
+            }
+        }
+        let accum = if v0 == 0 { Accum::Replace } else { Accum::Add };
+        let (wb, pb) = (w.as_ref().subrows(0, nb), prod.as_ref().subrows(0, nb));
+        matmul(acc.as_mut(), accum, wb.transpose(), pb, 1.0, Par::Seq);
+    }
+    Ok((0..q)
         .map(|p| {
-            for j in 0..k {
-                for i in 0..n {
-                    w[(i, j)] = mass[i] * f[(i, p)] * phi[(i, j)];
+            let mut op = Mat::<f64>::zeros(k, k);
+            let mut col = 0;
+            for a in 0..k {
+                for b in a..k {
+                    op[(a, b)] = acc[(p, col)];
+                    op[(b, a)] = acc[(p, col)];
+                    col += 1;
                 }
             }
-            let mut op = Mat::<f64>::zeros(k, k);
-            matmul(op.as_mut(), Accum::Replace, phi.transpose(), w.as_ref(), 1.0, Par::Seq);
             op
         })
         .collect())
+}
+
+/// Vertices per block of [`multiplication_operators`].
+const ROW_BLOCK: usize = 1024;
+
+/// `m` itself when its columns are contiguous, else a contiguous copy kept in `own`.
+fn unit_row_stride<'a>(m: MatRef<'a, f64>, own: &'a mut Option<Mat<f64>>) -> MatRef<'a, f64> {
+    if m.row_stride() == 1 {
+        return m;
+    }
+    own.insert(m.to_owned()).as_ref()
 }
 
 /// Sign of the enclosed volume `Σ_t p_i·(p_j × p_k)/6` (about the centroid) of a triangle
@@ -639,7 +719,8 @@ pub fn winding_sign(vertices: &[[f64; 3]], faces: &[[u32; 3]]) -> f64 {
 /// [`crate::mesh::TriMesh::outward_orientation`] (rewound consistently and outward per
 /// component) and `sign = 1`, as the pipeline does. Face gradients are invariant to
 /// scaling the mesh, and `A_t ⟨·,·⟩` too, so `R_p` depends on the basis and `f` only.
-/// Degenerate faces (zero area) contribute nothing. Cost O(q·m·k²) for m faces.
+/// Degenerate faces (zero area) contribute nothing. Cost O(q·m·k) for the scatter over the
+/// m faces plus O(q·n·k²) for the products with the basis (n vertices).
 pub fn orientation_operators(
     vertices: &[[f64; 3]],
     faces: &[[u32; 3]],
@@ -683,45 +764,64 @@ pub fn orientation_operators(
         area.push(0.5 * len);
         normal.push(nu);
     }
-    // S_w[t, :] = (A_t/3) Σ_{v∈t} Φ[v, :]  (m×k), shared by every descriptor.
-    let mut sw = Mat::<f64>::zeros(m, k);
+    // R_p[a, b] = Σ_t s_ta Σ_i c_pti φ_{t_i} b, with s_t = (A_t/3) Σ_{v∈t} Φ[v, :] and
+    // c_pti = ⟨n_t × ∇f_p, hat_ti⟩ (so that ⟨n_t × ∇f_p, ∇g⟩_t = Σ_i c_pti g(t_i)). Gathered by
+    // vertex, R_p = G_pᵀ Φ with G_p[v, :] = Σ_{(t, i): t_i = v} c_pti s_t (n×k): a scatter over
+    // the faces, then one product per batch of descriptors.
+    let (mut phi_own, mut f_own) = (None, None);
+    let phi = unit_row_stride(phi, &mut phi_own);
+    let f = unit_row_stride(f, &mut f_own);
+    let mut s_rows = vec![0.0f64; m * k];
     for j in 0..k {
-        let col = phi.col(j);
+        let col = col_slice(phi, j);
         for (ti, t) in faces.iter().enumerate() {
-            sw[(ti, j)] =
+            s_rows[ti * k + j] =
                 area[ti] / 3.0 * (col[t[0] as usize] + col[t[1] as usize] + col[t[2] as usize]);
         }
     }
-    let mut h = Mat::<f64>::zeros(m, k);
-    let mut c = vec![[0.0; 3]; m];
-    let mut out = Vec::with_capacity(f.ncols());
-    for p in 0..f.ncols() {
-        let fp = f.col(p);
+    let q = f.ncols();
+    // Descriptors per batch: G of a batch (n × batch·k, row-major) within GATHER_BYTES.
+    let batch = (GATHER_BYTES / (8 * k * n).max(1)).clamp(1, q.max(1));
+    let mut g = vec![0.0f64; n * batch * k];
+    let mut out = Vec::with_capacity(q);
+    for p0 in (0..q).step_by(batch) {
+        let nbat = batch.min(q - p0);
+        let width = nbat * k;
+        let g = &mut g[..n * width];
+        g.fill(0.0);
+        let fcols: Vec<&[f64]> = (p0..p0 + nbat).map(|p| col_slice(f, p)).collect();
         for (ti, t) in faces.iter().enumerate() {
             let hh = &hat[ti];
-            let mut grad = [0.0; 3];
-            for (i, &v) in t.iter().enumerate() {
-                let fv = fp[v as usize];
-                for (gd, hd) in grad.iter_mut().zip(&hh[i]) {
-                    *gd += fv * hd;
+            let st = &s_rows[ti * k..(ti + 1) * k];
+            for (b, fp) in fcols.iter().enumerate() {
+                let mut grad = [0.0; 3];
+                for (i, &v) in t.iter().enumerate() {
+                    let fv = fp[v as usize];
+                    for (gd, hd) in grad.iter_mut().zip(&hh[i]) {
+                        *gd += fv * hd;
+                    }
+                }
+                let x = cross(normal[ti], grad);
+                for (i, &v) in t.iter().enumerate() {
+                    let c = dot(x, hh[i]);
+                    let row = &mut g[v as usize * width + b * k..v as usize * width + (b + 1) * k];
+                    for (r, &sv) in row.iter_mut().zip(st) {
+                        *r += c * sv;
+                    }
                 }
             }
-            // X_t = n_t × ∇f; ⟨X_t, ∇g⟩ = Σ_i g_i ⟨X_t, hat_i⟩.
-            let x = cross(normal[ti], grad);
-            c[ti] = [dot(x, hh[0]), dot(x, hh[1]), dot(x, hh[2])];
         }
-        for j in 0..k {
-            let col = phi.col(j);
-            for (ti, t) in faces.iter().enumerate() {
-                let ct = c[ti];
-                h[(ti, j)] = ct[0] * col[t[0] as usize]
-                    + ct[1] * col[t[1] as usize]
-                    + ct[2] * col[t[2] as usize];
-            }
+        // (G_p ᵀ Φ) for the batch at once: rows b·k .. (b+1)·k are R_p, p = p0 + b.
+        let gm = MatRef::from_row_major_slice(g, n, width);
+        let mut r = Mat::<f64>::zeros(width, k);
+        matmul(r.as_mut(), Accum::Replace, gm.transpose(), phi, sign, Par::Seq);
+        for b in 0..nbat {
+            out.push(r.as_ref().subrows(b * k, k).to_owned());
         }
-        let mut op = Mat::<f64>::zeros(k, k);
-        matmul(op.as_mut(), Accum::Replace, sw.transpose(), h.as_ref(), sign, Par::Seq);
-        out.push(op);
     }
     Ok(out)
 }
+
+/// Largest scatter buffer of [`orientation_operators`]: a batch of descriptors shares one
+/// product with the basis.
+const GATHER_BYTES: usize = 4 << 20;

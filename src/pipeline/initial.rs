@@ -192,7 +192,10 @@ fn descriptor_fields(
     };
     let mut fields = match d.family {
         Descriptors::Wks | Descriptors::Hks => {
-            match (spectral_signature(bx, d)?, spectral_signature(by, d)?) {
+            // The two shapes' signatures on two threads.
+            let (f, g) =
+                crate::util::join::join(|| spectral_signature(bx, d), || spectral_signature(by, d));
+            match (f?, g?) {
                 (Some(f), Some(g)) => Some((f, g)),
                 _ => None,
             }
@@ -247,13 +250,12 @@ pub(crate) fn spectral_signature(
     b: &SpectralBasis,
     d: &DescriptorOptions,
 ) -> Result<Option<Mat<f64>>, MatchError> {
-    let m = match d.family {
-        Descriptors::Wks => descriptors::wks(b, &WksOptions::default())?,
-        Descriptors::Hks => descriptors::hks(b, &HksOptions::default())?,
+    let step = d.step.max(1);
+    Ok(Some(match d.family {
+        Descriptors::Wks => descriptors::wks_every(b, &WksOptions::default(), step)?,
+        Descriptors::Hks => descriptors::hks_every(b, &HksOptions::default(), step)?,
         _ => return Ok(None),
-    };
-    let cols: Vec<usize> = (0..m.ncols()).step_by(d.step.max(1)).collect();
-    Ok(Some(Mat::from_fn(m.nrows(), cols.len(), |i, j| m[(i, cols[j])])))
+    }))
 }
 
 /// One k×k operator per descriptor column.

@@ -59,6 +59,11 @@ fn shapes_and_grids() {
     assert_eq!((h.nrows(), h.ncols()), (n, 100));
     let w = wks(&b, &WksOptions::default()).unwrap();
     assert_eq!((w.nrows(), w.ncols()), (n, 100));
+    // Every 7th column computed alone: the same columns of the same grid.
+    let w7 = descriptors::wks_every(&b, &WksOptions::default(), 7).unwrap();
+    assert_eq!((w7.nrows(), w7.ncols()), (n, 15));
+    let picked = Mat::<f64>::from_fn(n, 15, |i, j| w[(i, 7 * j)]);
+    assert!(max_rel_diff(&picked, &w7) < 1e-14);
     let lms = [0, 10, 100];
     let lh = landmark_hks(&b, &lms, &HksOptions::landmarks()).unwrap();
     assert_eq!((lh.nrows(), lh.ncols()), (n, 3 * descriptors::LANDMARK_NUM_SCALES));
@@ -428,4 +433,102 @@ fn one_distinct_eigenvalue_gives_a_band_around_it() {
     for d in [hks(&b, &HksOptions::default()).unwrap(), wks(&b, &WksOptions::default()).unwrap()] {
         assert!(d.col_iter().all(|c| c.iter().all(|x| x.is_finite())));
     }
+}
+
+/// The functional-map operators of §4.3 against their definitions, entry by entry: the
+/// multiplication operator `Σ_v D_v f_v φ_a(v) φ_b(v)` and the orientation operator
+/// `Σ_t (A_t/3) Σ_{v∈t} φ_a(v) ⟨n_t × ∇f, ∇φ_b⟩_t`, with face gradients from the 2×2 metric of
+/// two edges (not the hat-function formula of the library). 2562 vertices, so the products
+/// run over several vertex blocks, and 70 fields, so that the orientation operators come in
+/// more than one batch; the fields are passed as a strided view too.
+#[test]
+fn functional_map_operators_match_their_definitions() {
+    let (mut v, f) = synthetic::icosphere(4);
+    let mut rng = cfm::util::rng::SplitMix64::new(11);
+    for p in &mut v {
+        let r = 1.0 + 0.05 * rng.next_signed();
+        *p = p.map(|x| x * r);
+    }
+    let m = mesh(&(v, f));
+    let lap = Laplacian::new(&m, &LaplacianOptions::default()).unwrap();
+    let b = eigenbasis(&lap, &EigenOptions { k: 12, ..Default::default() }, None).unwrap();
+    let (n, k, q) = (m.n_vertices(), 12, 70);
+    let phi = b.eigenvectors.as_ref();
+    let coef: Vec<[f64; 4]> = (0..q).map(|_| [0.0; 4].map(|_| 3.0 * rng.next_signed())).collect();
+    let fields_t = Mat::<f64>::from_fn(q, n, |p, i| {
+        let (x, c) = (m.vertices()[i], coef[p]);
+        (c[0] * x[0] + c[1] * x[1] + c[2] * x[2] + c[3]).sin()
+    });
+    let fields = fields_t.transpose().to_owned();
+    let faces = m.outward_orientation().faces;
+
+    let mult = descriptors::multiplication_operators(phi, &b.mass, fields.as_ref()).unwrap();
+    let mult_strided =
+        descriptors::multiplication_operators(phi, &b.mass, fields_t.transpose()).unwrap();
+    let orient =
+        descriptors::orientation_operators(m.vertices(), &faces, phi, fields.as_ref(), 1.0)
+            .unwrap();
+    let orient_strided =
+        descriptors::orientation_operators(m.vertices(), &faces, phi, fields_t.transpose(), -1.0)
+            .unwrap();
+    assert_eq!((mult.len(), orient.len()), (q, q));
+
+    let grad = |t: &[u32; 3], g: &dyn Fn(usize) -> f64| -> [f64; 3] {
+        let p: Vec<[f64; 3]> = t.iter().map(|&i| m.vertices()[i as usize]).collect();
+        let e1: Vec<f64> = (0..3).map(|c| p[1][c] - p[0][c]).collect();
+        let e2: Vec<f64> = (0..3).map(|c| p[2][c] - p[0][c]).collect();
+        let d = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| x * y).sum::<f64>();
+        let (g11, g12, g22) = (d(&e1, &e1), d(&e1, &e2), d(&e2, &e2));
+        let det = g11 * g22 - g12 * g12;
+        let (d1, d2) = (g(t[1] as usize) - g(t[0] as usize), g(t[2] as usize) - g(t[0] as usize));
+        let (a1, a2) = ((g22 * d1 - g12 * d2) / det, (g11 * d2 - g12 * d1) / det);
+        [0, 1, 2].map(|c| a1 * e1[c] + a2 * e2[c])
+    };
+    let cross = |a: [f64; 3], b: [f64; 3]| {
+        [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+    };
+    for p in [0, 1, 37, 69] {
+        let mut want_m = Mat::<f64>::zeros(k, k);
+        let mut want_o = Mat::<f64>::zeros(k, k);
+        for a in 0..k {
+            for c in 0..k {
+                want_m[(a, c)] =
+                    (0..n).map(|i| b.mass[i] * fields[(i, p)] * phi[(i, a)] * phi[(i, c)]).sum();
+            }
+        }
+        for t in &faces {
+            let p3: Vec<[f64; 3]> = t.iter().map(|&i| m.vertices()[i as usize]).collect();
+            let nn = cross(
+                [0, 1, 2].map(|c| p3[1][c] - p3[0][c]),
+                [0, 1, 2].map(|c| p3[2][c] - p3[0][c]),
+            );
+            let len = (nn[0] * nn[0] + nn[1] * nn[1] + nn[2] * nn[2]).sqrt();
+            let (normal, area) = (nn.map(|x| x / len), 0.5 * len);
+            let x = cross(normal, grad(t, &|i| fields[(i, p)]));
+            for c in 0..k {
+                let gc = grad(t, &|i| phi[(i, c)]);
+                let inner = x[0] * gc[0] + x[1] * gc[1] + x[2] * gc[2];
+                for a in 0..k {
+                    let avg: f64 = t.iter().map(|&i| phi[(i as usize, a)]).sum();
+                    want_o[(a, c)] += area / 3.0 * avg * inner;
+                }
+            }
+        }
+        assert!(max_rel_diff(&want_m, &mult[p]) < 1e-12, "multiplication operator {p}");
+        assert!(max_rel_diff(&want_o, &orient[p]) < 1e-10, "orientation operator {p}");
+        assert!(max_rel_diff(&mult[p], &mult_strided[p]) < 1e-14);
+        assert!(max_rel_diff(&orient[p], &-&orient_strided[p]) < 1e-14, "sign");
+        for a in 0..k {
+            for c in 0..k {
+                assert_eq!(mult[p][(a, c)], mult[p][(c, a)], "exactly symmetric");
+            }
+        }
+    }
+    // Identities: the constant field multiplies by one; it has no gradient to rotate.
+    let ones = Mat::<f64>::from_fn(n, 1, |_, _| 1.0);
+    let id = descriptors::multiplication_operators(phi, &b.mass, ones.as_ref()).unwrap();
+    assert!(max_rel_diff(&Mat::identity(k, k), &id[0]) < 1e-10);
+    let zero =
+        descriptors::orientation_operators(m.vertices(), &faces, phi, ones.as_ref(), 1.0).unwrap();
+    assert!(max_abs(&zero[0]) < 1e-12);
 }
