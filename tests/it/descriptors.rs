@@ -64,6 +64,10 @@ fn shapes_and_grids() {
     assert_eq!((w7.nrows(), w7.ncols()), (n, 15));
     let picked = Mat::<f64>::from_fn(n, 15, |i, j| w[(i, 7 * j)]);
     assert!(max_rel_diff(&picked, &w7) < 1e-14);
+    let h3 = descriptors::hks_every(&b, &HksOptions::default(), 3).unwrap();
+    assert_eq!((h3.nrows(), h3.ncols()), (n, 34));
+    let picked = Mat::<f64>::from_fn(n, 34, |i, j| h[(i, 3 * j)]);
+    assert!(max_rel_diff(&picked, &h3) < 1e-14);
     let lms = [0, 10, 100];
     let lh = landmark_hks(&b, &lms, &HksOptions::landmarks()).unwrap();
     assert_eq!((lh.nrows(), lh.ncols()), (n, 3 * descriptors::LANDMARK_NUM_SCALES));
