@@ -41,7 +41,7 @@ use thiserror::Error;
 use crate::geodesic::{GeodesicError, HeatGeodesics};
 use crate::geometry::v3::{cross, dot};
 use crate::spectral::{SpectralBasis, UnitAreaBasis};
-use crate::util::col_slice;
+use crate::util::{col_slice, unit_row_stride};
 
 /// Eigenvalues at or below this (on the unit-area spectrum) count as zero (pyFM's WKS
 /// threshold, used here for the HKS time range too).
@@ -327,9 +327,7 @@ fn landmark_kernel(u: &UnitAreaBasis, k: usize, w: &[Vec<f64>], lms: &[usize]) -
 /// `Σ_{i<k} exp(−t_s λ_i) φ_i(x)²` at the times of [`hks_times`] (ascending), divided by
 /// `Σ_i exp(−t_s λ_i)` when `scaled`.
 pub fn hks(basis: &SpectralBasis, opts: &HksOptions) -> Result<Mat<f64>, DescriptorError> {
-    let u = UnitAreaBasis::new(basis);
-    let times = times_of(&u, opts)?;
-    hks_at(&u, &times, opts)
+    hks_every(basis, opts, 1)
 }
 
 /// Every `step`-th column of [`hks`] (times 0, step, 2·step, … of the same grid; pyFM's
@@ -674,14 +672,6 @@ pub fn multiplication_operators(
 
 /// Vertices per block of [`multiplication_operators`].
 const ROW_BLOCK: usize = 1024;
-
-/// `m` itself when its columns are contiguous, else a contiguous copy kept in `own`.
-fn unit_row_stride<'a>(m: MatRef<'a, f64>, own: &'a mut Option<Mat<f64>>) -> MatRef<'a, f64> {
-    if m.row_stride() == 1 {
-        return m;
-    }
-    own.insert(m.to_owned()).as_ref()
-}
 
 /// Sign of the enclosed volume `Σ_t p_i·(p_j × p_k)/6` (about the centroid) of a triangle
 /// list: +1 when the faces are wound with outward normals (or the volume is zero), −1 when

@@ -19,7 +19,7 @@
 use faer::linalg::matmul::matmul;
 use faer::{Accum, Mat, MatRef, Par};
 
-use crate::util::col_slice;
+use crate::util::{col_slice, unit_row_stride};
 
 mod prune;
 pub use prune::{PRUNE_MIN_QUERIES, PRUNE_MIN_REFS, PruneOptions, nearest_rows_pruned};
@@ -211,19 +211,9 @@ fn nearest_impl(
         return Some(out);
     }
     // Unit row stride (contiguous columns), copying the rare strided view.
-    let (q_own, r_own);
-    let queries = if queries.row_stride() == 1 {
-        queries
-    } else {
-        q_own = queries.to_owned();
-        q_own.as_ref()
-    };
-    let refs = if refs.row_stride() == 1 {
-        refs
-    } else {
-        r_own = refs.to_owned();
-        r_own.as_ref()
-    };
+    let (mut q_own, mut r_own) = (None, None);
+    let queries = unit_row_stride(queries, &mut q_own);
+    let refs = unit_row_stride(refs, &mut r_own);
     // Columns of the f32 filter: all of them, or with hints a leading half (a lower bound).
     let p = match hint {
         Some(_) if d >= PREFIX_MIN_DIM => (2 * d).div_ceil(3),

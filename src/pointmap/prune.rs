@@ -8,7 +8,7 @@ use faer::{Accum, Mat, MatRef, Par};
 use super::{
     PREFIX_MIN_DIM, QUERY_BLOCK, dist2, dist2_simd, filter_slack, hint_threshold, nearest_impl,
 };
-use crate::util::col_slice;
+use crate::util::{col_slice, unit_row_stride};
 
 /// Sizes of the partitions of [`nearest_rows_pruned`].
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -164,13 +164,8 @@ fn in_range(a: MatRef<'_, f64>, min_max: Option<f64>) -> bool {
 fn row_major(a: MatRef<'_, f64>) -> Vec<f64> {
     let (n, d) = (a.nrows(), a.ncols());
     let mut out = vec![0.0f64; n * d];
-    let own;
-    let a = if a.row_stride() == 1 {
-        a
-    } else {
-        own = a.to_owned();
-        own.as_ref()
-    };
+    let mut own = None;
+    let a = unit_row_stride(a, &mut own);
     for j0 in (0..n).step_by(8) {
         let j1 = (j0 + 8).min(n);
         for c in 0..d {

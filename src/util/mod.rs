@@ -13,6 +13,18 @@ pub(crate) fn col_slice(m: faer::MatRef<'_, f64>, c: usize) -> &[f64] {
     m.col(c).try_as_col_major().expect("unit row stride").as_slice()
 }
 
+/// `m` itself when its columns are contiguous (unit row stride), else a contiguous copy of it
+/// kept in `own`.
+pub(crate) fn unit_row_stride<'a>(
+    m: faer::MatRef<'a, f64>,
+    own: &'a mut Option<faer::Mat<f64>>,
+) -> faer::MatRef<'a, f64> {
+    if m.row_stride() == 1 {
+        return m;
+    }
+    own.insert(m.to_owned()).as_ref()
+}
+
 /// The poll that never cancels: the default of an optional `cancel: Option<&dyn Fn() -> bool>`.
 fn never() -> bool {
     false
