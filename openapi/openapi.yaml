@@ -704,6 +704,13 @@ components:
               Present when the pair was matched through coarse proxies (meshes above the
               `proxy_above` threshold): the vertex counts the pipeline ran on. The point maps are
               lifted to every vertex; `c1`, `c2` and the other diagnostics are the proxies'.
+        schedules:
+          description: |-
+            The two sample schedules' scores, `all` first, when they were compared (the default
+            `both` schedule, when the first run is kept; absent otherwise).
+          items:
+            $ref: '#/components/schemas/MatchScheduleScores'
+          type: array
         spectral_energy:
           description: |-
             ZoomOut energy of the final maps, `Σ_y m_y ‖Ψ[y] − (Φ C1ᵀ)[π_YX(y)]‖²` on unit-area
@@ -979,6 +986,48 @@ components:
       - all
       - growing
       type: string
+    MatchScheduleScores:
+      description: |-
+        The scores of one sample schedule's map on the samples where the `both` schedule compares
+        the two, three quarters of the way from k_init to k (none needs ground truth; null when
+        not finite).
+      properties:
+        coupling_residual:
+          description: '`‖C2 C1 − I‖_F` with C2 fitted on the samples (lower is better).'
+          format: double
+          type:
+          - number
+          - 'null'
+        coverage:
+          description: Share of the source samples its sample map hits (higher is better).
+          format: double
+          type:
+          - number
+          - 'null'
+        orientation:
+          description: Orientation score of its sample map carried to every target vertex (higher is better).
+          format: double
+          type:
+          - number
+          - 'null'
+        round_trip:
+          description: |-
+            Share of the target samples whose round trip through the samples returns to them
+            (higher is better).
+          format: double
+          type:
+          - number
+          - 'null'
+        schedule:
+          $ref: '#/components/schemas/MatchSampleSchedule'
+          description: The schedule.
+        selected:
+          description: Whether it is the returned map (`growing` only when it is better on all four).
+          type: boolean
+      required:
+      - schedule
+      - selected
+      type: object
     Matrix:
       additionalProperties: false
       description: |-

@@ -71,9 +71,10 @@ pub struct MatchArgs {
     zoomout_full_iters: usize,
     /// `--refine zoomout` with samples: which samples the iterations use. `all` at every
     /// size; `growing`, a leading part that grows with the size (all of them in the last
-    /// eighth); `both`, the two from the same initial map, the one better oriented at the
-    /// retry's decision size going on (with `--method fm` and the retry on).
-    #[arg(long, value_enum, default_value_t = ScheduleArg::All)]
+    /// eighth); `both` (the default), the two from the same initial map to three quarters
+    /// of the sizes, `growing` going on only when its scores on the samples are better on
+    /// all four (`diagnostics.schedules`; with `--method fm` and the retry on, else `all`).
+    #[arg(long, value_enum, default_value_t = ScheduleArg::Both)]
     zoomout_schedule: ScheduleArg,
     /// `--refine zoomout` with samples: bijective ZoomOut of both directions from size
     /// K_START on (with `--method fm` from C1 and its converse, otherwise from C1 and C2), as `K_START,STEP,FINAL_ITERS,FULL_ITERS` (see

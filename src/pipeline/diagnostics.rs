@@ -29,10 +29,13 @@ pub struct Diagnostics {
     /// map. Needs no ground truth. NaN when every image triangle is degenerate.
     pub orientation: f64,
     /// The candidates of the orientation retry ([`super::MatchOptions::retry_below`]), the
-    /// first run first (with [`super::SampleSchedule::Both`] its two schedules, then the
-    /// retry's); empty when there was one schedule and the orientation score of the first
-    /// run at the decision size ([`super::decision_size`]) was not below the threshold.
+    /// first run first; empty when the orientation score of the first run at the decision
+    /// size ([`super::decision_size`]) was not below the threshold.
     pub orientation_retry: Vec<RetryCandidate>,
+    /// With [`super::SampleSchedule::Both`], when the first run is kept: the scores of the two
+    /// schedules' maps at [`super::schedule_decision_size`], `all` first, and which one went
+    /// on ([`super::dominates`]); otherwise empty.
+    pub schedules: Vec<super::ScheduleScores>,
     /// The vertex counts (source, target) of the meshes the pipeline ran on when the pair was
     /// matched through proxies ([`super::ProxyPlan`]; a mesh below the threshold counts its
     /// own vertices); `None` at full resolution.

@@ -12,6 +12,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::pipeline::{
     Diagnostics, MatchOptions, MatchResult, RetryCandidate, RetryStart, SampleSchedule,
+    ScheduleScores,
 };
 
 /// Direction text of `C1` in reports.
@@ -139,6 +140,40 @@ impl From<&RetryCandidate> for RetryReport {
     }
 }
 
+/// The scores of one sample schedule's map on the samples where the `both` schedule compares
+/// the two, three quarters of the way from k_init to k (none needs ground truth; null when
+/// not finite).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[cfg_attr(feature = "service", derive(utoipa::ToSchema), schema(as = MatchScheduleScores))]
+pub struct ScheduleReport {
+    /// The schedule.
+    pub schedule: ReportSchedule,
+    /// Orientation score of its sample map carried to every target vertex (higher is better).
+    pub orientation: Option<f64>,
+    /// Share of the source samples its sample map hits (higher is better).
+    pub coverage: Option<f64>,
+    /// Share of the target samples whose round trip through the samples returns to them
+    /// (higher is better).
+    pub round_trip: Option<f64>,
+    /// `‖C2 C1 − I‖_F` with C2 fitted on the samples (lower is better).
+    pub coupling_residual: Option<f64>,
+    /// Whether it is the returned map (`growing` only when it is better on all four).
+    pub selected: bool,
+}
+
+impl From<&ScheduleScores> for ScheduleReport {
+    fn from(s: &ScheduleScores) -> Self {
+        ScheduleReport {
+            schedule: s.schedule.into(),
+            orientation: finite(s.orientation),
+            coverage: finite(s.coverage),
+            round_trip: finite(s.round_trip),
+            coupling_residual: finite(s.coupling_residual),
+            selected: s.selected,
+        }
+    }
+}
+
 /// Pipeline diagnostics of a match (non-finite values are `null`).
 #[derive(Debug, Clone, PartialEq, Serialize)]
 #[cfg_attr(feature = "service", derive(utoipa::ToSchema), schema(as = MatchDiagnostics))]
@@ -163,6 +198,10 @@ pub struct DiagnosticsReport {
     /// The candidates of the orientation retry, the first run first (empty when its score
     /// was not below `retry_below`).
     pub orientation_retry: Vec<RetryReport>,
+    /// The two sample schedules' scores, `all` first, when they were compared (the default
+    /// `both` schedule, when the first run is kept; absent otherwise).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub schedules: Vec<ScheduleReport>,
     /// Present when the pair was matched through coarse proxies (meshes above the
     /// `proxy_above` threshold): the vertex counts the pipeline ran on. The point maps are
     /// lifted to every vertex; `c1`, `c2` and the other diagnostics are the proxies'.
@@ -191,6 +230,7 @@ impl From<&Diagnostics> for DiagnosticsReport {
             spectral_energy: finite(d.spectral_energy),
             orientation: finite(d.orientation),
             orientation_retry: d.orientation_retry.iter().map(RetryReport::from).collect(),
+            schedules: d.schedules.iter().map(ScheduleReport::from).collect(),
             proxy: d.proxy.map(|(s, t)| ProxyReport { source_vertices: s, target_vertices: t }),
         }
     }

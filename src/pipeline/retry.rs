@@ -15,6 +15,7 @@ use super::refinement::{
     SampledRun, SharedSamples, finish_sampled, pointmap_maybe_hinted, refine, samples,
     seed_from_samples, start_sampled,
 };
+use super::schedules::{ScheduleScores, dominates};
 use crate::descriptors;
 use crate::eval::orientation::map_orientation;
 use crate::fmap;
@@ -22,6 +23,7 @@ use crate::fmap::fm::{PyFmOptions, PyFmProblem};
 use crate::mesh::TriMesh;
 use crate::refine::{self, ZoomOutOptions};
 use crate::spectral::{self, SpectralBasis, UnitAreaBasis};
+use SampleSchedule::Growing;
 
 /// A candidate of the retry, paused at the decision size: where it started, its descriptor
 /// band, its initial maps (`run`, an index into the list of runs: the two sample schedules
@@ -56,7 +58,10 @@ pub fn decision_size(k_init: usize, k: usize) -> usize {
 /// ties, NaN never wins) goes on: the rest of its ZoomOut, its first full-resolution map, its
 /// full-resolution iterations and final searches. So a retry costs each further candidate's
 /// initial map and the first part of its ZoomOut, and a map that wins is the map of its run
-/// alone, bit for bit.
+/// alone, bit for bit. With [`SampleSchedule::Both`] and the first run kept, the growing
+/// schedule competes with it at [`schedule_decision_size`] ([`choose_schedule`]; stage
+/// `second_schedule`: the growing run to there and the scoring), and again only the kept
+/// run goes on.
 pub(crate) fn run_with_retry(
     source: &TriMesh,
     target: &TriMesh,
@@ -70,24 +75,24 @@ pub(crate) fn run_with_retry(
         (Some(plan), Some(below)) if opts.method == Method::Fm => (*plan, below),
         _ => return super::run_once(source, target, bx, by, opts, None, cancel),
     };
-    // With both schedules the first run is started with every sample first, then growing.
-    let schedules: &[SampleSchedule] = match plan.schedule {
-        SampleSchedule::Both => &[SampleSchedule::All, SampleSchedule::Growing],
-        _ => std::slice::from_ref(&plan.schedule),
-    };
+    // With both schedules, the first run and the retry's candidates use every sample; the
+    // growing schedule runs from the kept candidate's initial map after the retry.
+    let both = plan.schedule == SampleSchedule::Both;
+    let schedule = if both { SampleSchedule::All } else { plan.schedule };
     let pause = decision_size(opts.k_init, opts.k);
     // Every candidate runs on the same samples: drawn by the first run, reused by the rest.
     let drawn = SharedSamples::new();
-    let begin = |run: &Started, schedule: SampleSchedule| {
+    let begin_to = |run: &Started, schedule: SampleSchedule, pause: usize| {
         crate::util::progress::stage("ZoomOut on the samples");
         let plan = ZoomOutPlan { schedule, ..plan };
         let units = (&run.ux, &run.uy);
         let c1 = run.init.c1.as_ref();
         start_sampled(meshes, units, c1, (&plan, &drawn), (pause, opts.k), cancel)
     };
+    let begin = |run: &Started, schedule: SampleSchedule| begin_to(run, schedule, pause);
     let first = Started::new(meshes, (bx, by), opts, None, cancel)?;
     let t_refine = Instant::now();
-    let Some(z) = begin(&first, schedules[0])? else {
+    let Some(z) = begin(&first, schedule)? else {
         // Not on samples: no decision point, no retry.
         let mut first = first;
         let maps = (first.init.c1.clone(), first.init.c2.clone());
@@ -98,7 +103,7 @@ pub(crate) fn run_with_retry(
     let band = opts.descriptors.band(opts.k);
     let start = RetryStart::Descriptors;
     let mut runs = vec![first];
-    let first = scored(meshes, (start, band, schedules[0]), (&runs, 0), (z, &drawn), cancel)?;
+    let first = scored(meshes, (start, band, schedule), (&runs, 0), (z, &drawn), cancel)?;
     let mut candidates = vec![first];
     // The candidate `kind` (start, band, schedule) of `runs[run]`, paused at the decision size
     // and scored.
@@ -107,14 +112,7 @@ pub(crate) fn run_with_retry(
             .map(|z| scored(meshes, kind, (runs, run), (z, &drawn), cancel))
             .transpose()
     };
-    let t_schedules = Instant::now();
-    for &schedule in &schedules[1..] {
-        candidates.extend(candidate(&runs, 0, (start, band, schedule))?);
-    }
-    let schedule_seconds = t_schedules.elapsed().as_secs_f64();
-    // The retry fires on the first schedule's score, as with one schedule, and its
-    // candidates run with that schedule; the selection is over all candidates.
-    let (score, schedule) = (candidates[0].score, schedules[0]);
+    let score = candidates[0].score;
     let fired = score < below;
     let t_retry = Instant::now();
     if fired {
@@ -156,7 +154,20 @@ pub(crate) fn run_with_retry(
     let sampling = candidates[0].zoomout.sampling();
     let chosen = candidates.swap_remove(best);
     let run = runs.swap_remove(chosen.run);
-    let probe = chosen.zoomout.probe(target, (&run.ux, &run.uy), &drawn, cancel)?;
+    // The growing schedule competes with the first run only: a retry candidate that won goes
+    // on with every sample, as it was chosen.
+    let (zoomout, schedule_choice) = if both && chosen.start == RetryStart::Descriptors {
+        let at = schedule_decision_size(opts.k_init, opts.k);
+        let mut all = chosen.zoomout;
+        all.run_to(at, cancel)?;
+        let t = Instant::now();
+        let growing = begin_to(&run, Growing, at)?;
+        let (kept, choice) = choose_schedule(meshes, &run, all, growing, &drawn, cancel)?;
+        (kept, Some((choice, t.elapsed().as_secs_f64())))
+    } else {
+        (chosen.zoomout, None)
+    };
+    let probe = zoomout.probe(target, (&run.ux, &run.uy), &drawn, cancel)?;
     let t = Instant::now();
     crate::util::progress::stage("full-resolution maps");
     let [_, zoomout_samples, probe_search] = probe.seconds;
@@ -167,19 +178,53 @@ pub(crate) fn run_with_retry(
     // Where the returned run's refinement went (the other candidates are in
     // orientation_retry and second_schedule).
     seconds.extend([("sampling", sampling), zoomout_samples, probe_search]);
-    if schedules.len() > 1 {
-        seconds.push(("second_schedule", schedule_seconds));
-    }
     seconds.push(("full_resolution", t_finish));
     let mut result = run.finish(meshes, r);
     if fired {
         seconds.push(("orientation_retry", retry_seconds));
-    }
-    if fired || schedules.len() > 1 {
         result.diagnostics.orientation_retry = report;
+    }
+    if let Some((choice, secs)) = schedule_choice {
+        seconds.push(("second_schedule", secs));
+        result.diagnostics.schedules = choice.to_vec();
     }
     result.seconds = seconds;
     Ok(result)
+}
+
+/// The size at which [`SampleSchedule::Both`] compares its two schedules: three quarters of
+/// the way from k_init to k (80 for 20 → 100). Comparing there, instead of at k, saves the
+/// last quarter of one of the two runs, its most expensive part (bench/MATCH.md).
+pub fn schedule_decision_size(k_init: usize, k: usize) -> usize {
+    (k_init + (3 * k.saturating_sub(k_init)).div_ceil(4)).min(k)
+}
+
+/// The choice of [`SampleSchedule::Both`]: `all`, the first run's ZoomOut on every sample, and
+/// `growing`, the ZoomOut of the growing schedule from the same run's initial map (`None`: not
+/// on samples), both paused at [`schedule_decision_size`], are scored on the samples
+/// ([`super::schedules::score`]); `growing` is returned to go on only when its scores
+/// dominate ([`dominates`]). Also returns both scores, `all`'s first.
+fn choose_schedule(
+    meshes: (&TriMesh, &TriMesh),
+    run: &Started,
+    all: SampledRun,
+    growing: Option<SampledRun>,
+    drawn: &SharedSamples,
+    cancel: &dyn Fn() -> bool,
+) -> Result<(SampledRun, [ScheduleScores; 2]), MatchError> {
+    let growing = growing.expect("the growing schedule runs on the same samples");
+    let (sx, sy) = drawn.get().expect("a started run has drawn its samples");
+    let bases = (run.ux.eigenvectors.as_ref(), run.uy.eigenvectors.as_ref());
+    let score = |z: &SampledRun, schedule| {
+        let hint = z.sample_map().unwrap_or_default();
+        let c = (schedule, z.c1(), hint);
+        super::schedules::score(meshes, bases, (sx, sy), c, cancel)
+    };
+    let mut a = score(&all, SampleSchedule::All)?;
+    let mut g = score(&growing, Growing)?;
+    let keep = dominates(&g, &a);
+    (a.selected, g.selected) = (!keep, keep);
+    Ok((if keep { growing } else { all }, [a, g]))
 }
 
 /// The candidate of the highest score, the first one on ties (NaN never wins).

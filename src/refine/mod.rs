@@ -22,6 +22,7 @@ use crate::pointmap::pointmap_from_c1;
 pub use bijective::{BijectiveOptions, SampleBijective, bijective_zoomout_subsampled};
 pub(crate) use bijective::{bijective_fit, stacked};
 pub use icp::{IcpOptions, icp};
+pub(crate) use zoomout::qr_solve;
 pub use zoomout::{
     SampleZoomOut, SampledZoomOut, ZoomOutOptions, active_samples, zoomout, zoomout_subsampled,
 };

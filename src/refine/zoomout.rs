@@ -312,7 +312,7 @@ impl SampledZoomOut {
 /// `R[:rows, :rows]⁻¹ Q[:, :rows]ᵀ rhs`: the least-squares solution X (rows×c) of
 /// `B[:, :rows] X ≈ rhs` (rhs m×c) from the thin QR `B = Q R` (Q m×k, R k×k, rows ≤ k). Valid for
 /// every column prefix, since Householder QR of a prefix of B is the prefix of its QR.
-fn qr_solve(
+pub(crate) fn qr_solve(
     q_thin: MatRef<'_, f64>,
     r_thin: MatRef<'_, f64>,
     rhs: MatRef<'_, f64>,

@@ -274,8 +274,71 @@ fn retry_keeps_the_best_oriented_candidate() {
     assert!(c[0].selected && c[0].start == RetryStart::Descriptors);
 }
 
+/// The index of the nearest row of `refs` to each row of `queries`, by brute force.
+fn brute_nearest(queries: faer::MatRef<'_, f64>, refs: faer::MatRef<'_, f64>) -> Vec<u32> {
+    let d = |i: usize, r: usize| -> f64 {
+        (0..queries.ncols()).map(|j| (queries[(i, j)] - refs[(r, j)]).powi(2)).sum()
+    };
+    (0..queries.nrows())
+        .map(|i| (0..refs.nrows()).min_by(|&a, &b| d(i, a).total_cmp(&d(i, b))).unwrap() as u32)
+        .collect()
+}
+
+/// The four scores of `pipeline::ScheduleScores` (orientation, coverage, round trip, coupling
+/// residual) of `schedule`'s map at the end of the ZoomOut on the samples, recomputed here
+/// from their definitions: brute-force searches both ways and C2 by faer's least squares.
+fn end_of_samples_scores(
+    (x, y): (&TriMesh, &TriMesh),
+    (bx, by): (&SpectralBasis, &SpectralBasis),
+    opts: &MatchOptions,
+    schedule: SampleSchedule,
+) -> [f64; 4] {
+    use cfm::geometry::sampling::{euclidean_farthest_points, farthest_from_centroid};
+    use cfm::refine::{SampledZoomOut, ZoomOutOptions};
+    use faer::linalg::solvers::SolveLstsq;
+    let Refinement::ZoomOut(plan) = &opts.refine else { panic!("a ZoomOut plan") };
+    let none = MatchOptions { refine: Refinement::None, retry_below: None, ..opts.clone() };
+    let c0 = pipeline::match_bases(x, y, bx, by, &none, None).unwrap().c1;
+    let (ux, uy) = (UnitAreaBasis::new(bx), UnitAreaBasis::new(by));
+    let ns = plan.samples.unwrap().max(opts.k);
+    let sample = |m: &TriMesh| {
+        euclidean_farthest_points(m.vertices(), ns, farthest_from_centroid(m.vertices()))
+    };
+    let (sx, sy) = (sample(x), sample(y));
+    let grow = schedule == SampleSchedule::Growing;
+    let zo = ZoomOutOptions { k_final: opts.k, step: 1, grow };
+    let (phi, psi) = (ux.eigenvectors.as_ref(), uy.eigenvectors.as_ref());
+    let c1 = SampledZoomOut::new(phi, psi, c0.as_ref(), &sx, &sy, &zo)
+        .unwrap()
+        .finish(&|| false)
+        .unwrap()
+        .c1;
+    let k = opts.k;
+    let phi_s = faer::Mat::<f64>::from_fn(ns, k, |i, j| phi[(sx[i] as usize, j)]);
+    let psi_s = faer::Mat::<f64>::from_fn(ns, k, |i, j| psi[(sy[i] as usize, j)]);
+    let emb = &phi_s * c1.transpose();
+    let t2s = brute_nearest(psi_s.as_ref(), emb.as_ref());
+    let s2t = brute_nearest(emb.as_ref(), psi_s.as_ref());
+    let centres: Vec<[f64; 3]> = sy.iter().map(|&v| y.vertices()[v as usize]).collect();
+    let owner = cfm::pointmap::nearest_3d(&centres, y.vertices());
+    let spread: Vec<u32> = owner.iter().map(|&s| sx[t2s[s as usize] as usize]).collect();
+    let mut hit = t2s.clone();
+    hit.sort_unstable();
+    hit.dedup();
+    let back = (0..ns).filter(|&i| s2t[t2s[i] as usize] as usize == i).count();
+    let rhs = faer::Mat::<f64>::from_fn(ns, k, |i, j| psi_s[(s2t[i] as usize, j)]);
+    let c2 = phi_s.qr().solve_lstsq(&rhs);
+    let residual = &c2 * &c1 - faer::Mat::<f64>::identity(k, k);
+    [
+        map_orientation(x, y, &spread),
+        hit.len() as f64 / ns as f64,
+        back as f64 / ns as f64,
+        residual.norm_l2(),
+    ]
+}
+
 #[test]
-fn both_schedules_keep_the_better_oriented_one() {
+fn both_schedules_keep_growing_only_when_it_dominates() {
     let Pair { x, y, bx, by, .. } = pair();
     let with = |schedule, retry_below| {
         let plan = ZoomOutPlan { samples: Some(400), schedule, ..Default::default() };
@@ -284,34 +347,75 @@ fn both_schedules_keep_the_better_oriented_one() {
     };
     let below = small_opts().retry_below;
     let both = with(SampleSchedule::Both, below);
-    let c = &both.diagnostics.orientation_retry;
+    // The retry does not fire on this pair: the two schedules are reported, all first.
+    assert!(both.diagnostics.orientation_retry.is_empty());
+    let c = &both.diagnostics.schedules;
     println!("{c:?}");
-    // Both schedules of the first run are reported (the retry does not fire on this pair), in
-    // order, each with its score at the decision size.
     assert_eq!(c.len(), 2, "{c:?}");
-    assert_eq!((c[0].start, c[0].schedule), (RetryStart::Descriptors, SampleSchedule::All));
-    assert_eq!((c[1].start, c[1].schedule), (RetryStart::Descriptors, SampleSchedule::Growing));
-    for cand in c {
-        let plan =
-            ZoomOutPlan { samples: Some(400), schedule: cand.schedule, ..Default::default() };
+    assert_eq!((c[0].schedule, c[1].schedule), (SampleSchedule::All, SampleSchedule::Growing));
+    for s in c {
+        let plan = ZoomOutPlan { samples: Some(400), schedule: s.schedule, ..Default::default() };
         let o = MatchOptions { refine: Refinement::ZoomOut(plan), ..small_opts() };
-        assert_eq!(cand.orientation, decision_score((&x, &y), (&bx, &by), &o));
+        let want = end_of_samples_scores((&x, &y), (&bx, &by), &o, s.schedule);
+        let got = [s.orientation, s.coverage, s.round_trip, s.coupling_residual];
+        for (g, w) in got.iter().zip(want) {
+            assert!(
+                (g - w).abs() <= 1e-9 * w.abs().max(1.0),
+                "{:?}: {got:?} against {want:?}",
+                s.schedule
+            );
+        }
+        assert!(s.coverage > 0.0 && s.coverage <= 1.0 && s.round_trip <= 1.0, "{s:?}");
     }
-    // The better-oriented one (the first on a tie) is returned: the map of that schedule alone.
-    let sel = if c[1].orientation > c[0].orientation { 1 } else { 0 };
-    assert!(c[sel].selected && !c[1 - sel].selected);
-    let alone = with(c[sel].schedule, below);
+    // Growing is kept exactly when it dominates, and the map is then that schedule's alone.
+    let keep = pipeline::dominates(&c[1], &c[0]);
+    assert!(c[usize::from(keep)].selected && !c[usize::from(!keep)].selected);
+    let alone = with(c[usize::from(keep)].schedule, below);
     assert_eq!(both.target_to_source, alone.target_to_source);
     assert_eq!(both.source_to_target, alone.source_to_target);
     assert!(both.seconds.iter().any(|(s, _)| *s == "second_schedule"));
-    // One schedule and no retry: nothing reported.
-    assert!(alone.diagnostics.orientation_retry.is_empty());
-    // A forced retry runs its half-band candidate with the first schedule, after both.
+    // One schedule: nothing reported.
+    assert!(alone.diagnostics.schedules.is_empty());
+    // A forced retry runs its candidates with every sample; the two schedules compete only
+    // when the first run is kept.
     let forced = with(SampleSchedule::Both, Some(2.0));
-    let c = &forced.diagnostics.orientation_retry;
-    assert_eq!(c.len(), 3, "{c:?}");
-    assert_eq!((c[2].start, c[2].schedule), (RetryStart::HalfBand, SampleSchedule::All));
-    assert_eq!(c.iter().filter(|c| c.selected).count(), 1);
+    let r = &forced.diagnostics.orientation_retry;
+    assert_eq!(r.len(), 2, "{r:?}");
+    assert!(r.iter().all(|c| c.schedule == SampleSchedule::All), "{r:?}");
+    assert_eq!(r.iter().filter(|c| c.selected).count(), 1);
+    let first_kept = r[0].selected;
+    assert_eq!(forced.diagnostics.schedules.len(), if first_kept { 2 } else { 0 });
+}
+
+#[test]
+fn dominance_is_strict_on_all_four_scores() {
+    use cfm::pipeline::ScheduleScores;
+    let a = ScheduleScores {
+        schedule: SampleSchedule::All,
+        orientation: 0.8,
+        coverage: 0.6,
+        round_trip: 0.3,
+        coupling_residual: 2.0,
+        selected: false,
+    };
+    let b = ScheduleScores {
+        schedule: SampleSchedule::Growing,
+        orientation: 0.81,
+        coverage: 0.61,
+        round_trip: 0.31,
+        coupling_residual: 1.9,
+        ..a
+    };
+    assert!(pipeline::dominates(&b, &a) && !pipeline::dominates(&a, &b));
+    assert!(!pipeline::dominates(&a, &a), "a tie is not better");
+    for worse in [
+        ScheduleScores { orientation: 0.8, ..b },
+        ScheduleScores { coverage: 0.5, ..b },
+        ScheduleScores { round_trip: f64::NAN, ..b },
+        ScheduleScores { coupling_residual: 2.0, ..b },
+    ] {
+        assert!(!pipeline::dominates(&worse, &a), "{worse:?}");
+    }
 }
 
 #[test]
