@@ -13,7 +13,7 @@ use crate::mesh::TriMesh;
 use crate::pointmap::nearest_rows_two_threads;
 
 /// The scores of one schedule's map where the two are compared (C1 of the size
-/// [`super::schedule_decision_size`], k_d×k_d; on the sample sets S_X, S_Y of both shapes).
+/// [`super::schedule_decision_size`], k_s×k_s; on the sample sets S_X, S_Y of both shapes).
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct ScheduleScores {
     /// The schedule.
@@ -24,9 +24,9 @@ pub struct ScheduleScores {
     /// The share of the source samples that π_YX hits. Higher is better.
     pub coverage: f64,
     /// The share of the target samples `y` whose round trip `π_XY(π_YX(y))` is `y`, with
-    /// π_XY(x) = argmin_y ‖(Φ C1ᵀ)[x] − Ψ[y]‖ on the samples. Higher is better.
+    /// `π_XY(x) = argmin_y ‖(Φ C1ᵀ)[x] − Ψ[y]‖` on the samples. Higher is better.
     pub round_trip: f64,
-    /// `‖C2 C1 − I‖_F`, with C2 (k_d×k_d) the least-squares fit `Φ_S C2 ≈ Ψ_S[π_XY]` on the
+    /// `‖C2 C1 − I‖_F`, with C2 (k_s×k_s) the least-squares fit `Φ_S C2 ≈ Ψ_S[π_XY]` on the
     /// source samples. Lower is better.
     pub coupling_residual: f64,
     /// Whether its map is the returned one.
