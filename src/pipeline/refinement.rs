@@ -176,41 +176,7 @@ impl SampledRun {
     }
 
     /// The rest of the ZoomOut on the samples, to size k, then π_YX = R1(C1) at full
-    /// resolution, hinted by the samples' map ([`SampledEnd::probe`]).
-    pub(crate) fn probe(
-        self,
-        target: &TriMesh,
-        units: (&UnitAreaBasis, &UnitAreaBasis),
-        samples: &SharedSamples,
-        cancel: &dyn Fn() -> bool,
-    ) -> Result<SampledProbe, MatchError> {
-        self.finish_samples(cancel)?.probe(target, units, samples, cancel)
-    }
-
-    /// The rest of the ZoomOut on the samples, to size k.
-    pub(crate) fn finish_samples(
-        self,
-        cancel: &dyn Fn() -> bool,
-    ) -> Result<SampledEnd, MatchError> {
-        let t = Instant::now();
-        let r = self.chain.finish(cancel)?;
-        let zoomout = self.zoomout + t.elapsed().as_secs_f64();
-        Ok(SampledEnd { c1: r.c1, sample_map: r.sample_map, sampling: self.sampling, zoomout })
-    }
-}
-
-/// A sampled single-direction ZoomOut run to its final size k ([`SampledRun::finish_samples`]).
-pub(crate) struct SampledEnd {
-    /// C1 (k×k).
-    pub c1: Mat<f64>,
-    /// The sample map of the last iteration: for each Y sample, an index into the X samples.
-    pub sample_map: Vec<u32>,
-    sampling: f64,
-    zoomout: f64,
-}
-
-impl SampledEnd {
-    /// π_YX = R1(C1) at full resolution, hinted by the samples' map.
+    /// resolution, hinted by the samples' map.
     pub(crate) fn probe(
         self,
         target: &TriMesh,
@@ -219,18 +185,21 @@ impl SampledEnd {
         cancel: &dyn Fn() -> bool,
     ) -> Result<SampledProbe, MatchError> {
         let t = Instant::now();
+        let r = self.chain.finish(cancel)?;
+        let t_zoomout = self.zoomout + t.elapsed().as_secs_f64();
+        let t = Instant::now();
         let (sx, sy) = samples.get().expect("a started run has drawn its samples");
         // For each Y vertex a guess of its X match (the match of its nearest Y sample), the
         // hint of the first full-resolution search.
-        let seed = seed_from_samples(target.vertices(), sx, sy, &self.sample_map);
+        let seed = seed_from_samples(target.vertices(), sx, sy, &r.sample_map);
         let (phi, psi) = (ux.eigenvectors.as_ref(), uy.eigenvectors.as_ref());
-        let t2s = pointmap_maybe_hinted(phi, psi, self.c1.as_ref(), Some(&seed), cancel)?;
+        let t2s = pointmap_maybe_hinted(phi, psi, r.c1.as_ref(), Some(&seed), cancel)?;
         let seconds = [
             ("sampling", self.sampling),
-            ("zoomout_samples", self.zoomout),
+            ("zoomout_samples", t_zoomout),
             ("probe_search", t.elapsed().as_secs_f64()),
         ];
-        Ok(SampledProbe { c1: self.c1, t2s, seconds })
+        Ok(SampledProbe { c1: r.c1, t2s, seconds })
     }
 }
 

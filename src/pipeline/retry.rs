@@ -26,9 +26,9 @@ use crate::spectral::{self, SpectralBasis, UnitAreaBasis};
 use SampleSchedule::Growing;
 
 /// A candidate of the retry, paused at the decision size: where it started, its descriptor
-/// band, its initial maps (`run`, an index into the list of runs: the two sample schedules
-/// share one), its sample schedule, its sampled ZoomOut so far, and the orientation score and
-/// spectral energy of that ZoomOut's sample map carried to every target vertex.
+/// band, its initial maps (`run`, an index into the list of runs), its sample schedule, its
+/// sampled ZoomOut so far, and the orientation score and spectral energy of that ZoomOut's
+/// sample map carried to every target vertex.
 struct Candidate {
     start: RetryStart,
     band: usize,
@@ -76,7 +76,7 @@ pub(crate) fn run_with_retry(
         _ => return super::run_once(source, target, bx, by, opts, None, cancel),
     };
     // With both schedules, the first run and the retry's candidates use every sample; the
-    // growing schedule runs from the kept candidate's initial map after the retry.
+    // growing schedule runs from the first run's initial map when the retry keeps it.
     let both = plan.schedule == SampleSchedule::Both;
     let schedule = if both { SampleSchedule::All } else { plan.schedule };
     let pause = decision_size(opts.k_init, opts.k);
