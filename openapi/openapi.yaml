@@ -706,8 +706,8 @@ components:
               lifted to every vertex; `c1`, `c2` and the other diagnostics are the proxies'.
         schedules:
           description: |-
-            The two sample schedules' scores, `all` first, when they were compared (the default
-            `both` schedule, when the first run is kept; absent otherwise).
+            The two sample schedules' scores, `all` first, when they were compared (the `both`
+            schedule, when the first run is kept; absent otherwise).
           items:
             $ref: '#/components/schemas/MatchScheduleScores'
           type: array

@@ -70,11 +70,11 @@ pub struct MatchArgs {
     #[arg(long, default_value_t = 1)]
     zoomout_full_iters: usize,
     /// `--refine zoomout` with samples: which samples the iterations use. `all` at every
-    /// size; `growing`, a leading part that grows with the size (all of them in the last
-    /// eighth); `both` (the default), the two from the same initial map to three quarters
+    /// size (the default); `growing`, a leading part that grows with the size (all of them in
+    /// the last eighth); `both`, the two from the same initial map to three quarters
     /// of the sizes, `growing` going on only when its scores on the samples are better on
     /// all four (`diagnostics.schedules`; with `--method fm` and the retry on, else `all`).
-    #[arg(long, value_enum, default_value_t = ScheduleArg::Both)]
+    #[arg(long, value_enum, default_value_t = ScheduleArg::All)]
     zoomout_schedule: ScheduleArg,
     /// `--refine zoomout` with samples: bijective ZoomOut of both directions from size
     /// K_START on (with `--method fm` from C1 and its converse, otherwise from C1 and C2), as `K_START,STEP,FINAL_ITERS,FULL_ITERS` (see

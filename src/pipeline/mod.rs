@@ -34,14 +34,15 @@
 //!    the first map is kept) and on the held-out FAUST 012 → BCICP 001 (−0.53; the mirror
 //!    repair, 0.70, is kept), and on no other pair, whose scores there are 0.69–0.95
 //!    (bench/MATCH.md).
-//! 5. The sample schedule ([`SampleSchedule::Both`]): when the first run is kept, a second
-//!    ZoomOut from its initial map fits each size on a leading part of the samples that
-//!    grows with the size ([`SampleSchedule::Growing`]). Both are paused three quarters of
-//!    the way ([`schedule_decision_size`]: 80 for 20 → 100) and scored on the samples
-//!    ([`ScheduleScores`]: orientation, coverage, round trip, ‖C2C1 − I‖); the growing run goes
-//!    on only when it is better on all four ([`dominates`]). The two land in different basins
-//!    on some pairs (FAUST 000/012: 0.0455 with every sample, 0.0199 growing), and the
-//!    scores tell them apart without ground truth (bench/MATCH.md).
+//!
+//! Not the default yet: with [`SampleSchedule::Both`], when the first run is kept, a second
+//! ZoomOut from its initial map fits each size on a leading part of the samples that grows
+//! with the size ([`SampleSchedule::Growing`]). Both are paused three quarters of the way
+//! ([`schedule_decision_size`]: 80 for 20 → 100) and scored on the samples
+//! ([`ScheduleScores`]: orientation, coverage, round trip, ‖C2C1 − I‖); the growing run goes
+//! on only when it is better on all four ([`dominates`]). The two land in different basins on
+//! some pairs (FAUST 000/012: 0.0455 with every sample, 0.0199 growing), and the scores tell
+//! them apart without ground truth (bench/MATCH.md, which says why it is not the default).
 //!
 //! Meshes above [`MatchOptions::proxy`]'s threshold (60 000 vertices by default) are matched
 //! through coarse proxies, and the point maps lifted to every vertex ([`proxy`]).

@@ -69,18 +69,18 @@ pub struct ZoomOutPlan {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize)]
 #[serde(rename_all = "lowercase")]
 pub enum SampleSchedule {
-    /// Every sample at every size.
+    /// Every sample at every size (the default).
+    #[default]
     All,
     /// A leading part that grows with the size ([`crate::refine::active_samples`]: about
     /// `samples · k / k_final`, in eighths), all of them in the last eighth of the sizes.
     Growing,
-    /// The default. With [`Method::Fm`] and the orientation retry on
+    /// With [`Method::Fm`] and the orientation retry on
     /// ([`MatchOptions::retry_below`]): the run and the retry as with [`Self::All`]; when the
     /// first run is kept, the growing schedule also runs from its initial map, both are
     /// paused at [`super::schedule_decision_size`] and scored on the samples
     /// ([`super::ScheduleScores`]), and the growing one goes on only when it is better on all
     /// four measures ([`super::dominates`]). Otherwise as [`Self::All`].
-    #[default]
     Both,
 }
 
@@ -109,7 +109,7 @@ impl Default for ZoomOutPlan {
             step: 1,
             full_iters: 1,
             bijective: None,
-            schedule: SampleSchedule::Both,
+            schedule: SampleSchedule::All,
         }
     }
 }

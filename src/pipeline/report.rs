@@ -198,8 +198,8 @@ pub struct DiagnosticsReport {
     /// The candidates of the orientation retry, the first run first (empty when its score
     /// was not below `retry_below`).
     pub orientation_retry: Vec<RetryReport>,
-    /// The two sample schedules' scores, `all` first, when they were compared (the default
-    /// `both` schedule, when the first run is kept; absent otherwise).
+    /// The two sample schedules' scores, `all` first, when they were compared (the `both`
+    /// schedule, when the first run is kept; absent otherwise).
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub schedules: Vec<ScheduleReport>,
     /// Present when the pair was matched through coarse proxies (meshes above the

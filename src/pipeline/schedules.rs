@@ -1,5 +1,5 @@
 //! The choice between the two sample schedules of the sampled ZoomOut
-//! ([`SampleSchedule::Both`], the default): both run from the same initial map to
+//! ([`SampleSchedule::Both`]): both run from the same initial map to
 //! [`super::schedule_decision_size`], and [`SampleSchedule::Growing`]'s run goes on only
 //! when its map there is better than [`SampleSchedule::All`]'s on each of four measures that
 //! need no ground truth ([`ScheduleScores`], [`dominates`]), all taken on the samples.
