@@ -86,15 +86,20 @@ fn round_trip(t2s: &[u32], s2t: &[u32]) -> f64 {
     back as f64 / t2s.len() as f64
 }
 
-/// The score the retry compares runs by, recomputed from public parts: the run's initial C1
-/// (the pipeline without refinement), its sampled ZoomOut paused at the decision size, the
-/// sample map carried to every target vertex (the match of its nearest target sample) and
-/// scored. `opts` says the descriptors and the plan (samples, schedule).
-fn decision_score(
+/// A sampled ZoomOut, the samples of both shapes and the unit-area bases ([`sampled_run`]).
+type SampledRun =
+    (cfm::refine::SampledZoomOut, (Vec<u32>, Vec<u32>), (UnitAreaBasis, UnitAreaBasis));
+
+/// A run's sampled ZoomOut rebuilt from public parts, paused at size `pause`: the run's
+/// initial C1 (the pipeline without refinement), the farthest-point samples of both shapes
+/// (as many as `opts`' plan asks for) and the ZoomOut of `schedule` on them. Also returns the
+/// samples and the unit-area bases.
+fn sampled_run(
     (x, y): (&TriMesh, &TriMesh),
     (bx, by): (&SpectralBasis, &SpectralBasis),
     opts: &MatchOptions,
-) -> f64 {
+    (schedule, pause): (SampleSchedule, usize),
+) -> SampledRun {
     use cfm::geometry::sampling::{euclidean_farthest_points, farthest_from_centroid};
     use cfm::refine::{SampledZoomOut, ZoomOutOptions};
     let Refinement::ZoomOut(plan) = &opts.refine else { panic!("a ZoomOut plan") };
@@ -106,11 +111,26 @@ fn decision_score(
         euclidean_farthest_points(m.vertices(), ns, farthest_from_centroid(m.vertices()))
     };
     let (sx, sy) = (sample(x), sample(y));
-    let grow = plan.schedule == SampleSchedule::Growing;
+    let grow = schedule == SampleSchedule::Growing;
     let zo = ZoomOutOptions { k_final: opts.k, step: 1, grow };
     let (phi, psi) = (ux.eigenvectors.as_ref(), uy.eigenvectors.as_ref());
     let mut run = SampledZoomOut::new(phi, psi, c0.as_ref(), &sx, &sy, &zo).unwrap();
-    run.run_to(pipeline::decision_size(opts.k_init, opts.k), &|| false).unwrap();
+    run.run_to(pause, &|| false).unwrap();
+    (run, (sx, sy), (ux, uy))
+}
+
+/// The score the retry compares runs by, recomputed from public parts: the run's sampled
+/// ZoomOut ([`sampled_run`]) paused at the decision size, the sample map carried to every
+/// target vertex (the match of its nearest target sample) and scored. `opts` says the
+/// descriptors and the plan (samples, schedule).
+fn decision_score(
+    (x, y): (&TriMesh, &TriMesh),
+    (bx, by): (&SpectralBasis, &SpectralBasis),
+    opts: &MatchOptions,
+) -> f64 {
+    let Refinement::ZoomOut(plan) = &opts.refine else { panic!("a ZoomOut plan") };
+    let pause = pipeline::decision_size(opts.k_init, opts.k);
+    let (run, (sx, sy), _) = sampled_run((x, y), (bx, by), opts, (plan.schedule, pause));
     let map = run.current_sample_map(&|| false).unwrap();
     // The samples the map covers: a leading part of them in early growing iterations.
     let used = &sy[..map.len()];
@@ -285,35 +305,22 @@ fn brute_nearest(queries: faer::MatRef<'_, f64>, refs: faer::MatRef<'_, f64>) ->
 }
 
 /// The four scores of `pipeline::ScheduleScores` (orientation, coverage, round trip, coupling
-/// residual) of `schedule`'s map at the end of the ZoomOut on the samples, recomputed here
-/// from their definitions: brute-force searches both ways and C2 by faer's least squares.
-fn end_of_samples_scores(
+/// residual) of `schedule`'s map where the schedules are compared
+/// (`pipeline::schedule_decision_size`), recomputed here from their definitions: brute-force
+/// searches both ways and C2 by faer's least squares.
+fn schedule_scores(
     (x, y): (&TriMesh, &TriMesh),
     (bx, by): (&SpectralBasis, &SpectralBasis),
     opts: &MatchOptions,
     schedule: SampleSchedule,
 ) -> [f64; 4] {
-    use cfm::geometry::sampling::{euclidean_farthest_points, farthest_from_centroid};
-    use cfm::refine::{SampledZoomOut, ZoomOutOptions};
     use faer::linalg::solvers::SolveLstsq;
-    let Refinement::ZoomOut(plan) = &opts.refine else { panic!("a ZoomOut plan") };
-    let none = MatchOptions { refine: Refinement::None, retry_below: None, ..opts.clone() };
-    let c0 = pipeline::match_bases(x, y, bx, by, &none, None).unwrap().c1;
-    let (ux, uy) = (UnitAreaBasis::new(bx), UnitAreaBasis::new(by));
-    let ns = plan.samples.unwrap().max(opts.k);
-    let sample = |m: &TriMesh| {
-        euclidean_farthest_points(m.vertices(), ns, farthest_from_centroid(m.vertices()))
-    };
-    let (sx, sy) = (sample(x), sample(y));
-    let grow = schedule == SampleSchedule::Growing;
-    let zo = ZoomOutOptions { k_final: opts.k, step: 1, grow };
+    let pause = pipeline::schedule_decision_size(opts.k_init, opts.k);
+    let (run, (sx, sy), (ux, uy)) = sampled_run((x, y), (bx, by), opts, (schedule, pause));
     let (phi, psi) = (ux.eigenvectors.as_ref(), uy.eigenvectors.as_ref());
-    let c1 = SampledZoomOut::new(phi, psi, c0.as_ref(), &sx, &sy, &zo)
-        .unwrap()
-        .finish(&|| false)
-        .unwrap()
-        .c1;
-    let k = opts.k;
+    let c1 = run.c1();
+    let ns = sx.len();
+    let k = c1.nrows();
     let phi_s = faer::Mat::<f64>::from_fn(ns, k, |i, j| phi[(sx[i] as usize, j)]);
     let psi_s = faer::Mat::<f64>::from_fn(ns, k, |i, j| psi[(sy[i] as usize, j)]);
     let emb = &phi_s * c1.transpose();
@@ -328,7 +335,7 @@ fn end_of_samples_scores(
     let back = (0..ns).filter(|&i| s2t[t2s[i] as usize] as usize == i).count();
     let rhs = faer::Mat::<f64>::from_fn(ns, k, |i, j| psi_s[(s2t[i] as usize, j)]);
     let c2 = phi_s.qr().solve_lstsq(&rhs);
-    let residual = &c2 * &c1 - faer::Mat::<f64>::identity(k, k);
+    let residual = &c2 * c1 - faer::Mat::<f64>::identity(k, k);
     [
         map_orientation(x, y, &spread),
         hit.len() as f64 / ns as f64,
@@ -356,7 +363,7 @@ fn both_schedules_keep_growing_only_when_it_dominates() {
     for s in c {
         let plan = ZoomOutPlan { samples: Some(400), schedule: s.schedule, ..Default::default() };
         let o = MatchOptions { refine: Refinement::ZoomOut(plan), ..small_opts() };
-        let want = end_of_samples_scores((&x, &y), (&bx, &by), &o, s.schedule);
+        let want = schedule_scores((&x, &y), (&bx, &by), &o, s.schedule);
         let got = [s.orientation, s.coverage, s.round_trip, s.coupling_residual];
         for (g, w) in got.iter().zip(want) {
             assert!(
